@@ -1,0 +1,40 @@
+# `make serve` and `make test` set everything up themselves through `make setup`,
+# which is idempotent and quick once done (it only re-installs when a lock file changes).
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+DEBIAN_PACKAGES := libosmesa6 chromium
+export MUJOCO_GL ?= osmesa
+export PYOPENGL_PLATFORM ?= osmesa
+
+.PHONY: setup serve test bench debian clean
+
+setup: debian $(VENV)/.installed
+
+# Debian packages: MuJoCo's off-screen renderer (OSMesa) and the browser of the e2e tests.
+debian:
+	@dpkg -s $(DEBIAN_PACKAGES) >/dev/null 2>&1 || { \
+	  echo "installing Debian packages: $(DEBIAN_PACKAGES)"; \
+	  apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq $(DEBIAN_PACKAGES); }
+
+$(VENV)/.installed: requirements.lock pyproject.toml
+	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q -r requirements.lock
+	$(BIN)/pip install -q --no-deps --no-build-isolation -e .
+	@touch $@
+
+$(VENV)/.bench-installed: requirements-bench.lock $(VENV)/.installed
+	$(BIN)/pip install -q -r requirements-bench.lock
+	@touch $@
+
+serve: setup
+	$(BIN)/doorqual serve --demo
+
+test: setup
+	$(BIN)/python -m pytest -q
+
+bench: setup $(VENV)/.bench-installed
+	@for b in bench/*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf $(VENV) build *.egg-info
