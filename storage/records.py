@@ -6,6 +6,7 @@ import nothing of ours, so they are defined here and re-exported by `labeling`.
 from __future__ import annotations
 
 import enum
+import math
 from dataclasses import dataclass, field
 
 
@@ -38,3 +39,100 @@ class Box:
     @property
     def height(self) -> float:
         return self.y2 - self.y1
+
+
+def box_problem(box: Box, width: int, height: int) -> str | None:
+    """What is wrong with `box` in a `width` x `height` image, or None when it is valid.
+
+    The one rule every layer checks (storage before saving, labeling with file names around it):
+    finite numbers, inside the image, x1 < x2 and y1 < y2, at least 2 px each way.
+    """
+    coords = (box.x1, box.y1, box.x2, box.y2)
+    if not all(math.isfinite(c) for c in coords):
+        return f"has a coordinate that is not a finite number {coords}"
+    if box.x1 >= box.x2 or box.y1 >= box.y2:
+        return f"needs x1 < x2 and y1 < y2, got {coords}"
+    if box.x1 < 0 or box.y1 < 0 or box.x2 > width or box.y2 > height:
+        return f"lies outside the {width}x{height} image: {coords}"
+    if box.width < MIN_BOX_SIDE or box.height < MIN_BOX_SIDE:
+        return f"is smaller than {MIN_BOX_SIDE} px each way: {box.width:g}x{box.height:g}"
+    return None
+
+
+MIN_BOX_SIDE = 2.0
+
+LABEL_STATES = ("unlabelled", "labelled", "skipped")
+LIGHTING = ("day", "night", "unknown")
+
+
+@dataclass(frozen=True)
+class Environment:
+    """A building or floor; `seed` drives its quarter split."""
+
+    id: int
+    name: str
+    seed: int
+    created: str
+
+
+@dataclass(frozen=True)
+class Capture:
+    """One image of an environment, as stored (pixels of the original image)."""
+
+    id: int
+    environment_id: int
+    sha256: str
+    ext: str
+    width: int
+    height: int
+    quarter: int  # 1..4, 4 = the test quarter
+    state: str  # one of LABEL_STATES
+    version: int  # bumped by every save; the base of the next one
+    captured_at: str | None = None
+    robot: str | None = None
+    pose: tuple[float, float, float] | None = None  # x, y, yaw in the map frame
+    camera_height: float | None = None
+    lighting: str = "unknown"
+    created: str = ""
+
+    @property
+    def labelled(self) -> bool:
+        return self.state == "labelled"
+
+
+@dataclass(frozen=True)
+class HistoryEntry:
+    """A box set that a later save replaced: what it was, who saved it, who replaced it."""
+
+    capture_id: int
+    version: int  # the capture's version while this set was current
+    state: str
+    boxes: list[Box]
+    author: str | None
+    saved_at: str | None
+    replaced_by: str | None
+    replaced_at: str
+
+
+@dataclass(frozen=True)
+class Suggestion:
+    """A detector's proposed box (a pre-label) with its confidence in 0..1."""
+
+    box: Box
+    score: float
+    model: str | None = None
+
+
+@dataclass(frozen=True)
+class QuarterCount:
+    """Label progress of one quarter of an environment."""
+
+    quarter: int
+    total: int
+    labelled: int
+    skipped: int
+
+    @property
+    def complete(self) -> bool:
+        """Every capture has been looked at (labelled or skipped) and there is at least one."""
+        return self.total > 0 and self.labelled + self.skipped == self.total

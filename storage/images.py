@@ -1,0 +1,93 @@
+"""Content-addressed image files: `images/ab/abcdef....jpg`, named by the SHA-256 of the bytes.
+
+Decoding is bounded: the header is read first and images over `MAX_PIXELS` are refused before
+any pixel is decoded; then a full decode catches truncated and corrupt files.
+"""
+from __future__ import annotations
+
+import io
+import os
+import tempfile
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from PIL import Image, UnidentifiedImageError
+
+from storage.errors import StoreError
+
+MAX_PIXELS = 40_000_000
+FORMATS = {"JPEG": "jpg", "PNG": "png"}
+
+
+@dataclass(frozen=True)
+class ImageInfo:
+    width: int
+    height: int
+    ext: str  # "jpg" or "png"
+
+
+def probe(data: bytes) -> ImageInfo:
+    """Check that `data` is a whole JPEG or PNG of at most MAX_PIXELS; raise StoreError if not."""
+    if not data:
+        raise StoreError("the file is empty (0 bytes); re-export or re-copy it")
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            image = Image.open(io.BytesIO(data))
+    except (UnidentifiedImageError, Image.DecompressionBombError):
+        raise StoreError("not a JPEG or PNG image; only JPEG and PNG files can be imported") from None
+    if image.format not in FORMATS:
+        raise StoreError(f"is a {image.format} image; only JPEG and PNG can be imported, convert it")
+    width, height = image.size
+    if width * height > MAX_PIXELS:
+        raise StoreError(
+            f"claims {width}x{height} pixels, over the {MAX_PIXELS // 1_000_000} megapixel limit; "
+            "downscale it"
+        )
+    if width < 1 or height < 1:
+        raise StoreError(f"has no pixels ({width}x{height})")
+    try:
+        image.load()
+    except Exception as error:  # Pillow's decoders raise OSError, SyntaxError, ValueError, ...
+        raise StoreError(f"is truncated or corrupt ({error}); re-export or re-copy it") from None
+    return ImageInfo(width, height, FORMATS[image.format])
+
+
+def decode_rgb(path: Path) -> np.ndarray:
+    """The image at `path` as RGB uint8 [H, W, 3] (EXIF orientation ignored: boxes are in file pixels)."""
+    with Image.open(path) as image:
+        return np.asarray(image.convert("RGB"))
+
+
+class ImageFiles:
+    """The `images/` folder: write once (temp file, fsync, rename), read by hash."""
+
+    def __init__(self, root: Path):
+        self.root = root
+
+    def path(self, sha256: str, ext: str) -> Path:
+        return self.root / sha256[:2] / f"{sha256}.{ext}"
+
+    def put(self, data: bytes, sha256: str, ext: str) -> bool:
+        """Store `data` under its hash; returns False when the file was there already."""
+        final = self.path(sha256, ext)
+        if final.exists():
+            return False
+        final.parent.mkdir(parents=True, exist_ok=True)
+        # A crash leaves at most a stray temp file, never a partial image under its final name.
+        fd, temp = tempfile.mkstemp(dir=final.parent, prefix=".tmp-", suffix=f".{ext}")
+        try:
+            with os.fdopen(fd, "wb") as out:
+                out.write(data)
+                out.flush()
+                os.fsync(out.fileno())
+            os.replace(temp, final)
+        except BaseException:
+            Path(temp).unlink(missing_ok=True)
+            raise
+        return True
+
+    def remove(self, sha256: str, ext: str) -> None:
+        self.path(sha256, ext).unlink(missing_ok=True)

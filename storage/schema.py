@@ -1,0 +1,199 @@
+"""The SQLite schema as a list of forward migrations; `PRAGMA user_version` counts those applied.
+
+A later part that needs a column or a table appends a migration to `MIGRATIONS`; an applied
+migration is never edited (databases in the field already ran it).
+"""
+from __future__ import annotations
+
+import sqlite3
+
+from storage.errors import StoreError
+
+# Migration 1: every record of DESIGN.md, so later parts only fill tables that already exist.
+SCHEMA_1 = """
+CREATE TABLE environments (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    seed INTEGER NOT NULL,                -- drives the quarter split
+    created TEXT NOT NULL
+);
+
+CREATE TABLE captures (
+    id INTEGER PRIMARY KEY,
+    environment_id INTEGER NOT NULL REFERENCES environments(id) ON DELETE CASCADE,
+    sha256 TEXT NOT NULL,                 -- of the image bytes: the file images/ab/abcd....ext
+    ext TEXT NOT NULL CHECK (ext IN ('jpg', 'png')),
+    width INTEGER NOT NULL CHECK (width > 0),
+    height INTEGER NOT NULL CHECK (height > 0),
+    captured_at TEXT,
+    robot TEXT,
+    pose_x REAL, pose_y REAL, pose_yaw REAL,
+    camera_height REAL,
+    lighting TEXT NOT NULL DEFAULT 'unknown' CHECK (lighting IN ('day', 'night', 'unknown')),
+    quarter INTEGER NOT NULL CHECK (quarter BETWEEN 1 AND 4),
+    quarter_key TEXT NOT NULL,            -- seeded hash of sha256: the split's permutation
+    state TEXT NOT NULL DEFAULT 'unlabelled'
+        CHECK (state IN ('unlabelled', 'labelled', 'skipped')),
+    version INTEGER NOT NULL DEFAULT 0,
+    labelled_by TEXT,
+    labelled_at TEXT,
+    created TEXT NOT NULL,
+    UNIQUE (environment_id, sha256)
+);
+CREATE INDEX captures_by_quarter ON captures (environment_id, quarter, state);
+CREATE INDEX captures_by_sha256 ON captures (sha256);
+
+CREATE TABLE boxes (
+    id INTEGER PRIMARY KEY,
+    capture_id INTEGER NOT NULL REFERENCES captures(id) ON DELETE CASCADE,
+    x1 REAL NOT NULL, y1 REAL NOT NULL, x2 REAL NOT NULL, y2 REAL NOT NULL,
+    status INTEGER NOT NULL CHECK (status IN (0, 1)),
+    source TEXT NOT NULL DEFAULT 'human' CHECK (source IN ('human', 'prelabel', 'imported')),
+    author TEXT,
+    CHECK (x1 < x2 AND y1 < y2)
+);
+CREATE INDEX boxes_by_capture ON boxes (capture_id);
+
+CREATE TABLE label_history (
+    id INTEGER PRIMARY KEY,
+    capture_id INTEGER NOT NULL REFERENCES captures(id) ON DELETE CASCADE,
+    version INTEGER NOT NULL,             -- the capture's version while this set was current
+    state TEXT NOT NULL,
+    boxes TEXT NOT NULL,                  -- JSON list of {x1, y1, x2, y2, status, source}
+    author TEXT,                          -- who saved this set
+    saved_at TEXT,
+    replaced_by TEXT,
+    replaced_at TEXT NOT NULL
+);
+CREATE INDEX label_history_by_capture ON label_history (capture_id, version);
+
+CREATE TABLE label_time (
+    id INTEGER PRIMARY KEY,
+    capture_id INTEGER NOT NULL REFERENCES captures(id) ON DELETE CASCADE,
+    author TEXT,
+    seconds REAL NOT NULL CHECK (seconds >= 0),
+    recorded TEXT NOT NULL
+);
+CREATE INDEX label_time_by_capture ON label_time (capture_id);
+
+CREATE TABLE models (
+    id INTEGER PRIMARY KEY,
+    kind TEXT NOT NULL CHECK (kind IN ('general', 'qualified')),
+    environment_id INTEGER REFERENCES environments(id) ON DELETE SET NULL,
+    fraction INTEGER CHECK (fraction IN (25, 50, 75, 100)),
+    parent_id INTEGER REFERENCES models(id) ON DELETE SET NULL,
+    name TEXT,
+    path TEXT NOT NULL,                   -- checkpoint, relative to the data directory
+    sha256 TEXT,
+    recipe TEXT,                          -- JSON
+    created TEXT NOT NULL
+);
+
+CREATE TABLE evaluations (
+    id INTEGER PRIMARY KEY,
+    model_id INTEGER NOT NULL REFERENCES models(id) ON DELETE CASCADE,
+    environment_id INTEGER REFERENCES environments(id) ON DELETE CASCADE,
+    split TEXT NOT NULL,                  -- the test split, e.g. 'quarter4'
+    mode TEXT NOT NULL CHECK (mode IN ('paper', 'standard')),
+    ap_closed REAL, ap_open REAL,
+    tp INTEGER, fp INTEGER, bfd INTEGER, gt INTEGER,
+    tp_pct REAL, fp_pct REAL, bfd_pct REAL,
+    thresholds TEXT,                      -- JSON: iou, rho_c
+    sweep TEXT,                           -- JSON: the confidence sweep
+    result TEXT,                          -- JSON: the whole evaluation document
+    stale INTEGER NOT NULL DEFAULT 0,
+    created TEXT NOT NULL
+);
+
+CREATE TABLE jobs (
+    id INTEGER PRIMARY KEY,
+    kind TEXT NOT NULL,
+    payload TEXT NOT NULL DEFAULT '{}',   -- JSON
+    state TEXT NOT NULL DEFAULT 'queued'
+        CHECK (state IN ('queued', 'running', 'done', 'failed', 'cancelled')),
+    progress REAL NOT NULL DEFAULT 0,
+    epoch INTEGER, epochs INTEGER, loss REAL, eta_s REAL,
+    heartbeat TEXT,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    error TEXT,
+    worker TEXT,
+    result TEXT,                          -- JSON
+    stale INTEGER NOT NULL DEFAULT 0,
+    created TEXT NOT NULL,
+    started TEXT,
+    finished TEXT
+);
+CREATE INDEX jobs_by_state ON jobs (state, id);
+
+CREATE TABLE tokens (
+    id INTEGER PRIMARY KEY,
+    robot TEXT NOT NULL,
+    salt TEXT NOT NULL,
+    hash TEXT NOT NULL,                   -- salted hash only, never the token
+    created TEXT NOT NULL,
+    last_used TEXT,
+    revoked INTEGER NOT NULL DEFAULT 0
+);
+
+CREATE TABLE users (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL UNIQUE,
+    salt TEXT NOT NULL,
+    hash TEXT NOT NULL,                   -- salted hash only, never the password
+    created TEXT NOT NULL,
+    last_login TEXT
+);
+
+CREATE TABLE suggestions (
+    id INTEGER PRIMARY KEY,
+    capture_id INTEGER NOT NULL REFERENCES captures(id) ON DELETE CASCADE,
+    model TEXT,                           -- which detector proposed it (name or checkpoint sha256)
+    x1 REAL NOT NULL, y1 REAL NOT NULL, x2 REAL NOT NULL, y2 REAL NOT NULL,
+    status INTEGER NOT NULL CHECK (status IN (0, 1)),
+    score REAL NOT NULL,
+    created TEXT NOT NULL
+);
+CREATE INDEX suggestions_by_capture ON suggestions (capture_id);
+"""
+
+# Append only. Each entry is a script run in one transaction; its index + 1 is the user_version.
+MIGRATIONS: list[str] = [SCHEMA_1]
+
+
+def migrate(conn: sqlite3.Connection) -> int:
+    """Bring the database up to the latest schema; returns the resulting user_version.
+
+    Runs under BEGIN IMMEDIATE so two processes opening a fresh directory don't both migrate.
+    `conn` must be in autocommit mode (isolation_level None).
+    """
+    conn.execute("BEGIN IMMEDIATE")
+    try:
+        current = conn.execute("PRAGMA user_version").fetchone()[0]
+        if current > len(MIGRATIONS):
+            raise StoreError(
+                f"the database has schema version {current}, newer than this doorqual "
+                f"({len(MIGRATIONS)}); upgrade doorqual"
+            )
+        for number, script in enumerate(MIGRATIONS[current:], start=current + 1):
+            # executescript would COMMIT first; run the statements one by one inside ours.
+            for statement in _statements(script):
+                conn.execute(statement)
+            conn.execute(f"PRAGMA user_version = {number}")
+        conn.execute("COMMIT")
+    except BaseException:
+        conn.execute("ROLLBACK")
+        raise
+    return len(MIGRATIONS)
+
+
+def _statements(script: str) -> list[str]:
+    """Split a migration script into complete statements (sqlite3.complete_statement decides)."""
+    statements, pending = [], ""
+    for line in script.splitlines(keepends=True):
+        pending += line
+        if sqlite3.complete_statement(pending):
+            statements.append(pending.strip())
+            pending = ""
+    if pending.strip():
+        statements.append(pending.strip())
+    return statements

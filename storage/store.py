@@ -1,0 +1,473 @@
+"""`Store`: the data directory — SQLite (through sqlite-utils) plus the content-addressed images.
+
+One SQLite connection per thread (`store.db` is this thread's `sqlite_utils.Database`), WAL mode,
+foreign keys on, a busy timeout, so several threads and processes can share one directory.
+Writes that read-then-write run in `store.transaction()` (BEGIN IMMEDIATE): the read and the
+write see the same database, which is what makes the version check of `save_boxes` sound.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import math
+import secrets
+import sqlite3
+import threading
+from collections.abc import Iterable, Iterator, Sequence
+from datetime import datetime, timezone
+from pathlib import Path
+
+import numpy as np
+import sqlite_utils
+
+from storage.errors import StaleVersion, StoreError
+from storage.images import ImageFiles, decode_rgb, probe
+from storage.quarters import QUARTERS, pick_quarter, quarter_key
+from storage.records import (
+    LABEL_STATES,
+    LIGHTING,
+    Box,
+    Capture,
+    Environment,
+    HistoryEntry,
+    QuarterCount,
+    Suggestion,
+    box_problem,
+)
+from storage.schema import migrate
+
+DB_NAME = "doorqual.db"
+BUSY_TIMEOUT_S = 30.0
+BOX_SOURCES = ("human", "prelabel", "imported")
+MAX_NAME = 100
+
+
+def now() -> str:
+    """UTC time as ISO 8601 with microseconds (sorts as text)."""
+    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
+
+
+class Store:
+    """The data directory. Create with `Store.open(dir)`; safe to share between threads."""
+
+    def __init__(self, data_dir: Path):
+        self.data_dir = data_dir
+        self.db_path = data_dir / DB_NAME
+        self.images = ImageFiles(data_dir / "images")
+        self._local = threading.local()
+        self._connections: list[sqlite3.Connection] = []
+        self._lock = threading.Lock()
+
+    @classmethod
+    def open(cls, data_dir: str | Path) -> Store:
+        """Open (creating the directory and schema when missing) the store at `data_dir`."""
+        path = Path(data_dir)
+        if path.exists() and not path.is_dir():
+            raise StoreError(f"data directory {path} is a file; pass a directory with --data")
+        try:
+            (path / "images").mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise StoreError(f"cannot create data directory {path}: {error.strerror}") from None
+        store = cls(path)
+        store.db  # connect and migrate now, so a bad directory fails here
+        return store
+
+    # --- connections -------------------------------------------------------------------------
+
+    @property
+    def db(self) -> sqlite_utils.Database:
+        """This thread's sqlite-utils Database (opened on first use)."""
+        db = getattr(self._local, "db", None)
+        if db is None:
+            db = self._local.db = sqlite_utils.Database(self._connect())
+        return db
+
+    def _connect(self) -> sqlite3.Connection:
+        try:
+            # Autocommit at the driver level: transactions are explicit (BEGIN IMMEDIATE).
+            conn = sqlite3.connect(
+                self.db_path, timeout=BUSY_TIMEOUT_S, isolation_level=None, check_same_thread=False
+            )
+            conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
+            conn.execute("PRAGMA journal_mode = WAL")
+            conn.execute("PRAGMA foreign_keys = ON")
+            # In WAL mode NORMAL survives a killed process (the OS holds the data); FULL also
+            # survives power loss by syncing the WAL on every commit — labels are worth it.
+            conn.execute("PRAGMA synchronous = FULL")
+            migrate(conn)
+        except sqlite3.DatabaseError as error:
+            raise StoreError(
+                f"{self.db_path} is not a usable doorqual database ({error}); "
+                "point --data at another directory"
+            ) from None
+        with self._lock:
+            self._connections.append(conn)
+        return conn
+
+    @contextlib.contextmanager
+    def transaction(self) -> Iterator[sqlite_utils.Database]:
+        """A write transaction on this thread's connection (nested calls join the outer one)."""
+        db = self.db
+        if db.conn.in_transaction:
+            with db.atomic():  # a savepoint
+                yield db
+            return
+        db.conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield db
+        except BaseException:
+            if db.conn.in_transaction:
+                db.conn.execute("ROLLBACK")
+            raise
+        db.conn.execute("COMMIT")
+
+    def close(self) -> None:
+        """Close every thread's connection (the store must not be used afterwards)."""
+        with self._lock:
+            for conn in self._connections:
+                conn.close()
+            self._connections.clear()
+        self._local = threading.local()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- environments ------------------------------------------------------------------------
+
+    def create_environment(self, name: str, *, seed: int | None = None) -> Environment:
+        """A new environment; `seed` (random when None) fixes its quarter split."""
+        name = _check_name(name)
+        seed = secrets.randbits(31) if seed is None else int(seed)
+        try:
+            with self.transaction() as db:
+                db.execute(
+                    "INSERT INTO environments (name, seed, created) VALUES (?, ?, ?)",
+                    [name, seed, now()],
+                )
+        except sqlite3.IntegrityError:
+            raise StoreError(f"environment {name!r} exists already; use it or pick another name") from None
+        return self.environment(name)
+
+    def environments(self) -> list[Environment]:
+        return [_environment(row) for row in self.db["environments"].rows_where(order_by="id")]
+
+    def environment(self, name_or_id: str | int) -> Environment:
+        """The environment called `name_or_id` (or with that id); StoreError when there is none."""
+        if isinstance(name_or_id, int):
+            rows = list(self.db["environments"].rows_where("id = ?", [name_or_id]))
+        else:
+            rows = list(self.db["environments"].rows_where("name = ?", [name_or_id]))
+        if not rows:
+            raise StoreError(
+                f"no environment {name_or_id!r}; create it with `doorqual env create NAME` "
+                "or list them with `doorqual env list`"
+            )
+        return _environment(rows[0])
+
+    # --- captures ----------------------------------------------------------------------------
+
+    def add_capture(
+        self,
+        env_id: int,
+        data: bytes,
+        *,
+        robot: str | None = None,
+        pose: Sequence[float] | None = None,
+        camera_height: float | None = None,
+        lighting: str = "unknown",
+        captured_at: str | None = None,
+    ) -> Capture:
+        """Store an image (JPEG/PNG bytes) as a capture of `env_id`; the same bytes again return
+        the existing capture. Raises StoreError for an undecodable or oversized image."""
+        env = self.environment(int(env_id))
+        if lighting not in LIGHTING:
+            raise StoreError(f"lighting must be one of {', '.join(LIGHTING)}, got {lighting!r}")
+        pose = _check_pose(pose)
+        if camera_height is not None and not math.isfinite(camera_height):
+            raise StoreError(f"camera height must be a finite number, got {camera_height!r}")
+        sha256 = hashlib.sha256(data).hexdigest()
+        existing = self._capture_by_sha(env.id, sha256)
+        if existing is not None:
+            return existing
+        info = probe(data)  # before anything is written
+        wrote = self.images.put(data, sha256, info.ext)
+        try:
+            with self.transaction() as db:
+                existing = self._capture_by_sha(env.id, sha256)  # another process won the race
+                if existing is not None:
+                    return existing
+                key = quarter_key(env.seed, sha256)
+                counts = dict(db.execute(
+                    "SELECT quarter, COUNT(*) FROM captures WHERE environment_id = ? "
+                    "GROUP BY quarter", [env.id]).fetchall())
+                cursor = db.execute(
+                    "INSERT INTO captures (environment_id, sha256, ext, width, height, captured_at,"
+                    " robot, pose_x, pose_y, pose_yaw, camera_height, lighting, quarter,"
+                    " quarter_key, created) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    [env.id, sha256, info.ext, info.width, info.height, captured_at, robot,
+                     *(pose or (None, None, None)), camera_height, lighting,
+                     pick_quarter(counts, key), key, now()],
+                )
+                capture_id = cursor.lastrowid
+        except BaseException:
+            if wrote and not self._sha_referenced(sha256):
+                self.images.remove(sha256, info.ext)  # no orphan file for a row that never was
+            raise
+        return self.capture(capture_id)
+
+    def captures(
+        self,
+        env_id: int,
+        *,
+        quarter: int | None = None,
+        labelled: bool | None = None,
+        state: str | None = None,
+    ) -> list[Capture]:
+        """Captures of an environment in the order they arrived. `labelled=True` keeps the
+        labelled ones, `False` the rest (unlabelled and skipped); `state` picks one state."""
+        where, params = ["environment_id = ?"], [int(env_id)]
+        if quarter is not None:
+            if quarter not in QUARTERS:
+                raise StoreError(f"quarter must be 1, 2, 3 or 4, got {quarter!r}")
+            where.append("quarter = ?")
+            params.append(quarter)
+        if labelled is not None:
+            where.append("state = 'labelled'" if labelled else "state != 'labelled'")
+        if state is not None:
+            if state not in LABEL_STATES:
+                raise StoreError(f"state must be one of {', '.join(LABEL_STATES)}, got {state!r}")
+            where.append("state = ?")
+            params.append(state)
+        rows = self.db["captures"].rows_where(" AND ".join(where), params, order_by="id")
+        return [_capture(row) for row in rows]
+
+    def capture(self, capture_id: int) -> Capture:
+        rows = list(self.db["captures"].rows_where("id = ?", [int(capture_id)]))
+        if not rows:
+            raise StoreError(f"no capture with id {capture_id}; list them with `doorqual env list`")
+        return _capture(rows[0])
+
+    def image_path(self, capture_id: int) -> Path:
+        capture = self.capture(capture_id)
+        return self.images.path(capture.sha256, capture.ext)
+
+    def image(self, capture_id: int) -> np.ndarray:
+        """The capture's pixels, RGB uint8 [H, W, 3]."""
+        return decode_rgb(self.image_path(capture_id))
+
+    def _capture_by_sha(self, env_id: int, sha256: str) -> Capture | None:
+        rows = list(self.db["captures"].rows_where(
+            "environment_id = ? AND sha256 = ?", [env_id, sha256]))
+        return _capture(rows[0]) if rows else None
+
+    def _sha_referenced(self, sha256: str) -> bool:
+        return self.db.execute(
+            "SELECT 1 FROM captures WHERE sha256 = ? LIMIT 1", [sha256]).fetchone() is not None
+
+    # --- labels ------------------------------------------------------------------------------
+
+    def save_boxes(
+        self, capture_id: int, boxes: Iterable[Box], *, author: str | None, base_version: int
+    ) -> Capture:
+        """Replace the capture's boxes as a whole (an empty list means "no doors here", which
+        counts as labelled). `base_version` is the version the edit started from; if someone
+        saved since, StaleVersion is raised and nothing changes. The previous set goes to
+        label_history. Returns the capture with its new version."""
+        boxes = list(boxes)
+        with self.transaction():
+            capture = self._check_version(capture_id, base_version)
+            for index, box in enumerate(boxes):
+                _check_box(box, index, capture)
+            self._replace_labels(capture, boxes, "labelled", author)
+        return self.capture(capture_id)
+
+    def skip(
+        self, capture_id: int, *, author: str | None = None, base_version: int | None = None
+    ) -> Capture:
+        """Mark the capture as not worth labelling (left out of training and evaluation);
+        its current boxes go to label_history. With `base_version`, checked like save_boxes."""
+        with self.transaction():
+            capture = self.capture(capture_id) if base_version is None else self._check_version(
+                capture_id, base_version)
+            self._replace_labels(capture, [], "skipped", author)
+        return self.capture(capture_id)
+
+    def boxes(self, capture_id: int) -> list[Box]:
+        rows = self.db["boxes"].rows_where("capture_id = ?", [int(capture_id)], order_by="id")
+        return [Box(r["x1"], r["y1"], r["x2"], r["y2"], r["status"], r["source"]) for r in rows]
+
+    def history(self, capture_id: int) -> list[HistoryEntry]:
+        """Every box set a save replaced, oldest first."""
+        rows = self.db["label_history"].rows_where(
+            "capture_id = ?", [int(capture_id)], order_by="id")
+        return [
+            HistoryEntry(
+                capture_id=r["capture_id"], version=r["version"], state=r["state"],
+                boxes=[Box(**b) for b in json.loads(r["boxes"])], author=r["author"],
+                saved_at=r["saved_at"], replaced_by=r["replaced_by"], replaced_at=r["replaced_at"],
+            )
+            for r in rows
+        ]
+
+    def _check_version(self, capture_id: int, base_version: int) -> Capture:
+        capture = self.capture(capture_id)
+        if capture.version != base_version:
+            raise StaleVersion(
+                f"capture {capture_id} was saved by someone else since you loaded it (it is at "
+                f"version {capture.version}, your edit started from {base_version}); "
+                "reload it and redo the edit"
+            )
+        return capture
+
+    def _replace_labels(self, capture: Capture, boxes: list[Box], state: str, author: str | None) -> None:
+        db, stamp = self.db, now()
+        if capture.version > 0:  # a set that some save put there: keep it for undo and audit
+            old = self.boxes(capture.id)
+            row = db.execute("SELECT labelled_by, labelled_at FROM captures WHERE id = ?",
+                             [capture.id]).fetchone()
+            db.execute(
+                "INSERT INTO label_history (capture_id, version, state, boxes, author, saved_at,"
+                " replaced_by, replaced_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+                [capture.id, capture.version, capture.state, json.dumps([_box_dict(b) for b in old]),
+                 row[0], row[1], author, stamp],
+            )
+        db.execute("DELETE FROM boxes WHERE capture_id = ?", [capture.id])
+        db.conn.executemany(
+            "INSERT INTO boxes (capture_id, x1, y1, x2, y2, status, source, author)"
+            " VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
+            [(capture.id, float(b.x1), float(b.y1), float(b.x2), float(b.y2), int(b.status),
+              b.source, author) for b in boxes],
+        )
+        db.execute(
+            "UPDATE captures SET version = version + 1, state = ?, labelled_by = ?, labelled_at = ?"
+            " WHERE id = ?", [state, author, stamp, capture.id],
+        )
+
+    # --- labelling cost ----------------------------------------------------------------------
+
+    def record_label_time(self, capture_id: int, seconds: float, author: str | None) -> None:
+        """Add `seconds` a technician spent on the capture (the UI measures it)."""
+        if not isinstance(seconds, (int, float)) or not math.isfinite(seconds) or seconds < 0:
+            raise StoreError(f"label time must be a finite number of seconds >= 0, got {seconds!r}")
+        self.capture(capture_id)
+        with self.transaction() as db:
+            db.execute(
+                "INSERT INTO label_time (capture_id, author, seconds, recorded) VALUES (?, ?, ?, ?)",
+                [int(capture_id), author, float(seconds), now()],
+            )
+
+    def label_hours(self, env_id: int, quarters: Iterable[int] = QUARTERS) -> float:
+        """Person-hours spent labelling the given quarters of an environment."""
+        quarters = list(quarters)
+        if not quarters:
+            return 0.0
+        marks = ", ".join("?" * len(quarters))
+        total = self.db.execute(
+            "SELECT COALESCE(SUM(t.seconds), 0) FROM label_time t JOIN captures c"
+            f" ON c.id = t.capture_id WHERE c.environment_id = ? AND c.quarter IN ({marks})",
+            [int(env_id), *quarters],
+        ).fetchone()[0]
+        return total / 3600.0
+
+    def quarter_counts(self, env_id: int) -> dict[int, QuarterCount]:
+        """{quarter: QuarterCount} for quarters 1..4 (empty quarters included)."""
+        counts = {q: [0, 0, 0] for q in QUARTERS}
+        for quarter, state, n in self.db.execute(
+            "SELECT quarter, state, COUNT(*) FROM captures WHERE environment_id = ?"
+            " GROUP BY quarter, state", [int(env_id)],
+        ):
+            counts[quarter][0] += n
+            counts[quarter][1] += n if state == "labelled" else 0
+            counts[quarter][2] += n if state == "skipped" else 0
+        return {q: QuarterCount(q, *c) for q, c in counts.items()}
+
+    # --- pre-labels --------------------------------------------------------------------------
+
+    def save_suggestions(
+        self, capture_id: int, suggestions: Iterable[Suggestion], *, model: str | None = None
+    ) -> None:
+        """Replace the capture's pre-labels with a detector's proposals."""
+        suggestions = list(suggestions)
+        with self.transaction() as db:
+            capture = self.capture(capture_id)
+            for index, suggestion in enumerate(suggestions):
+                _check_box(suggestion.box, index, capture)
+                if not 0.0 <= suggestion.score <= 1.0:
+                    raise StoreError(f"suggestion {index}: score must be in 0..1, got {suggestion.score}")
+            db.execute("DELETE FROM suggestions WHERE capture_id = ?", [capture.id])
+            stamp = now()
+            db.conn.executemany(
+                "INSERT INTO suggestions (capture_id, model, x1, y1, x2, y2, status, score, created)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                [(capture.id, suggestion.model or model, *map(float, _coords(suggestion.box)),
+                  int(suggestion.box.status), float(suggestion.score), stamp)
+                 for suggestion in suggestions],
+            )
+
+    def suggestions(self, capture_id: int) -> list[Suggestion]:
+        """The capture's pre-labels, most confident first."""
+        rows = self.db["suggestions"].rows_where(
+            "capture_id = ?", [int(capture_id)], order_by="score DESC, id")
+        return [
+            Suggestion(Box(r["x1"], r["y1"], r["x2"], r["y2"], r["status"], "prelabel"),
+                       r["score"], r["model"])
+            for r in rows
+        ]
+
+
+def _check_name(name: str) -> str:
+    if not isinstance(name, str) or not name.strip():
+        raise StoreError("an environment needs a non-empty name, e.g. `lab-floor-1`")
+    name = name.strip()
+    if len(name) > MAX_NAME or any(not ch.isprintable() for ch in name):
+        raise StoreError(f"environment names are at most {MAX_NAME} printable characters")
+    return name
+
+
+def _check_pose(pose: Sequence[float] | None) -> tuple[float, float, float] | None:
+    if pose is None:
+        return None
+    try:
+        values = tuple(float(v) for v in pose)
+    except (TypeError, ValueError):
+        values = ()
+    if len(values) != 3 or not all(math.isfinite(v) for v in values):
+        raise StoreError(f"pose must be three finite numbers (x, y, yaw), got {pose!r}")
+    return values  # type: ignore[return-value]
+
+
+def _check_box(box: Box, index: int, capture: Capture) -> None:
+    if not isinstance(box, Box):
+        raise StoreError(f"capture {capture.id}, box {index}: expected a Box, got {type(box).__name__}")
+    if box.source not in BOX_SOURCES:
+        raise StoreError(f"capture {capture.id}, box {index}: source must be one of {BOX_SOURCES}")
+    problem = box_problem(box, capture.width, capture.height)
+    if problem:
+        raise StoreError(f"capture {capture.id}, box {index} {problem}")
+
+
+def _coords(box: Box) -> tuple[float, float, float, float]:
+    return (box.x1, box.y1, box.x2, box.y2)
+
+
+def _box_dict(box: Box) -> dict:
+    return {"x1": box.x1, "y1": box.y1, "x2": box.x2, "y2": box.y2,
+            "status": int(box.status), "source": box.source}
+
+
+def _environment(row: dict) -> Environment:
+    return Environment(row["id"], row["name"], row["seed"], row["created"])
+
+
+def _capture(row: dict) -> Capture:
+    pose = None if row["pose_x"] is None else (row["pose_x"], row["pose_y"], row["pose_yaw"])
+    return Capture(
+        id=row["id"], environment_id=row["environment_id"], sha256=row["sha256"], ext=row["ext"],
+        width=row["width"], height=row["height"], quarter=row["quarter"], state=row["state"],
+        version=row["version"], captured_at=row["captured_at"], robot=row["robot"], pose=pose,
+        camera_height=row["camera_height"], lighting=row["lighting"], created=row["created"],
+    )
