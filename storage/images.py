@@ -36,16 +36,15 @@ def probe(data: bytes) -> ImageInfo:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
             image = Image.open(io.BytesIO(data))
-    except (UnidentifiedImageError, Image.DecompressionBombError):
+    except Image.DecompressionBombError:  # Pillow's own, far higher limit: refused from the header
+        raise StoreError(_too_large("more than 89 million")) from None
+    except UnidentifiedImageError:
         raise StoreError("not a JPEG or PNG image; only JPEG and PNG files can be imported") from None
     if image.format not in FORMATS:
         raise StoreError(f"is a {image.format} image; only JPEG and PNG can be imported, convert it")
     width, height = image.size
     if width * height > MAX_PIXELS:
-        raise StoreError(
-            f"claims {width}x{height} pixels, over the {MAX_PIXELS // 1_000_000} megapixel limit; "
-            "downscale it"
-        )
+        raise StoreError(_too_large(f"{width}x{height}"))
     if width < 1 or height < 1:
         raise StoreError(f"has no pixels ({width}x{height})")
     try:
@@ -53,6 +52,10 @@ def probe(data: bytes) -> ImageInfo:
     except Exception as error:  # Pillow's decoders raise OSError, SyntaxError, ValueError, ...
         raise StoreError(f"is truncated or corrupt ({error}); re-export or re-copy it") from None
     return ImageInfo(width, height, FORMATS[image.format])
+
+
+def _too_large(size: str) -> str:
+    return f"claims {size} pixels, over the {MAX_PIXELS // 1_000_000} megapixel limit; downscale it"
 
 
 def decode_rgb(path: Path) -> np.ndarray:

@@ -41,6 +41,9 @@ class Box:
         return self.y2 - self.y1
 
 
+MIN_BOX_SIDE = 2.0  # px, each way: smaller is a slip of the mouse, not a door
+
+
 def box_problem(box: Box, width: int, height: int) -> str | None:
     """What is wrong with `box` in a `width` x `height` image, or None when it is valid.
 
@@ -55,11 +58,9 @@ def box_problem(box: Box, width: int, height: int) -> str | None:
     if box.x1 < 0 or box.y1 < 0 or box.x2 > width or box.y2 > height:
         return f"lies outside the {width}x{height} image: {coords}"
     if box.width < MIN_BOX_SIDE or box.height < MIN_BOX_SIDE:
-        return f"is smaller than {MIN_BOX_SIDE} px each way: {box.width:g}x{box.height:g}"
+        return f"is smaller than {MIN_BOX_SIDE:g} px each way: {box.width:g}x{box.height:g}"
     return None
 
-
-MIN_BOX_SIDE = 2.0
 
 LABEL_STATES = ("unlabelled", "labelled", "skipped")
 LIGHTING = ("day", "night", "unknown")
