@@ -156,8 +156,36 @@ CREATE TABLE suggestions (
 CREATE INDEX suggestions_by_capture ON suggestions (capture_id);
 """
 
+# Migration 2 (the server issue): which environments a robot token may write to, technicians'
+# sessions (cookie hashes only) and recent login attempts for rate limiting.
+SCHEMA_2_ACCOUNTS = """
+CREATE TABLE token_environments (
+    token_id INTEGER NOT NULL REFERENCES tokens(id) ON DELETE CASCADE,
+    environment_id INTEGER NOT NULL REFERENCES environments(id) ON DELETE CASCADE,
+    PRIMARY KEY (token_id, environment_id)
+);
+
+CREATE TABLE sessions (
+    id INTEGER PRIMARY KEY,
+    user_id INTEGER NOT NULL REFERENCES users(id) ON DELETE CASCADE,
+    hash TEXT NOT NULL UNIQUE,            -- SHA-256 of the cookie value, never the value
+    created REAL NOT NULL,                -- unix seconds
+    expires REAL NOT NULL
+);
+
+CREATE TABLE login_attempts (
+    id INTEGER PRIMARY KEY,
+    name TEXT NOT NULL,
+    remote TEXT,
+    at REAL NOT NULL,                     -- unix seconds
+    ok INTEGER NOT NULL
+);
+CREATE INDEX login_attempts_by_name ON login_attempts (name, at);
+CREATE INDEX login_attempts_by_remote ON login_attempts (remote, at);
+"""
+
 # Append only. Each entry is a script run in one transaction; its index + 1 is the user_version.
-MIGRATIONS: list[str] = [SCHEMA_1]
+MIGRATIONS: list[str] = [SCHEMA_1, SCHEMA_2_ACCOUNTS]
 
 
 def migrate(conn: sqlite3.Connection) -> int:
