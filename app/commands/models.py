@@ -1,0 +1,144 @@
+"""Model commands: train-general, predict (this part) and evaluate, qualify (the evaluation part).
+
+Handlers turn command-line arguments into calls of `models` and print through `app.cli.emit`;
+bad input raises `UsageError` / `ModelError`, which the CLI reports in one line (exit 2).
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from app.errors import UsageError
+
+STATUS_NAMES = ("closed", "open")
+
+
+def register(subparsers, common: argparse.ArgumentParser) -> None:
+    train = subparsers.add_parser("train-general", parents=[common],
+                                  help="train a general detector on COCO folders (doorqual simulate output)")
+    train.add_argument("--dataset", nargs="+", required=True, metavar="DIR",
+                       help="COCO folders, or folders of them (building_NN/annotations.json)")
+    train.add_argument("--out", required=True, metavar="CKPT", help="where to write the trained checkpoint")
+    train.add_argument("--config", choices=["small", "r50"], default=None,
+                       help="model configuration for a fresh model (default small)")
+    train.add_argument("--init", metavar="CKPT", help="start from our checkpoint or the official DETR .pth")
+    train.add_argument("--epochs", type=int, help="override the recipe's number of epochs")
+    train.add_argument("--val", nargs="*", default=[], metavar="DIR", help="held-out COCO folders (loss, AP per epoch)")
+    train.add_argument("--workdir", metavar="DIR", help="epoch checkpoints and resume (default CKPT.work/)")
+    train.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
+    train.add_argument("--seed", type=int, default=0)
+    train.set_defaults(func=train_general)
+
+    predict = subparsers.add_parser("predict", parents=[common], help="detect doors in images")
+    predict.add_argument("images", nargs="+", metavar="IMAGE")
+    predict.add_argument("--model", metavar="CKPT", help="checkpoint (default: the shipped general detector)")
+    predict.add_argument("--min-score", type=float, default=0.5, help="hide detections below this score")
+    predict.set_defaults(func=predict_images)
+
+    # The evaluation part registers `evaluate` and `qualify` here (register_evaluation below).
+    register_evaluation(subparsers, common)
+
+
+def register_evaluation(subparsers, common: argparse.ArgumentParser) -> None:
+    """`evaluate` and `qualify`: owned by the evaluation part (models.evaluation, models.protocol)."""
+
+
+def coco_folders(paths: list[str]) -> list[Path]:
+    """Each path is a COCO folder or a folder of COCO folders -> the COCO folders, sorted."""
+    folders: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if (path / "annotations.json").is_file():
+            folders.append(path)
+            continue
+        inner = sorted(p.parent for p in path.glob("*/annotations.json")) if path.is_dir() else []
+        if not inner:
+            raise UsageError(f"{path} holds no annotations.json (nor do its subfolders); "
+                             "give a COCO folder such as doorqual simulate writes")
+        folders.extend(inner)
+    return folders
+
+
+def load_samples(paths: list[str]):
+    from models.data import load_coco_folder
+
+    return [s for folder in coco_folders(paths) for s in load_coco_folder(folder)]
+
+
+def initial_detector(args):
+    from models import Detector, ModelError
+
+    if not args.init:
+        return Detector.build(args.config or "small", seed=args.seed)
+    try:
+        detector = Detector.load(args.init)
+    except ModelError as error:
+        if "official DETR" not in str(error):
+            raise
+        detector = Detector.from_official(args.init)
+    if args.config and args.config != detector.config.name:
+        raise UsageError(f"--init {args.init} is a {detector.config.name} model but --config is {args.config}; "
+                         "drop --config or pick a matching checkpoint")
+    return detector
+
+
+def train_general(args) -> int:
+    from app.cli import emit
+    from models.recipes import general_recipe
+    from models.train import train
+
+    if args.epochs is not None and args.epochs < 1:
+        raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
+    if args.threads is not None and args.threads < 1:
+        raise UsageError(f"--threads must be at least 1, got {args.threads}")
+    samples = load_samples(args.dataset)
+    val = load_samples(args.val) if args.val else None
+    detector = initial_detector(args)
+    recipe = general_recipe(detector.config)
+    if args.epochs:
+        recipe = recipe.with_(epochs=args.epochs)
+    out = Path(args.out)
+    workdir = Path(args.workdir) if args.workdir else out.with_name(out.name + ".work")
+    started = time.monotonic()
+
+    def report(p) -> None:
+        if p.val is not None or p.step % 50 == 0:
+            val = f" val {p.val}" if p.val else ""
+            sys.stderr.write(f"epoch {p.epoch}/{p.epochs} step {p.step}/{p.steps} loss {p.loss:.3f} "
+                             f"eta {p.eta_s / 60:.1f} min{val}\n")
+
+    detector = train(detector, samples, recipe, workdir=workdir, callback=report, threads=args.threads,
+                     seed=args.seed, val_samples=val)
+    seconds = time.monotonic() - started
+    detector.save(out, {"kind": "general", "datasets": [str(p) for p in coco_folders(args.dataset)],
+                        "train_seconds": round(seconds, 1)})
+    history = detector.meta.get("history", [])
+    document = {"out": str(out), "config": detector.config.name, "recipe": recipe.to_dict(),
+                "images": len(samples), "epochs": recipe.epochs, "seconds": round(seconds, 1),
+                "final_loss": history[-1]["loss"] if history else None, "history": history}
+    emit(args, document, f"trained {detector.config.name} on {len(samples)} images for {recipe.epochs} epochs "
+                         f"in {seconds / 60:.1f} min -> {out}")
+    return 0
+
+
+def predict_images(args) -> int:
+    from app.cli import emit
+    from models import Detector
+    from models.data import read_rgb
+    from models.weights import shipped_general_path
+
+    model_path = Path(args.model) if args.model else shipped_general_path()
+    detector = Detector.load(model_path)
+    images = []
+    for path in args.images:
+        rgb = read_rgb(path)
+        found = detector.predict(rgb, min_score=args.min_score)
+        images.append({"image": path, "width": rgb.shape[1], "height": rgb.shape[0], "detections": [
+            {**d.to_dict(), "status": STATUS_NAMES[d.status], "label": d.status} for d in found]})
+    lines = [f"{im['image']}: {d['status']} {d['score']:.2f} at ({d['x1']:.0f}, {d['y1']:.0f}, "
+             f"{d['x2']:.0f}, {d['y2']:.0f})" for im in images for d in im["detections"]]
+    lines += [f"{im['image']}: no door above {args.min_score}" for im in images if not im["detections"]]
+    emit(args, {"model": str(model_path), "min_score": args.min_score, "images": images}, "\n".join(lines))
+    return 0

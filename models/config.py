@@ -1,0 +1,83 @@
+"""Model configurations as plain data.
+
+`r50` is the paper's model with the official checkpoint's exact parameter names and shapes.
+`small` is the CPU configuration: the same code with smaller numbers, plus the convergence
+accelerators of issue 8 switched on (each one a field, so an ablation turns it off).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+from typing import Any
+
+
+class ModelError(Exception):
+    """Bad input to `models` (a wrong checkpoint, config name or sample): the message says how to fix it."""
+
+
+@dataclass(frozen=True)
+class DetrConfig:
+    name: str = "r50"
+    # Backbone: a ResNet of `block` blocks, `widths` channels per stage (before expansion).
+    block: str = "bottleneck"                 # "bottleneck" (ResNet-50) | "basic" (ResNet-18 style)
+    depths: tuple[int, ...] = (3, 4, 6, 3)
+    widths: tuple[int, ...] = (64, 128, 256, 512)
+    # "frozen_bn" for pretrained weights (the official code); random weights need a real
+    # normalisation: "bn" (trainable BatchNorm) or "gn" (GroupNorm, batch-size independent).
+    norm: str = "frozen_bn"
+    # Transformer.
+    hidden_dim: int = 256
+    nheads: int = 8
+    enc_layers: int = 6
+    dec_layers: int = 6
+    dim_feedforward: int = 2048
+    dropout: float = 0.1
+    num_queries: int = 10
+    num_classes: int = 2                      # closed=0, open=1; the head has one more (no-object)
+    # Training-only query groups (Group DETR): `num_groups` independent sets of `num_queries`,
+    # each matched one-to-one; a self-attention mask keeps them apart; inference uses group 0.
+    num_groups: int = 1
+    # Learned anchor boxes as queries, refined layer by layer (DAB-DETR style positional queries).
+    anchor_queries: bool = False
+    # Input: the shorter image side the detector resizes to at inference (and the longest cap).
+    input_short: int = 480
+    input_max: int = 800
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "DetrConfig":
+        known = {f for f in cls.__dataclass_fields__}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ModelError(f"unknown model config fields {unknown}; this checkpoint is from a newer doorqual")
+        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**values)
+
+    def with_(self, **changes: Any) -> "DetrConfig":
+        return replace(self, **changes)
+
+    @property
+    def num_channels(self) -> int:
+        """Channels of the backbone's last stage (what `input_proj` reads)."""
+        return self.widths[-1] * (4 if self.block == "bottleneck" else 1)
+
+
+CONFIGS: dict[str, DetrConfig] = {
+    "r50": DetrConfig(),
+    # Chosen by measurement (bench/detr.py, models/weights/ABLATION.md): ~2.5 M parameters,
+    # 320x240 inputs, tens of training images/s on 2 CPU cores.
+    "small": DetrConfig(
+        name="small", block="basic", depths=(1, 1, 2, 1), widths=(32, 64, 128, 256), norm="bn",
+        hidden_dim=128, nheads=4, enc_layers=2, dec_layers=2, dim_feedforward=512, dropout=0.0,
+        num_queries=10, num_groups=4, anchor_queries=True, input_short=240, input_max=320,
+    ),
+}
+
+
+def get_config(config: "str | DetrConfig") -> DetrConfig:
+    if isinstance(config, DetrConfig):
+        return config
+    if config not in CONFIGS:
+        raise ModelError(f"unknown model config {config!r}; choose one of {sorted(CONFIGS)}")
+    return CONFIGS[config]

@@ -1,0 +1,139 @@
+"""Training samples, COCO folders, augmentation and batching.
+
+`Sample` is what the rest of the project hands to `models`: plain arrays, no SQLite.
+Augmentation is the paper's (with p 0.5 nothing, else a horizontal flip with p 0.5 and a random
+resize of the shorter side), with the scales as data in the recipe.
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from models.config import ModelError
+
+IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
+IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
+CLASS_NAMES = ("closed", "open")
+
+
+@dataclass
+class Sample:
+    """One labelled image. image: RGB uint8 [H, W, 3] or a file path; boxes: float32 [N, 4]
+    (x1, y1, x2, y2, pixels); labels: int64 [N] (0 closed, 1 open)."""
+
+    image: "np.ndarray | str | Path"
+    boxes: np.ndarray
+    labels: np.ndarray
+    image_id: "int | str" = 0
+
+    def __post_init__(self) -> None:
+        self.boxes = np.asarray(self.boxes, dtype=np.float32).reshape(-1, 4)
+        self.labels = np.asarray(self.labels, dtype=np.int64).reshape(-1)
+        if len(self.boxes) != len(self.labels):
+            raise ModelError(f"sample {self.image_id}: {len(self.boxes)} boxes but {len(self.labels)} labels; "
+                             "give one label per box")
+
+    def rgb(self) -> np.ndarray:
+        """The image as RGB uint8 [H, W, 3]."""
+        return self.image if isinstance(self.image, np.ndarray) else read_rgb(self.image)
+
+
+def read_rgb(path: "str | Path") -> np.ndarray:
+    image = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if image is None:
+        raise ModelError(f"cannot read image {path}; give a JPEG or PNG file")
+    return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
+
+
+def load_coco_folder(folder: "str | Path") -> list[Sample]:
+    """Read a COCO folder (`annotations.json` + images, what `doorqual simulate` writes).
+
+    Categories are mapped by name (closed -> 0, open -> 1) when named so, else by id.
+    """
+    folder = Path(folder)
+    path = folder / "annotations.json"
+    if not path.is_file():
+        raise ModelError(f"{folder} has no annotations.json; give a COCO folder such as doorqual simulate writes")
+    try:
+        coco = json.loads(path.read_text())
+        categories = {c["id"]: c.get("name", str(c["id"])) for c in coco.get("categories", [])}
+        images = coco["images"]
+        annotations = coco.get("annotations", [])
+    except (ValueError, KeyError, TypeError) as error:
+        raise ModelError(f"{path} is not COCO JSON ({error}); it needs images, annotations and categories")
+    label_of = {}
+    for cid, name in categories.items():
+        lowered = str(name).lower()
+        label_of[cid] = CLASS_NAMES.index(lowered) if lowered in CLASS_NAMES else int(cid)
+    per_image: dict[int, list[dict]] = {img["id"]: [] for img in images}
+    for ann in annotations:
+        per_image.setdefault(ann["image_id"], []).append(ann)
+    samples = []
+    for img in images:
+        file = folder / img["file_name"]
+        if not file.is_file() and (folder / "images" / img["file_name"]).is_file():
+            file = folder / "images" / img["file_name"]
+        anns = [a for a in per_image[img["id"]] if not a.get("iscrowd", 0)]
+        boxes = [[a["bbox"][0], a["bbox"][1], a["bbox"][0] + a["bbox"][2], a["bbox"][1] + a["bbox"][3]] for a in anns]
+        labels = [label_of.get(a["category_id"], a["category_id"]) for a in anns]
+        bad = [l for l in labels if l not in (0, 1)]
+        if bad:
+            raise ModelError(f"{path}: category ids {sorted(set(bad))} are neither closed (0) nor open (1)")
+        samples.append(Sample(str(file), boxes, labels, img["id"]))
+    return samples
+
+
+def resize_to(image: np.ndarray, boxes: np.ndarray, short: int, max_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """Resize so the shorter side is `short` (the longer at most `max_size`); boxes follow."""
+    h, w = image.shape[:2]
+    scale = min(short / min(h, w), max_size / max(h, w))
+    if abs(scale - 1.0) < 1e-6:
+        return image, boxes
+    size = (max(1, round(w * scale)), max(1, round(h * scale)))
+    image = cv2.resize(image, size, interpolation=cv2.INTER_AREA if scale < 1 else cv2.INTER_LINEAR)
+    return image, boxes * np.array([size[0] / w, size[1] / h] * 2, dtype=np.float32)
+
+
+def augment(image: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, scales: tuple[int, ...],
+            max_size: int, p_augment: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's training augmentation (image RGB [H, W, 3], boxes [N, 4] xyxy pixels)."""
+    if rng.random() >= p_augment:
+        return image, boxes
+    if rng.random() < 0.5:
+        w = image.shape[1]
+        image = image[:, ::-1]
+        boxes = np.stack([w - boxes[:, 2], boxes[:, 1], w - boxes[:, 0], boxes[:, 3]], axis=1) if len(boxes) else boxes
+    return resize_to(np.ascontiguousarray(image), boxes, int(rng.choice(scales)), max_size)
+
+
+def normalise(image: np.ndarray) -> Tensor:
+    """RGB uint8 [H, W, 3] -> float [3, H, W] with ImageNet mean/std."""
+    return torch.from_numpy((image.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD).permute(2, 0, 1)
+
+
+def collate(images: list[Tensor]) -> tuple[Tensor, Tensor]:
+    """Pad [3, H_i, W_i] images to one batch -> x [B, 3, H, W], mask [B, H, W] (True = padding)."""
+    h = max(i.shape[1] for i in images)
+    w = max(i.shape[2] for i in images)
+    x = torch.zeros(len(images), 3, h, w)
+    mask = torch.ones(len(images), h, w, dtype=torch.bool)
+    for b, image in enumerate(images):
+        x[b, :, : image.shape[1], : image.shape[2]] = image
+        mask[b, : image.shape[1], : image.shape[2]] = False
+    return x, mask
+
+
+def target(boxes: np.ndarray, labels: np.ndarray, height: int, width: int) -> dict[str, Tensor]:
+    """Pixel xyxy boxes -> DETR targets: "boxes" [N, 4] (cx, cy, w, h in 0..1), "labels" [N]."""
+    b = torch.as_tensor(boxes, dtype=torch.float32).reshape(-1, 4)
+    b = b.clamp(min=0) / torch.tensor([width, height, width, height], dtype=torch.float32)
+    b = b.clamp(max=1)
+    cxcywh = torch.stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], 1)
+    keep = (cxcywh[:, 2] > 0) & (cxcywh[:, 3] > 0)
+    return {"boxes": cxcywh[keep], "labels": torch.as_tensor(labels, dtype=torch.int64)[keep]}

@@ -1,0 +1,125 @@
+"""`Detector`: a DETR with its configuration, pre/post-processing and checkpoint files.
+
+    det = Detector.load("gd.pt")                  # or .build("small"), .from_official(path)
+    det.predict(rgb)                              # -> list[Detection], one per query, by score
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from models import checkpoint
+from models.config import DetrConfig, ModelError, get_config
+from models.data import collate, normalise, resize_to
+from models.detr import DETR, build, postprocess, reset_heads
+
+# Heads the paper re-initialises on top of the COCO weights (3 classes, 10 queries).
+OFFICIAL_HEADS = ("class_embed.weight", "class_embed.bias", "query_embed.weight")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """A detected door: pixel box of the original image, status (0 closed, 1 open), score."""
+
+    x1: float
+    y1: float
+    x2: float
+    y2: float
+    status: int
+    score: float
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+class Detector:
+    def __init__(self, model: DETR, meta: dict[str, Any] | None = None):
+        self.model = model.eval()
+        self.meta = dict(meta or {})
+
+    @property
+    def config(self) -> DetrConfig:
+        return self.model.config
+
+    # --- construction ---------------------------------------------------------------------
+    @classmethod
+    def build(cls, config: "str | DetrConfig" = "small", seed: int | None = 0) -> "Detector":
+        """Random weights (seeded, so two builds with one seed are equal)."""
+        if seed is not None:
+            torch.manual_seed(seed)
+        return cls(build(get_config(config)))
+
+    @classmethod
+    def load(cls, path: "str | Path") -> "Detector":
+        payload = checkpoint.load_file(path)
+        config = DetrConfig.from_dict(payload["config"])
+        model = build(config)
+        try:
+            model.load_state_dict(payload["model"])
+        except RuntimeError as error:
+            raise ModelError(f"{path}: its weights do not fit its config ({str(error).splitlines()[0]})")
+        return cls(model, payload.get("meta"))
+
+    @classmethod
+    def from_official(cls, path: "str | Path", keep_heads: bool = False) -> "Detector":
+        """Load facebookresearch/detr's `detr-r50-e632da11.pth` into our `r50`.
+
+        keep_heads=False (the paper's recipe): every tensor but the class head and the query
+        embedding is used, those two are fresh for 2 classes + no-object and 10 queries.
+        keep_heads=True: the full 91-class, 100-query COCO model, comparable with the original.
+        """
+        coco = get_config("r50").with_(num_classes=91, num_queries=100)
+        expected = {k: v.shape for k, v in build(coco).state_dict().items()}
+        state = checkpoint.load_official(path, expected)
+        model = build(coco if keep_heads else get_config("r50"))
+        if not keep_heads:
+            state = {k: v for k, v in state.items() if k not in OFFICIAL_HEADS}
+        missing, unexpected = model.load_state_dict(state, strict=False)
+        assert not unexpected and set(missing) <= set(OFFICIAL_HEADS), (missing, unexpected)
+        if not keep_heads:
+            reset_heads(model)
+        return cls(model, {"init": f"official:{Path(path).name}", "keep_heads": keep_heads})
+
+    def save(self, path: "str | Path", meta: dict[str, Any] | None = None) -> Path:
+        self.meta.update(meta or {})
+        return checkpoint.save_file(path, checkpoint.checkpoint_payload(
+            self.model.state_dict(), self.config.to_dict(), self.meta))
+
+    # --- inference ------------------------------------------------------------------------
+    def preprocess(self, rgb: np.ndarray) -> torch.Tensor:
+        """RGB uint8 [H, W, 3] -> normalised [3, h, w] at the config's input size."""
+        rgb = np.asarray(rgb)
+        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+            raise ModelError(f"predict takes an RGB uint8 array [H, W, 3], got {rgb.dtype} {rgb.shape}")
+        image, _ = resize_to(rgb, np.zeros((0, 4), np.float32), self.config.input_short, self.config.input_max)
+        return normalise(image)
+
+    @torch.no_grad()
+    def predict_batch(self, images: list[np.ndarray], min_score: float = 0.0) -> list[list[Detection]]:
+        """Per image, one detection per query (score = best door-class probability), best first."""
+        if not images:
+            return []
+        self.model.eval()
+        tensors = [self.preprocess(rgb) for rgb in images]
+        x, mask = collate(tensors)
+        # Boxes come out relative to each unpadded image (as the targets were), so scaling by
+        # the original size undoes the resize too.
+        outputs = self.model(x, mask)
+        sizes = torch.tensor([np.asarray(rgb).shape[:2] for rgb in images])
+        results = []
+        for found, rgb in zip(postprocess(outputs, sizes), images):
+            h, w = np.asarray(rgb).shape[:2]
+            boxes = found["boxes"].clone()
+            boxes[:, 0::2] = boxes[:, 0::2].clamp(0, w)
+            boxes[:, 1::2] = boxes[:, 1::2].clamp(0, h)
+            detections = [Detection(*map(float, b.tolist()), int(l), float(s))
+                          for b, l, s in zip(boxes, found["labels"], found["scores"]) if s >= min_score]
+            results.append(sorted(detections, key=lambda d: -d.score))
+        return results
+
+    def predict(self, rgb: np.ndarray, min_score: float = 0.0) -> list[Detection]:
+        return self.predict_batch([rgb], min_score)[0]

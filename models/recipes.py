@@ -1,0 +1,87 @@
+"""Training recipes as plain data (JSON-able dataclasses).
+
+The `r50` recipes are the paper's (its released code, see paper-notes.md): AdamW, lr 1e-5,
+backbone 1e-6, weight decay 1e-4, batch 1, constant LR, no clipping, no auxiliary loss, conv1 +
+layer1 frozen, GD 60 epochs, QD 40 epochs. The paper's rates are for fine-tuning COCO weights;
+the `small` general recipe trains from random weights and uses the accelerators measured in
+models/weights/ABLATION.md (each a field here, so an ablation switches it off).
+"""
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from models.config import DetrConfig, ModelError, get_config
+
+PAPER_SCALES = tuple(range(256, 577, 32))
+
+
+@dataclass(frozen=True)
+class Recipe:
+    name: str = "paper-gd"
+    epochs: int = 60
+    batch_size: int = 1
+    lr: float = 1e-5
+    lr_backbone: float = 1e-6
+    weight_decay: float = 1e-4
+    freeze_stem: bool = True            # conv1 + bn1 + layer1 not trained (the paper's code)
+    schedule: str = "constant"          # "constant" | "cosine" | "step" (x0.1 at lr_drop)
+    warmup_steps: int = 0
+    lr_drop: float = 2 / 3              # fraction of the run where "step" drops the LR
+    min_lr_ratio: float = 0.05          # where "cosine" ends, relative to lr
+    clip_max_norm: float = 0.0          # 0 = no gradient clipping
+    aux_loss: bool = False
+    eos_coef: float = 0.1
+    cost_class: float = 1.0
+    cost_bbox: float = 5.0
+    cost_giou: float = 2.0
+    weight_ce: float = 1.0
+    weight_bbox: float = 5.0
+    weight_giou: float = 2.0
+    # Augmentation: with p = 1 - p_augment nothing, else flip (p 0.5) + shorter side in scales.
+    p_augment: float = 0.5
+    scales: tuple[int, ...] = PAPER_SCALES
+    max_size: int = 800
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "Recipe":
+        unknown = sorted(set(data) - set(cls.__dataclass_fields__))
+        if unknown:
+            raise ModelError(f"unknown recipe fields {unknown}; known: {sorted(cls.__dataclass_fields__)}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
+
+    def with_(self, **changes: Any) -> "Recipe":
+        return replace(self, **changes)
+
+
+# From random weights on 2 CPU cores (models/weights/ABLATION.md): rates 20x the paper's,
+# the whole backbone trained, warm-up + cosine decay, clipping, auxiliary decoding losses,
+# batches of 8 at the robot camera's 320x240 with mild rescaling.
+SMALL_GENERAL = Recipe(
+    name="small-gd-scratch", epochs=60, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
+    freeze_stem=False, schedule="cosine", warmup_steps=200, clip_max_norm=0.1, aux_loss=True,
+    scales=(208, 224, 240, 256, 272), max_size=368,
+)
+
+# Fine-tuning the small GD on one building's labelled quarter(s): the paper's shape (40 epochs,
+# from the GD weights, a fresh optimizer, stem frozen) at rates for a model trained at 2e-4.
+SMALL_QUALIFIED = Recipe(
+    name="small-qd", epochs=40, batch_size=4, lr=5e-5, lr_backbone=5e-6, weight_decay=1e-4,
+    freeze_stem=True, schedule="constant", clip_max_norm=0.1, aux_loss=True,
+    scales=(208, 224, 240, 256, 272), max_size=368,
+)
+
+
+def general_recipe(config: "str | DetrConfig" = "small") -> Recipe:
+    """The recipe that trains a general detector for `config` (paper's for r50)."""
+    return SMALL_GENERAL if get_config(config).name == "small" else Recipe()
+
+
+def qualified_recipe(config: "str | DetrConfig" = "small") -> Recipe:
+    """The recipe that fine-tunes a general detector on one environment (paper's for r50)."""
+    if get_config(config).name == "small":
+        return SMALL_QUALIFIED
+    return Recipe(name="paper-qd", epochs=40)

@@ -1,0 +1,205 @@
+"""Training, nanoGPT-style: one function, read top to bottom.
+
+    detector = train(Detector.build("small"), samples, general_recipe("small"), workdir="run/")
+
+Every epoch ends with `workdir/last.pt` (weights, optimizer, position, history); a run started
+again with the same workdir resumes there. Randomness (shuffling, augmentation, dropout) is
+drawn from (seed, epoch, step), so a resumed run equals an uninterrupted one.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import torch
+
+from models import checkpoint
+from models.backbone import freeze_stem
+from models.config import ModelError
+from models.criterion import build_criterion
+from models.data import Sample, augment, collate, normalise, resize_to, target
+from models.detector import Detector
+from models.recipes import Recipe
+
+
+class Stop(Exception):
+    """Raised by a progress callback to end training early (after saving)."""
+
+
+@dataclass
+class Progress:
+    epoch: int            # 1-based epoch being trained
+    epochs: int
+    step: int             # optimizer steps done in the whole run
+    steps: int            # optimizer steps of the whole run
+    loss: float           # this step's weighted loss
+    eta_s: float          # seconds left, from this run's average speed
+    fraction: float       # step / steps
+    lr: float = 0.0
+    val: dict | None = field(default=None)  # at an epoch's end: held-out "loss" (and "ap50")
+
+
+def lr_factor(recipe: Recipe, step: int, total: int) -> float:
+    """Multiplier of the base learning rates at optimizer step `step` of `total`."""
+    if recipe.warmup_steps and step < recipe.warmup_steps:
+        return (step + 1) / recipe.warmup_steps
+    if recipe.schedule == "constant":
+        return 1.0
+    if recipe.schedule == "step":
+        return 0.1 if step >= recipe.lr_drop * total else 1.0
+    if recipe.schedule == "cosine":
+        progress = (step - recipe.warmup_steps) / max(1, total - recipe.warmup_steps)
+        return recipe.min_lr_ratio + (1 - recipe.min_lr_ratio) * 0.5 * (1 + math.cos(math.pi * min(progress, 1.0)))
+    raise ModelError(f"unknown LR schedule {recipe.schedule!r}; use constant, cosine or step")
+
+
+def make_batch(samples: list[Sample], recipe: Recipe, rng: np.random.Generator | None, short: int,
+               max_size: int) -> tuple[torch.Tensor, torch.Tensor, list[dict]]:
+    """Load, augment (when rng is given) and pad -> x [B, 3, H, W], mask [B, H, W], targets."""
+    images, targets = [], []
+    for sample in samples:
+        rgb, boxes = resize_to(sample.rgb(), sample.boxes, short, max_size)
+        if rng is not None:
+            rgb, boxes = augment(rgb, boxes, rng, recipe.scales, recipe.max_size, recipe.p_augment)
+        images.append(normalise(rgb))
+        targets.append(target(boxes, sample.labels, rgb.shape[0], rgb.shape[1]))
+    x, mask = collate(images)
+    return x, mask, targets
+
+
+@torch.no_grad()
+def validate(detector: Detector, samples: list[Sample], criterion, batch_size: int) -> dict:
+    """Held-out loss (final layer, group 0) and, when models.metrics exists, AP@0.5 (standard)."""
+    model, cfg = detector.model.eval(), detector.config
+    losses, predictions, truth = [], {}, {}
+    for i in range(0, len(samples), batch_size):
+        chunk = samples[i:i + batch_size]
+        x, mask, targets = make_batch(chunk, None, None, cfg.input_short, cfg.input_max)
+        losses.append(float(criterion(model(x, mask), targets)["loss"]) * len(chunk))
+        for sample, found in zip(chunk, detector.predict_batch([s.rgb() for s in chunk])):
+            predictions[sample.image_id] = [(d.x1, d.y1, d.x2, d.y2, d.status, d.score) for d in found]
+            truth[sample.image_id] = [(*map(float, b), int(l)) for b, l in zip(sample.boxes, sample.labels)]
+    result = {"loss": sum(losses) / max(1, len(samples))}
+    try:
+        from models import metrics  # written alongside (the evaluation part); optional here
+    except ImportError:
+        return result
+    scores = metrics.evaluate(predictions, truth, mode="standard", iou=0.5)
+    result["ap50"] = {k: float(v) for k, v in scores["ap"].items()}
+    return result
+
+
+def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir: "str | Path",
+          callback: Callable[[Progress], None] | None = None, threads: int | None = None, seed: int = 0,
+          val_samples: list[Sample] | None = None) -> Detector:
+    """Train `detector` in place on `samples` with `recipe`; returns it (in eval mode)."""
+    if not samples:
+        raise ModelError("no training samples; give at least one labelled image")
+    previous_threads = torch.get_num_threads()
+    if threads:
+        torch.set_num_threads(threads)  # leave the other cores to the UI and the server
+    try:
+        return _train(detector, samples, recipe, Path(workdir), callback, seed, val_samples)
+    finally:
+        torch.set_num_threads(previous_threads)
+
+
+def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
+    model, cfg = detector.model, detector.config
+    if recipe.freeze_stem:
+        freeze_stem(model.backbone[0])
+    criterion = build_criterion(
+        cfg.num_classes, cfg.num_queries, eos_coef=recipe.eos_coef, cost_class=recipe.cost_class,
+        cost_bbox=recipe.cost_bbox, cost_giou=recipe.cost_giou, weight_ce=recipe.weight_ce,
+        weight_bbox=recipe.weight_bbox, weight_giou=recipe.weight_giou, aux_loss=recipe.aux_loss)
+    backbone = [p for n, p in model.named_parameters() if n.startswith("backbone.") and p.requires_grad]
+    rest = [p for n, p in model.named_parameters() if not n.startswith("backbone.") and p.requires_grad]
+    groups = [{"params": rest, "lr": recipe.lr}, {"params": backbone, "lr": recipe.lr_backbone}]
+    optimizer = torch.optim.AdamW(groups, lr=recipe.lr, weight_decay=recipe.weight_decay)
+
+    steps_per_epoch = math.ceil(len(samples) / recipe.batch_size)
+    total_steps = steps_per_epoch * recipe.epochs
+    epoch, done_in_epoch, history = 0, 0, []
+
+    # Resume from the last checkpoint of this workdir (same recipe and config only).
+    last = workdir / "last.pt"
+    if last.exists():
+        state = checkpoint.load_file(last)
+        run = state.get("train", {})
+        if run.get("recipe") != recipe.to_dict() or state["config"] != cfg.to_dict() or run.get("seed") != seed:
+            raise ModelError(f"{last} belongs to another run (recipe, config or seed differ); "
+                             "use a fresh --workdir or delete it")
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(run["optimizer"])
+        epoch, done_in_epoch, history = run["epoch"], run["step_in_epoch"], run["history"]
+
+    def save() -> None:
+        train_state = {"optimizer": optimizer.state_dict(), "epoch": epoch, "step_in_epoch": done_in_epoch,
+                       "history": history, "recipe": recipe.to_dict(), "seed": seed}
+        checkpoint.save_file(last, checkpoint.checkpoint_payload(
+            model.state_dict(), cfg.to_dict(), detector.meta, train_state))
+
+    started, steps_this_run = time.monotonic(), 0
+    while epoch < recipe.epochs:
+        order = np.random.default_rng([seed, epoch]).permutation(len(samples))
+        model.train()
+        epoch_losses = []
+        for b in range(done_in_epoch, steps_per_epoch):
+            step = epoch * steps_per_epoch + b
+            torch.manual_seed(hash((seed, epoch, b)) % (2 ** 31))  # dropout, reproducible on resume
+            rng = np.random.default_rng([seed, epoch, b])
+            batch = [samples[i] for i in order[b * recipe.batch_size:(b + 1) * recipe.batch_size]]
+            x, mask, targets = make_batch(batch, recipe, rng, cfg.input_short, cfg.input_max)
+
+            factor = lr_factor(recipe, step, total_steps)
+            for group, base in zip(optimizer.param_groups, (recipe.lr, recipe.lr_backbone)):
+                group["lr"] = base * factor
+            losses = criterion(model(x, mask), targets)
+            optimizer.zero_grad(set_to_none=True)
+            losses["loss"].backward()
+            if recipe.clip_max_norm > 0:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), recipe.clip_max_norm)
+            optimizer.step()
+
+            loss = losses["loss"].item()
+            epoch_losses.append(loss)
+            done_in_epoch, steps_this_run = b + 1, steps_this_run + 1
+            elapsed = time.monotonic() - started
+            eta = elapsed / steps_this_run * (total_steps - step - 1)
+            if callback is not None:
+                try:
+                    callback(Progress(epoch + 1, recipe.epochs, step + 1, total_steps, loss, eta,
+                                      (step + 1) / total_steps, recipe.lr * factor))
+                except Stop:
+                    save()
+                    return detector_eval(detector)
+
+        record = {"epoch": epoch + 1, "loss": float(np.mean(epoch_losses)) if epoch_losses else None,
+                  "seconds": round(time.monotonic() - started, 1)}
+        if val_samples:
+            record["val"] = validate(detector, val_samples, criterion, recipe.batch_size)
+        history.append(record)
+        epoch, done_in_epoch = epoch + 1, 0
+        save()
+        with open(workdir / "history.jsonl", "a") as log:
+            log.write(json.dumps(record) + "\n")
+        if callback is not None:
+            try:
+                callback(Progress(epoch, recipe.epochs, epoch * steps_per_epoch, total_steps, record["loss"] or 0.0,
+                                  0.0 if epoch == recipe.epochs else eta, epoch / recipe.epochs,
+                                  recipe.lr, record.get("val")))
+            except Stop:
+                return detector_eval(detector)
+    detector.meta.update({"recipe": recipe.to_dict(), "seed": seed, "history": history,
+                          "train_images": len(samples)})
+    return detector_eval(detector)
+
+
+def detector_eval(detector: Detector) -> Detector:
+    detector.model.eval()
+    return detector
