@@ -1,4 +1,6 @@
 """The labelling domain: boxes, door statuses, validation, edits, quarters, import/export."""
 from storage.records import Box, DoorStatus
 
-__all__ = ["Box", "DoorStatus"]
+from labeling.errors import LabelError
+
+__all__ = ["Box", "DoorStatus", "LabelError"]
