@@ -184,8 +184,47 @@ CREATE INDEX login_attempts_by_name ON login_attempts (name, at);
 CREATE INDEX login_attempts_by_remote ON login_attempts (remote, at);
 """
 
+# Migration 3 (the worker issue): what the triggers need to keep one live job per purpose
+# (`key`, unique among queued/running jobs), to debounce re-runs (`run_after`) and to order the
+# queue (`priority`); which labels a model or evaluation was made from (`fingerprint`, a hash of
+# the captures' ids, versions and states), so an edit can mark them stale; the job that made a
+# model or evaluation (one row per job, whatever crashed); which captures a model has pre-labelled
+# (an image where it found nothing has no suggestion rows); the worker's settings as JSON.
+SCHEMA_3_WORKER = """
+ALTER TABLE jobs ADD COLUMN key TEXT;
+ALTER TABLE jobs ADD COLUMN run_after TEXT;
+ALTER TABLE jobs ADD COLUMN priority INTEGER NOT NULL DEFAULT 0;
+CREATE UNIQUE INDEX jobs_live_key ON jobs (key) WHERE key IS NOT NULL AND state IN ('queued', 'running');
+CREATE INDEX jobs_by_key ON jobs (key, id);
+CREATE INDEX jobs_claim_order ON jobs (state, priority, id);
+
+ALTER TABLE models ADD COLUMN fingerprint TEXT;
+ALTER TABLE models ADD COLUMN label_hours REAL;
+ALTER TABLE models ADD COLUMN stale INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE models ADD COLUMN job_id INTEGER REFERENCES jobs(id) ON DELETE SET NULL;
+CREATE UNIQUE INDEX models_by_job ON models (job_id) WHERE job_id IS NOT NULL;
+CREATE INDEX models_by_environment ON models (environment_id, fraction, id);
+
+ALTER TABLE evaluations ADD COLUMN fingerprint TEXT;
+ALTER TABLE evaluations ADD COLUMN job_id INTEGER REFERENCES jobs(id) ON DELETE SET NULL;
+CREATE UNIQUE INDEX evaluations_by_job ON evaluations (job_id, mode) WHERE job_id IS NOT NULL;
+CREATE INDEX evaluations_by_model ON evaluations (model_id, environment_id, split, mode, id);
+
+CREATE TABLE prelabelled (
+    capture_id INTEGER NOT NULL REFERENCES captures(id) ON DELETE CASCADE,
+    model TEXT NOT NULL,                  -- the suggestions' model label
+    created TEXT NOT NULL,
+    PRIMARY KEY (capture_id, model)
+);
+
+CREATE TABLE settings (
+    key TEXT PRIMARY KEY,
+    value TEXT NOT NULL                   -- JSON
+);
+"""
+
 # Append only. Each entry is a script run in one transaction; its index + 1 is the user_version.
-MIGRATIONS: list[str] = [SCHEMA_1, SCHEMA_2_ACCOUNTS]
+MIGRATIONS: list[str] = [SCHEMA_1, SCHEMA_2_ACCOUNTS, SCHEMA_3_WORKER]
 
 
 def migrate(conn: sqlite3.Connection) -> int:
