@@ -1,0 +1,292 @@
+"""The HTTP API under /api/v1/ (DESIGN.md, "Processes and ports"; issue 7).
+
+Handlers that touch SQLite or the image files are plain `def` (FastAPI runs them on its thread
+pool, and the Store gives each thread its own connection); the upload handler is async only to
+read the multipart body after the caller is known, then hands the work to the pool.
+"""
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import io
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Literal
+
+from fastapi import APIRouter, Depends, HTTPException, Query, Request
+from fastapi.concurrency import run_in_threadpool
+from fastapi.responses import FileResponse, JSONResponse, Response
+from starlette.datastructures import UploadFile
+
+from app.server import uploads
+from app.server.auth import SESSION_COOKIE, Principal, current, technician
+from app.server.login import check_login, logged_in
+from app.server.schemas import (
+    CaptureList,
+    CaptureOut,
+    EnvironmentCreate,
+    EnvironmentOut,
+    ErrorBody,
+    HashAnswer,
+    HashCheck,
+    Health,
+    LoginAnswer,
+    LoginRequest,
+)
+from storage import Store, StoreError
+from storage.records import Environment
+
+try:
+    VERSION = importlib.metadata.version("doorqual")
+except importlib.metadata.PackageNotFoundError:  # running from a source tree that was not installed
+    VERSION = "0+unknown"
+ERRORS = {code: {"model": ErrorBody} for code in (400, 401, 403, 404, 413, 415, 422, 429, 503)}
+router = APIRouter(prefix="/api/v1", responses=ERRORS)
+
+UPLOAD_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {
+            "multipart/form-data": {
+                "schema": {
+                    "type": "object",
+                    "required": ["image"],
+                    "properties": {
+                        "image": {"type": "string", "format": "binary", "description": "JPEG or PNG, at most 20 MB"},
+                        "metadata": {
+                            "type": "string",
+                            "description": "JSON object: robot, captured_at, pose [x, y, yaw], camera_height, "
+                            "lighting (day|night|unknown), filename",
+                        },
+                    },
+                }
+            }
+        },
+    }
+}
+
+
+def _store(request: Request) -> Store:
+    return request.app.state.store
+
+
+def _environment(store: Store, principal: Principal, name: str) -> Environment:
+    """The named environment, if the caller may use it (403 for a robot outside its scope)."""
+    try:
+        env = store.environment(name)
+    except StoreError:
+        if not principal.is_technician:
+            # Don't tell a robot which environments exist beyond its own.
+            raise HTTPException(403, f"this token may not use environment {name!r}") from None
+        raise HTTPException(404, f"no environment {name!r}; create it with `doorqual env create NAME`") from None
+    if not principal.may_use(env.id):
+        raise HTTPException(
+            403, f"this token may not use environment {name!r} (it is for {', '.join(principal.token.environment_names)})"
+        )
+    return env
+
+
+def _capture_out(store: Store, capture, env_name: str) -> CaptureOut:
+    boxes = store.db.execute("SELECT COUNT(*) FROM boxes WHERE capture_id = ?", [capture.id]).fetchone()[0]
+    return CaptureOut.of(capture, env_name, boxes)
+
+
+@router.get("/health", response_model=Health, responses={})
+def health(request: Request) -> Health:
+    return Health(status="ok", version=VERSION, login_required=request.app.state.accounts.has_users())
+
+
+@router.post("/login", response_model=LoginAnswer)
+async def login(request: Request, body: LoginRequest) -> Response:
+    value = await check_login(request, body.name, body.password)
+    return logged_in(request, value, body.name)
+
+
+@router.post("/logout", status_code=204, response_class=Response)
+def logout(request: Request) -> Response:
+    request.app.state.accounts.end_session(request.cookies.get(SESSION_COOKIE))
+    response = Response(status_code=204)
+    response.delete_cookie(SESSION_COOKIE, path="/")
+    return response
+
+
+@router.get("/environments", response_model=list[EnvironmentOut])
+def list_environments(request: Request, principal: Principal = Depends(current)) -> list[EnvironmentOut]:
+    store = _store(request)
+    out = []
+    for env in store.environments():
+        if not principal.may_use(env.id):
+            continue
+        total, labelled = store.db.execute(
+            "SELECT COUNT(*), COALESCE(SUM(state = 'labelled'), 0) FROM captures WHERE environment_id = ?", [env.id]
+        ).fetchone()
+        out.append(EnvironmentOut(id=env.id, name=env.name, created=env.created, captures=total, labelled=labelled))
+    return out
+
+
+@router.post("/environments", response_model=EnvironmentOut, status_code=201)
+def create_environment(request: Request, body: EnvironmentCreate, principal: Principal = Depends(technician)):
+    try:
+        env = _store(request).create_environment(body.name)
+    except StoreError as error:
+        status = 409 if "exists already" in str(error) else 422
+        return JSONResponse({"error": str(error)}, status_code=status)
+    return EnvironmentOut(id=env.id, name=env.name, created=env.created, captures=0, labelled=0)
+
+
+@router.get("/environments/{env}/captures", response_model=CaptureList)
+def list_captures(
+    request: Request,
+    env: str,
+    quarter: int | None = Query(None, ge=1, le=4),
+    state: Literal["unlabelled", "labelled", "skipped"] | None = None,
+    principal: Principal = Depends(current),
+) -> CaptureList:
+    store = _store(request)
+    environment = _environment(store, principal, env)
+    captures = store.captures(environment.id, quarter=quarter, state=state)
+    counts = dict(store.db.execute(
+        "SELECT b.capture_id, COUNT(*) FROM boxes b JOIN captures c ON c.id = b.capture_id "
+        "WHERE c.environment_id = ? GROUP BY b.capture_id", [environment.id]).fetchall())
+    items = [CaptureOut.of(c, environment.name, counts.get(c.id, 0)) for c in captures]
+    return CaptureList(environment=environment.name, count=len(items), captures=items)
+
+
+@router.post("/environments/{env}/captures/check", response_model=HashAnswer)
+def check_hashes(request: Request, env: str, body: HashCheck, principal: Principal = Depends(current)) -> HashAnswer:
+    """Which of these images the server already has (what a resuming upload may skip)."""
+    store = _store(request)
+    environment = _environment(store, principal, env)
+    wanted = list(dict.fromkeys(body.sha256))
+    present: set[str] = set()
+    for start in range(0, len(wanted), 500):  # stay under SQLite's bound-parameter limit
+        chunk = wanted[start:start + 500]
+        marks = ", ".join("?" * len(chunk))
+        present.update(row[0] for row in store.db.execute(
+            f"SELECT sha256 FROM captures WHERE environment_id = ? AND sha256 IN ({marks})",
+            [environment.id, *chunk]))
+    return HashAnswer(present=[h for h in wanted if h in present], missing=[h for h in wanted if h not in present])
+
+
+@router.post(
+    "/environments/{env}/captures",
+    response_model=CaptureOut,
+    status_code=201,
+    openapi_extra=UPLOAD_BODY,
+    responses={200: {"model": CaptureOut, "description": "the same bytes were uploaded before: that capture"}},
+)
+async def upload_capture(request: Request, env: str) -> Response:
+    """Upload one image (multipart: `image` + JSON `metadata`); the same bytes again → 200."""
+    store = _store(request)
+    principal = await run_in_threadpool(current, request)
+    environment = await run_in_threadpool(_environment, store, principal, env)
+    declared = request.headers.get("content-length")
+    if declared is not None and declared.isdigit() and int(declared) > uploads.MAX_UPLOAD_BYTES + 64 * 1024:
+        raise HTTPException(413, f"the upload is over {uploads.MAX_UPLOAD_BYTES // (1024 * 1024)} MB; downscale or recompress it")
+    if not request.headers.get("content-type", "").startswith("multipart/form-data"):
+        raise HTTPException(415, "send multipart/form-data with an `image` file and a JSON `metadata` field")
+    try:
+        form = await request.form(max_files=1, max_fields=1, max_part_size=uploads.MAX_METADATA_BYTES)
+    except HTTPException as error:
+        raise HTTPException(400 if error.status_code >= 500 else error.status_code, error.detail) from None
+    except Exception as error:  # python-multipart's parse errors: a malformed body
+        raise HTTPException(400, f"the multipart body could not be read ({error})") from None
+    try:
+        image = form.get("image")
+        if not isinstance(image, UploadFile):
+            raise HTTPException(422, "the `image` part is missing: send the file as multipart field `image`")
+        metadata_part = form.get("metadata")
+        if isinstance(metadata_part, UploadFile):
+            metadata_part = await metadata_part.read(uploads.MAX_METADATA_BYTES + 1)
+        meta = uploads.parse_metadata(metadata_part)
+        uploads.check_filename(image.filename)
+        uploads.check_filename(meta.filename)
+        data = await image.read(uploads.MAX_UPLOAD_BYTES + 1)
+    finally:
+        await form.close()
+    if principal.token is not None and meta.robot is not None and meta.robot != principal.name:
+        raise HTTPException(403, f"metadata says robot {meta.robot!r} but the token is for {principal.name!r}")
+    return await run_in_threadpool(_store_capture, store, environment, principal, meta, data)
+
+
+def _store_capture(store: Store, environment: Environment, principal: Principal, meta, data: bytes) -> Response:
+    uploads.check_image(data)
+    sha256 = hashlib.sha256(data).hexdigest()
+    existed = store.db.execute(
+        "SELECT 1 FROM captures WHERE environment_id = ? AND sha256 = ?", [environment.id, sha256]).fetchone()
+    robot = principal.name if principal.token is not None else meta.robot
+    try:
+        capture = store.add_capture(
+            environment.id, data, robot=robot, pose=meta.pose, camera_height=meta.camera_height,
+            lighting=meta.lighting,
+            captured_at=meta.captured_at.isoformat() if meta.captured_at is not None else None,
+        )
+    except StoreError as error:
+        raise HTTPException(422, f"the image {error}") from None
+    body = _capture_out(store, capture, environment.name).model_dump(mode="json")
+    return JSONResponse(body, status_code=200 if existed else 201)
+
+
+@router.get(
+    "/environments/{env}/export",
+    response_class=Response,
+    responses={200: {"content": {"application/zip": {}}, "description": "the labels in the chosen format, zipped"}},
+)
+def export_labels(
+    request: Request, env: str, format: Literal["coco", "voc", "yolo"] = "coco",
+    principal: Principal = Depends(technician),
+) -> Response:
+    store = _store(request)
+    environment = _environment(store, principal, env)
+    try:
+        from labeling.exporter import export_env
+    except ImportError:
+        raise HTTPException(503, "label export is not part of this installation; update doorqual") from None
+    with tempfile.TemporaryDirectory(prefix="doorqual-export-") as folder:
+        export_env(store, environment.name, format, Path(folder))
+        buffer = io.BytesIO()
+        with zipfile.ZipFile(buffer, "w", zipfile.ZIP_DEFLATED) as archive:
+            for path in sorted(Path(folder).rglob("*")):
+                if path.is_file():
+                    archive.write(path, path.relative_to(folder).as_posix())
+    filename = f"{environment.name}-{format}.zip".replace('"', "")
+    return Response(buffer.getvalue(), media_type="application/zip",
+                    headers={"Content-Disposition": f'attachment; filename="{filename}"'})
+
+
+@router.get("/environments/{env}/report", response_model=dict)
+def qualification_report(
+    request: Request, env: str, mode: Literal["paper", "standard"] = "paper",
+    principal: Principal = Depends(technician),
+) -> dict:
+    """The qualification table (GD, QD25, ...) as `doorqual report --json` prints it."""
+    store = _store(request)
+    environment = _environment(store, principal, env)
+    try:
+        from app.report import build_report
+    except ImportError:
+        raise HTTPException(503, "the qualification report is not part of this installation; update doorqual") from None
+    return build_report(store, environment, mode=mode)
+
+
+@router.get(
+    "/environments/{env}/model",
+    response_class=FileResponse,
+    responses={200: {"content": {"application/octet-stream": {}}, "description": "the deployed checkpoint"}},
+)
+def download_model(request: Request, env: str, principal: Principal = Depends(current)) -> FileResponse:
+    """The environment's deployed (qualified) detector checkpoint."""
+    store = _store(request)
+    environment = _environment(store, principal, env)
+    row = store.db.execute(
+        "SELECT path, sha256, fraction FROM models WHERE kind = 'qualified' AND environment_id = ? "
+        "ORDER BY (fraction = 100) DESC, fraction DESC, id DESC LIMIT 1", [environment.id]).fetchone()
+    if row is None:
+        raise HTTPException(404, f"no qualified model for {environment.name!r} yet: label its quarters and let the worker train")
+    path = (store.data_dir / row[0]).resolve()
+    if not path.is_file() or store.data_dir.resolve() not in path.parents:
+        raise HTTPException(404, f"the model file of {environment.name!r} is missing from the data directory")
+    headers = {"X-Model-Fraction": str(row[2]), "X-Model-SHA256": row[1] or ""}
+    return FileResponse(path, media_type="application/octet-stream",
+                        filename=f"{environment.name}-qd{row[2]}.pt", headers=headers)

@@ -1,0 +1,51 @@
+"""Helpers shared by the server, auth and upload tests: real images and a snapshot of the store."""
+from __future__ import annotations
+
+import io
+import json
+
+import numpy as np
+from PIL import Image
+
+# Tables whose contents a refused request must leave as they were.
+DATA_TABLES = ("environments", "captures", "boxes", "label_history", "models", "evaluations", "jobs",
+               "users", "token_environments")
+
+
+def jpeg(seed: int, size=(64, 48)) -> bytes:
+    """A small real JPEG, different for every seed."""
+    rng = np.random.default_rng(seed)
+    pixels = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
+    buffer = io.BytesIO()
+    Image.fromarray(pixels).save(buffer, "JPEG", quality=90)
+    return buffer.getvalue()
+
+
+def png(seed: int, size=(40, 30)) -> bytes:
+    rng = np.random.default_rng(seed)
+    pixels = rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8)
+    buffer = io.BytesIO()
+    Image.fromarray(pixels).save(buffer, "PNG")
+    return buffer.getvalue()
+
+
+def snapshot(store) -> dict:
+    """Every row of the data tables and every file under the data directory."""
+    rows = {table: store.db.execute(f"SELECT * FROM {table} ORDER BY rowid").fetchall() for table in DATA_TABLES}
+    files = sorted(
+        (str(p.relative_to(store.data_dir)), p.stat().st_size)
+        for p in store.data_dir.rglob("*")
+        if p.is_file() and not p.name.startswith("doorqual.db")
+    )
+    tokens = store.db.execute("SELECT id, robot, salt, hash, revoked FROM tokens ORDER BY id").fetchall()
+    return {"rows": rows, "files": files, "tokens": tokens}
+
+
+def upload(client, env: str, data: bytes, *, token: str | None = None, metadata=None, filename="img.jpg",
+           content_type="image/jpeg"):
+    headers = {"Authorization": f"Bearer {token}"} if token else {}
+    files = {"image": (filename, data, content_type)}
+    form = {}
+    if metadata is not None:
+        form["metadata"] = metadata if isinstance(metadata, str) else json.dumps(metadata)
+    return client.post(f"/api/v1/environments/{env}/captures", headers=headers, files=files, data=form)

@@ -1,0 +1,162 @@
+"""The HTTP API on a real store: uploads (good, repeated and bad), hash checks, listings, logins."""
+from __future__ import annotations
+
+import struct
+import zlib
+
+import pytest
+from fastapi.testclient import TestClient
+
+from app.server import create_app
+from storage.accounts import Accounts
+from tests.server_support import jpeg, png, snapshot, upload
+
+
+@pytest.fixture()
+def server(tmp_path):
+    app = create_app(tmp_path / "data")
+    store = app.state.store
+    store.create_environment("floor-1")
+    store.create_environment("floor-2")
+    accounts = Accounts(store)
+    accounts.add_user("ana", "correct horse")
+    _, token = accounts.create_token("giraff-x", ["floor-1"])
+    with TestClient(app) as client:
+        yield client, store, token
+    store.close()
+
+
+def _png_header(width: int, height: int) -> bytes:
+    """A PNG that is only a signature and an IHDR claiming width x height (a decompression bomb)."""
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 2, 0, 0, 0)
+    chunk = struct.pack(">I", len(ihdr)) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+    idat = zlib.compress(b"\x00" * 1000)
+    chunk2 = struct.pack(">I", len(idat)) + b"IDAT" + idat + struct.pack(">I", zlib.crc32(b"IDAT" + idat))
+    return b"\x89PNG\r\n\x1a\n" + chunk + chunk2
+
+
+def test_upload_is_stored_once_and_idempotent(server):
+    client, store, token = server
+    data = jpeg(1)
+    meta = {"robot": "giraff-x", "captured_at": "2026-12-12T08:00:00+00:00", "pose": [1.5, -2, 0.25],
+            "camera_height": 0.7, "lighting": "night", "filename": "frame_0001.jpg"}
+    first = upload(client, "floor-1", data, token=token, metadata=meta)
+    assert first.status_code == 201, first.text
+    body = first.json()
+    assert body["width"] == 64 and body["height"] == 48 and body["robot"] == "giraff-x"
+    assert body["pose"] == [1.5, -2.0, 0.25] and body["lighting"] == "night" and body["quarter"] in (1, 2, 3, 4)
+    again = upload(client, "floor-1", data, token=token, metadata=meta)
+    assert again.status_code == 200 and again.json()["id"] == body["id"]
+    assert len(store.captures(store.environment("floor-1").id)) == 1
+    assert len(list((store.data_dir / "images").rglob("*.jpg"))) == 1
+    assert upload(client, "floor-1", png(2), token=token, filename="b.png", content_type="image/png").status_code == 201
+
+    check = client.post("/api/v1/environments/floor-1/captures/check", headers={"Authorization": f"Bearer {token}"},
+                        json={"sha256": [body["sha256"], "0" * 64]})
+    assert check.json() == {"present": [body["sha256"]], "missing": ["0" * 64]}
+    listing = client.get("/api/v1/environments/floor-1/captures", headers={"Authorization": f"Bearer {token}"})
+    assert listing.json()["count"] == 2 and {c["state"] for c in listing.json()["captures"]} == {"unlabelled"}
+    envs = client.get("/api/v1/environments", headers={"Authorization": f"Bearer {token}"}).json()
+    assert [e["name"] for e in envs] == ["floor-1"] and envs[0]["captures"] == 2  # only its own
+
+
+TRUNCATED = jpeg(3)[:-400]
+BAD_UPLOADS = {
+    "truncated JPEG": (dict(data=TRUNCATED), 422, "truncated"),
+    "PNG header claiming 50000x50000": (
+        dict(data=_png_header(50000, 50000), filename="bomb.png", content_type="image/png"), 422, "megapixel"),
+    "text sent as image/jpeg": (dict(data=b"hello, this is not an image\n" * 10), 415, "not a JPEG or PNG"),
+    "0 bytes": (dict(data=b""), 422, "empty"),
+    "21 MB": (dict(data=b"\xff\xd8\xff" + b"\0" * (21 * 1024 * 1024)), 413, "over 20 MB"),
+    "pose of the wrong type": (dict(data=jpeg(4), metadata={"pose": "here"}), 422, "pose"),
+    "camera height as a string": (dict(data=jpeg(4), metadata={"camera_height": "0.7"}), 422, "camera_height"),
+    "unknown metadata field": (dict(data=jpeg(4), metadata={"speed": 3}), 422, "speed"),
+    "metadata not JSON": (dict(data=jpeg(4), metadata="{pose: 1"), 422, "not valid JSON"),
+    "lighting not in the list": (dict(data=jpeg(4), metadata={"lighting": "dusk"}), 422, "lighting"),
+    "NaN in the pose": (dict(data=jpeg(4), metadata='{"pose": [NaN, 0, 0]}'), 422, "pose"),
+    "unknown environment": (dict(data=jpeg(4), env="nowhere"), 403, "may not use"),
+    "path separator in the file name": (dict(data=jpeg(4), filename="../../etc/passwd"), 422, "not allowed"),
+    "backslash in the file name": (dict(data=jpeg(4), filename="dir\\img.jpg"), 422, "not allowed"),
+    "'..' in the metadata file name": (dict(data=jpeg(4), metadata={"filename": ".."}), 422, "not allowed"),
+    "robot not the token's": (dict(data=jpeg(4), metadata={"robot": "other-bot"}), 403, "giraff-x"),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_UPLOADS), ids=list(BAD_UPLOADS))
+def test_bad_upload_is_refused_and_nothing_stored(server, case):
+    client, store, token = server
+    upload(client, "floor-1", jpeg(99), token=token)  # something already there that must stay
+    before = snapshot(store)
+    kwargs, status, reason = BAD_UPLOADS[case]
+    kwargs = dict(kwargs)
+    env = kwargs.pop("env", "floor-1")
+    answer = upload(client, env, token=token, **kwargs)
+    assert answer.status_code == status, answer.text
+    assert reason in answer.json()["error"]
+    assert "\n" not in answer.json()["error"]
+    assert snapshot(store) == before
+
+
+def test_unknown_environment_for_a_technician_is_404(server):
+    client, store, _ = server
+    assert client.post("/api/v1/login", json={"name": "ana", "password": "correct horse"}).status_code == 200
+    before = snapshot(store)
+    answer = upload(client, "nowhere", jpeg(5))
+    assert answer.status_code == 404 and "env create" in answer.json()["error"]
+    assert snapshot(store) == before
+
+
+def test_technician_login_creates_environment_and_logout_ends_session(server):
+    client, store, _ = server
+    assert client.post("/api/v1/login", json={"name": "ana", "password": "nope"}).status_code == 401
+    answer = client.post("/api/v1/login", json={"name": "ana", "password": "correct horse"})
+    assert answer.status_code == 200
+    cookie = answer.headers["set-cookie"]
+    assert "HttpOnly" in cookie and "SameSite=lax" in cookie and "Secure" not in cookie  # plain HTTP here
+    created = client.post("/api/v1/environments", json={"name": "floor-3"})
+    assert created.status_code == 201 and created.json()["captures"] == 0
+    duplicate = client.post("/api/v1/environments", json={"name": "floor-3"})
+    assert duplicate.status_code == 409 and "exists already" in duplicate.json()["error"]
+    assert client.get("/api/v1/environments/floor-3/model").status_code == 404
+    assert client.post("/api/v1/logout").status_code == 204
+    assert client.get("/api/v1/environments").status_code == 401
+
+
+def test_session_cookie_is_secure_behind_tls(tmp_path):
+    app = create_app(tmp_path / "data")
+    Accounts(app.state.store).add_user("ana", "correct horse")
+    with TestClient(app, base_url="https://doorqual.example") as client:
+        answer = client.post("/api/v1/login", json={"name": "ana", "password": "correct horse"})
+        assert "Secure" in answer.headers["set-cookie"]
+
+
+def test_login_page_rate_limit_and_redirects(server):
+    client, _, _ = server
+    page = client.get("/login?next=//evil.example/x")
+    assert page.status_code == 200 and 'value="/"' in page.text  # no open redirect
+    for _ in range(5):
+        client.post("/login", data={"name": "ana", "password": "guess", "next": "/"}, follow_redirects=False)
+    limited = client.post("/login", data={"name": "ana", "password": "correct horse"}, follow_redirects=False)
+    assert limited.status_code == 429 and "Retry-After" in limited.headers
+
+
+def test_local_mode_needs_no_login_only_on_loopback_without_accounts(tmp_path):
+    app = create_app(tmp_path / "data")
+    app.state.store.create_environment("lab")
+    with TestClient(app, client=("127.0.0.1", 50000)) as local:
+        assert local.get("/api/v1/environments").status_code == 200
+        assert upload(local, "lab", jpeg(6)).status_code == 201
+    with TestClient(app, client=("192.0.2.7", 50000)) as remote:
+        assert remote.get("/api/v1/environments").status_code == 401
+    Accounts(app.state.store).add_user("ana", "correct horse")
+    with TestClient(app, client=("127.0.0.1", 50000)) as local:
+        assert local.get("/api/v1/environments").status_code == 401
+
+
+def test_unknown_api_path_and_openapi_document(server):
+    client, _, _ = server
+    assert client.get("/api/v1/nothing-here").status_code == 404
+    document = client.get("/api/v1/openapi.json").json()
+    upload_op = document["paths"]["/api/v1/environments/{env}/captures"]["post"]
+    assert "multipart/form-data" in upload_op["requestBody"]["content"]
+    assert {"200", "201", "401", "403", "413", "415", "422"} <= set(upload_op["responses"])
