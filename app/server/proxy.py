@@ -18,7 +18,7 @@ from fastapi import HTTPException, Request, WebSocket
 from fastapi.responses import JSONResponse, RedirectResponse, Response
 from starlette.websockets import WebSocketDisconnect
 
-from app.server.auth import identify
+from app.server.auth import identify, require_technician
 
 # Client -> server viser messages that would expose the UI to the internet.
 DROPPED_MESSAGES = frozenset({"ShareUrlRequest", "ShareUrlDisconnect"})
@@ -56,7 +56,8 @@ class ViserProxy:
     async def http(self, request: Request, path: str) -> Response:
         accounts = request.app.state.accounts
         try:
-            identify(accounts, request.headers, request.cookies, request.client.host if request.client else None)
+            host = request.client.host if request.client else None
+            require_technician(identify(accounts, request.headers, request.cookies, host))
         except HTTPException as refusal:
             if "text/html" in request.headers.get("accept", "") and request.method == "GET":
                 target = "/" + path + (f"?{request.url.query}" if request.url.query else "")
@@ -80,7 +81,7 @@ class ViserProxy:
         accounts = websocket.app.state.accounts
         host = websocket.client.host if websocket.client else None
         try:
-            identify(accounts, websocket.headers, websocket.cookies, host)
+            require_technician(identify(accounts, websocket.headers, websocket.cookies, host))
             _check_origin(websocket)
         except HTTPException:
             await websocket.close(code=1008)  # before accept: the handshake is refused with 403

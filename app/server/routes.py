@@ -112,12 +112,10 @@ def logout(request: Request) -> Response:
 
 
 @router.get("/environments", response_model=list[EnvironmentOut])
-def list_environments(request: Request, principal: Principal = Depends(current)) -> list[EnvironmentOut]:
+def list_environments(request: Request, principal: Principal = Depends(technician)) -> list[EnvironmentOut]:
     store = _store(request)
     out = []
     for env in store.environments():
-        if not principal.may_use(env.id):
-            continue
         total, labelled = store.db.execute(
             "SELECT COUNT(*), COALESCE(SUM(state = 'labelled'), 0) FROM captures WHERE environment_id = ?", [env.id]
         ).fetchone()
