@@ -1,0 +1,185 @@
+"""The qualification dashboard of one client: jobs with live progress, the table, the plot.
+
+The rows come straight from the tables the worker fills (`jobs`, `models`, `evaluations`);
+`Dashboard.refresh()` is called every couple of seconds and only touches the GUI when
+something changed, so an idle dashboard costs nothing in the browser.
+"""
+from __future__ import annotations
+
+import html
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import viser
+
+from storage import Store
+
+ROW_ORDER = ("GD", "QD25", "QD50", "QD75", "QD100")
+# Quarters whose labelling each row paid for (the test quarter for GD, the training data else).
+ROW_QUARTERS = {"GD": (4,), "QD25": (1,), "QD50": (1, 2), "QD75": (1, 2, 3), "QD100": (1, 2, 3, 4)}
+MAX_JOB_BARS = 6
+
+
+@dataclass(frozen=True)
+class Row:
+    name: str
+    ap_closed: float | None
+    ap_open: float | None
+    tp_pct: float | None
+    fp_pct: float | None
+    bfd_pct: float | None
+    label_hours: float
+    stale: bool
+
+
+def active_jobs(store: Store, limit: int = MAX_JOB_BARS) -> list[dict]:
+    """Queued and running jobs first, then the latest finished ones."""
+    rows = store.db.execute(
+        "SELECT id, kind, state, progress, epoch, epochs, loss, eta_s, error, payload FROM jobs"
+        " ORDER BY CASE state WHEN 'running' THEN 0 WHEN 'queued' THEN 1 ELSE 2 END, id DESC"
+        " LIMIT ?", [limit]).fetchall()
+    keys = ("id", "kind", "state", "progress", "epoch", "epochs", "loss", "eta_s", "error", "payload")
+    return [dict(zip(keys, r)) for r in rows]
+
+
+def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[Row]:
+    """The latest evaluation of each model of the protocol on this environment's test quarter."""
+    found: dict[str, Row] = {}
+    for kind, fraction, ap_c, ap_o, tp, fp, bfd, stale in store.db.execute(
+        "SELECT m.kind, m.fraction, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct, e.stale"
+        " FROM evaluations e JOIN models m ON m.id = e.model_id"
+        " WHERE e.environment_id = ? AND e.mode = ? ORDER BY e.id", [int(env_id), mode]):
+        name = "GD" if kind == "general" else f"QD{fraction}"
+        if name in ROW_QUARTERS:
+            found[name] = Row(name, ap_c, ap_o, tp, fp, bfd,
+                              store.label_hours(env_id, ROW_QUARTERS[name]), bool(stale))
+    return [found[n] for n in ROW_ORDER if n in found]
+
+
+def table_markdown(rows: list[Row]) -> str:
+    if not rows:
+        return "_No evaluation yet: label the test quarter (4) to get the GD baseline._"
+    lines = ["| model | AP closed | Δ | AP open | Δ | TP % | FP % | BFD % | label h |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    previous: Row | None = None
+    for r in rows:
+        name = r.name + (" (stale)" if r.stale else "") + (" ¹" if r.name == "QD100" else "")
+        lines.append("| " + " | ".join([
+            name, _pct(r.ap_closed), _delta(r.ap_closed, previous and previous.ap_closed),
+            _pct(r.ap_open), _delta(r.ap_open, previous and previous.ap_open),
+            _num(r.tp_pct), _num(r.fp_pct), _num(r.bfd_pct), f"{r.label_hours:.2f}"]) + " |")
+        previous = r
+    if any(r.name == "QD100" for r in rows):
+        lines.append("\n¹ QD100 trains on the test quarter too: it has no honest test set.")
+    return "\n".join(lines)
+
+
+def plot_data(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """x = % of the training quarters used (GD = 0), y = AP closed / open in %."""
+    xs = {"GD": 0, "QD25": 25, "QD50": 50, "QD75": 75}
+    pts = [(xs[r.name], r.ap_closed, r.ap_open) for r in rows if r.name in xs]
+    x = np.array([p[0] for p in pts], dtype=np.float64)
+    closed = np.array([np.nan if p[1] is None else 100 * p[1] for p in pts], dtype=np.float64)
+    opened = np.array([np.nan if p[2] is None else 100 * p[2] for p in pts], dtype=np.float64)
+    return x, closed, opened
+
+
+def deployed_model(store: Store, env_id: int) -> Path | None:
+    """The checkpoint to deploy: the qualified model with the most data, newest first."""
+    row = store.db.execute(
+        "SELECT path FROM models WHERE kind = 'qualified' AND environment_id = ?"
+        " ORDER BY fraction DESC, id DESC LIMIT 1", [int(env_id)]).fetchone()
+    if row is None:
+        return None
+    path = Path(row[0])
+    path = path if path.is_absolute() else store.data_dir / path
+    return path if path.exists() else None
+
+
+class Dashboard:
+    """The Dashboard tab's widgets for one client."""
+
+    def __init__(self, client: viser.ClientHandle, store: Store) -> None:
+        self.client, self.store = client, store
+        self.env_id: int | None = None
+        self._shown: tuple | None = None
+        gui = client.gui
+        gui.add_markdown("**Jobs**")
+        self.bars = []
+        for _ in range(MAX_JOB_BARS):
+            text = gui.add_markdown("", visible=False)
+            bar = gui.add_progress_bar(0.0, visible=False)
+            self.bars.append((text, bar))
+        self.no_jobs = gui.add_markdown("_No jobs yet._")
+        gui.add_markdown("**Qualification (paper mode, on the test quarter)**")
+        self.table = gui.add_markdown(table_markdown([]))
+        self.plot = gui.add_uplot(
+            (np.array([0.0]), np.array([np.nan]), np.array([np.nan])),
+            ({"label": "% of training data"},
+             {"label": "AP closed %", "stroke": "red", "width": 2},
+             {"label": "AP open %", "stroke": "green", "width": 2}),
+            title="AP vs labelled data", scales={"x": {"time": False}, "y": {"range": [0, 100]}},
+            aspect=1.6)
+        self.download = gui.add_button("Download the deployed model", disabled=True)
+        self.download.on_click(lambda event: self._send_model(event.client))
+
+    def refresh(self) -> None:
+        if self.env_id is None:
+            return
+        jobs = active_jobs(self.store)
+        rows = qualification_rows(self.store, self.env_id)
+        model = deployed_model(self.store, self.env_id)
+        shown = (json.dumps(jobs, default=str), rows, str(model))
+        if shown == self._shown:
+            return
+        self._shown = shown
+        with self.client.atomic():
+            for (text, bar), job in zip(self.bars, jobs + [None] * MAX_JOB_BARS):
+                text.visible = bar.visible = job is not None
+                if job is None:
+                    continue
+                text.content = _job_line(job)
+                bar.value = 100.0 * float(job["progress"] or 0.0)
+                bar.animated = job["state"] == "running"
+                bar.color = {"failed": "red", "done": "green"}.get(job["state"], "blue")
+            self.no_jobs.visible = not jobs
+            self.table.content = table_markdown(rows)
+            x, closed, opened = plot_data(rows)
+            if len(x):
+                self.plot.data = (x, closed, opened)
+            self.download.disabled = model is None
+
+    def _send_model(self, client: viser.ClientHandle | None) -> None:
+        model = deployed_model(self.store, self.env_id) if self.env_id is not None else None
+        if client is None or model is None:
+            return
+        client.send_file_download(model.name, model.read_bytes())
+
+
+def _job_line(job: dict) -> str:
+    parts = [f"#{job['id']} {html.escape(str(job['kind']))} · {job['state']}"]
+    if job["epochs"]:
+        parts.append(f"epoch {job['epoch'] or 0}/{job['epochs']}")
+    if job["loss"] is not None:
+        parts.append(f"loss {job['loss']:.3f}")
+    if job["eta_s"] and job["state"] == "running":
+        parts.append(f"ETA {int(job['eta_s']) // 60} min {int(job['eta_s']) % 60} s")
+    if job["error"]:
+        parts.append("error: " + html.escape(str(job["error"]).splitlines()[0][:120]))
+    return " · ".join(parts)
+
+
+def _pct(value: float | None) -> str:
+    return "–" if value is None else f"{100 * value:.1f}"
+
+
+def _num(value: float | None) -> str:
+    return "–" if value is None else f"{value:.1f}"
+
+
+def _delta(value: float | None, before: float | None) -> str:
+    if value is None or before is None:
+        return ""
+    return f"{100 * (value - before):+.1f}"

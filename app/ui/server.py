@@ -1,0 +1,78 @@
+"""The viser server of the labelling UI: one per data directory, one `ClientView` per tab."""
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import viser
+
+from storage import Store
+from app.ui.suggestions import Suggester
+from app.ui.view import ClientView
+
+log = logging.getLogger(__name__)
+
+DASHBOARD_REFRESH_S = 2.0
+
+
+@dataclass
+class UI:
+    """A running labelling UI: `.port` (on 127.0.0.1), `.stop()`."""
+
+    server: viser.ViserServer
+    store: Store
+    suggester: Suggester
+    default_environment: str | None = None
+    views: dict[int, ClientView] = field(default_factory=dict)
+
+    @classmethod
+    def start(cls, data_dir: str | Path, *, port: int = 0, model_path: str | Path | None = None,
+              environment: str | None = None, host: str = "127.0.0.1") -> "UI":
+        """Serve the store in `data_dir`; `model_path` makes suggestions when none are stored."""
+        store = Store.open(data_dir)
+        server = viser.ViserServer(host=host, port=port, verbose=False)
+        server.scene.set_up_direction("-y")
+        server.scene.world_axes.visible = False
+        ui = cls(server, store, Suggester(store, model_path), environment)
+        server.on_client_connect(ui._connect)
+        server.on_client_disconnect(ui._disconnect)
+        ui._stop = threading.Event()
+        ui._refresher = threading.Thread(target=ui._refresh_dashboards, name="doorqual-ui-dashboard",
+                                         daemon=True)
+        ui._refresher.start()
+        return ui
+
+    @property
+    def port(self) -> int:
+        return self.server.get_port()
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}/"
+
+    def stop(self) -> None:
+        self._stop.set()
+        for view in list(self.views.values()):
+            view.close()
+        self.suggester.close()
+        self.server.stop()
+
+    def _connect(self, client: viser.ClientHandle) -> None:
+        view = ClientView(self, client)
+        self.views[client.client_id] = view
+        view.start()
+
+    def _disconnect(self, client: viser.ClientHandle) -> None:
+        view = self.views.pop(client.client_id, None)
+        if view is not None:
+            view.close()
+
+    def _refresh_dashboards(self) -> None:
+        while not self._stop.wait(DASHBOARD_REFRESH_S):
+            for view in list(self.views.values()):
+                try:
+                    view.dashboard.refresh()
+                except Exception:  # one tab's failure must not stop the others' refresh
+                    log.exception("dashboard refresh failed")

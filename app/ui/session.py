@@ -1,0 +1,381 @@
+"""One technician's labelling session: the state machine behind the canvas, free of viser.
+
+The UI turns browser events into calls on `LabelSession` (a click at pixel (u, v), a key) and
+redraws from its fields; everything a technician can do is here, so it is unit-tested with a
+real Store and no browser. Every change is saved at once through `Store.save_boxes` with the
+capture's version (optimistic concurrency); a refused save reloads the other technician's boxes
+and keeps ours one undo step away, so nothing is lost silently.
+"""
+from __future__ import annotations
+
+import threading
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+from labeling import Box, DoorStatus
+from labeling.edits import BoxEdits
+from labeling.quarters import LABEL_ORDER
+from storage import StaleVersion, Store
+from storage.records import Capture, Suggestion
+
+from app.ui import geometry
+from app.ui.geometry import ImagePlane
+from app.ui.timer import ActiveTimer
+
+# The protocol's labelling order (DESIGN.md): the test quarter first, then quarters 1, 2, 3.
+QUARTER_ORDER = tuple(LABEL_ORDER)
+
+SuggestFn = Callable[[Capture], "tuple[str | None, list[Suggestion]]"]
+
+
+def protocol_order(captures: Sequence[Capture]) -> list[Capture]:
+    """Captures in the order the technician labels them: quarter 4, 1, 2, 3, then capture id."""
+    rank = {q: i for i, q in enumerate(QUARTER_ORDER)}
+    return sorted(captures, key=lambda c: (rank.get(c.quarter, len(rank)), c.id))
+
+
+@dataclass
+class Drag:
+    """A drag in progress: what it does (`draw`, `move`, `resize`), where it began, the preview."""
+
+    mode: str
+    start: tuple[float, float]
+    index: int | None = None  # the box moved / resized
+    corner: str | None = None
+    preview: Box | None = None
+
+
+@dataclass
+class SessionCounters:
+    """Actions the technician took (for the scripted technician and the label-cost report)."""
+
+    clicks: int = 0
+    keys: int = 0
+    saves: int = 0
+    conflicts: int = 0
+
+
+@dataclass
+class LabelSession:
+    """The labelling state of one browser (one technician, one environment)."""
+
+    store: Store
+    environment_id: int
+    author: str
+    suggest: SuggestFn | None = None
+    timer: ActiveTimer = field(default_factory=ActiveTimer)
+
+    def __post_init__(self) -> None:
+        self.lock = threading.RLock()  # viser runs plain callbacks on a thread pool
+        self.order: list[int] = [c.id for c in protocol_order(self.store.captures(self.environment_id))]
+        self.position = -1
+        self.capture: Capture | None = None
+        self.plane: ImagePlane | None = None
+        self.history = BoxEdits()
+        self.selected: int | None = None
+        self.first_corner: tuple[float, float] | None = None
+        self.drag: Drag | None = None
+        self.hidden = False
+        self.suggestions: list[Suggestion] = []
+        self.suggestion_model: str | None = None
+        self.default_status = DoorStatus.CLOSED
+        self.notices: list[str] = []
+        self.counters = SessionCounters()
+
+    # ------------------------------------------------------------------ navigation
+    @property
+    def boxes(self) -> list[Box]:
+        return self.history.boxes
+
+    def refresh_order(self) -> None:
+        """Pick up captures imported since the session began (keeps the current one)."""
+        current = self.capture.id if self.capture else None
+        self.order = [c.id for c in protocol_order(self.store.captures(self.environment_id))]
+        if current in self.order:
+            self.position = self.order.index(current)
+
+    def first_unlabelled(self) -> int:
+        """Position of the first capture, in protocol order, nobody has labelled or skipped yet."""
+        states = {c.id: c.state for c in self.store.captures(self.environment_id)}
+        for i, cid in enumerate(self.order):
+            if states.get(cid) == "unlabelled":
+                return i
+        return 0
+
+    def open(self, position: int) -> None:
+        """Leave the current capture (its active time is recorded) and show the one at `position`."""
+        with self.lock:
+            if not self.order:
+                return
+            position = min(max(position, 0), len(self.order) - 1)
+            self.leave()
+            self.position = position
+            self.capture = self.store.capture(self.order[position])
+            self.plane = ImagePlane.for_image(self.capture.width, self.capture.height)
+            self.history = BoxEdits(self.store.boxes(self.capture.id), width=self.capture.width,
+                                    height=self.capture.height, image=f"capture {self.capture.id}")
+            self.selected = None
+            self.first_corner = None
+            self.drag = None
+            self.suggestions, self.suggestion_model = [], None
+            if self.suggest is not None:
+                self.set_suggestions(*self.suggest(self.capture))
+            self.timer.start()
+
+    def open_capture(self, capture_id: int) -> None:
+        """Jump to a capture by id (the map view, a link)."""
+        with self.lock:
+            if capture_id not in self.order:
+                self.refresh_order()
+            if capture_id not in self.order:
+                self.notices.append(f"capture {capture_id} is not in this environment")
+                return
+            self.open(self.order.index(capture_id))
+
+    def next(self) -> None:
+        self._key()
+        self.open(self.position + 1)
+
+    def previous(self) -> None:
+        self._key()
+        self.open(self.position - 1)
+
+    def leave(self) -> None:
+        """Save what a failed save left behind and record the active time spent here."""
+        if self.capture is None:
+            return
+        if self.history.dirty:
+            self._save()
+        seconds = self.timer.stop()
+        if seconds > 0:
+            self.store.record_label_time(self.capture.id, seconds, author=self.author)
+
+    # ------------------------------------------------------------------ suggestions
+    def set_suggestions(self, model: str | None, suggestions: Sequence[Suggestion]) -> None:
+        """Show a model's detections for the current capture, except where a box already is."""
+        with self.lock:
+            self.suggestion_model = model
+            self.suggestions = [s for s in suggestions if not _covered(s.box, self.boxes)]
+
+    def accept_all(self) -> None:
+        """Enter: every suggestion becomes an ordinary box."""
+        with self.lock:
+            self._key()
+            if not self.suggestions:
+                return
+            accepted = [_as_prelabel(s.box) for s in self.suggestions]
+            self.suggestions = []
+            self.history.replace_all(self.boxes + accepted)
+            self._saved_edit(select=None)
+
+    def accept(self, index: int) -> None:
+        with self.lock:
+            s = self.suggestions.pop(index)
+            self._saved_edit(select=self.history.add(_as_prelabel(s.box)))
+
+    # ------------------------------------------------------------------ pointer
+    def click(self, u: float, v: float, tolerance: float) -> None:
+        """A click at pixel (u, v); `tolerance` is how many image pixels a few screen pixels are."""
+        with self.lock:
+            self.counters.clicks += 1
+            self.timer.tick()
+            if self.plane is None or not self.plane.contains(u, v):
+                return
+            if self.first_corner is not None:  # second corner: the box is done, the tool stays armed
+                box = geometry.box_from_corners(self.first_corner, (u, v), self.default_status, self.plane)
+                self.first_corner = None
+                if box is not None:
+                    self._saved_edit(select=self.history.add(box))
+                return
+            hit = geometry.box_at(self.boxes, u, v, tolerance)
+            if hit is not None:
+                self.selected = hit
+                return
+            for i, s in enumerate(self.suggestions):
+                if s.box.x1 <= u <= s.box.x2 and s.box.y1 <= v <= s.box.y2:
+                    self.accept(i)
+                    return
+            self.selected = None
+            self.first_corner = (u, v)
+
+    def drag_start(self, u: float, v: float, tolerance: float) -> None:
+        """Grab a corner (resize), an outline (move), or empty image (draw)."""
+        with self.lock:
+            self.counters.clicks += 1
+            self.timer.tick()
+            self.first_corner = None
+            boxes = self.boxes
+            order = ([self.selected] if self.selected is not None else []) + list(range(len(boxes)))
+            for i in order:
+                corner = geometry.handle_at(boxes[i], u, v, tolerance)
+                if corner is not None:
+                    self.selected = i
+                    self.drag = Drag("resize", (u, v), i, corner, boxes[i])
+                    return
+            hit = geometry.box_at(boxes, u, v, tolerance)
+            if hit is not None:
+                self.selected = hit
+                self.drag = Drag("move", (u, v), hit, None, boxes[hit])
+                return
+            self.selected = None
+            self.drag = Drag("draw", self.plane.clamp(u, v) if self.plane else (u, v))
+
+    def drag_update(self, u: float, v: float) -> None:
+        with self.lock:
+            if self.drag is None or self.plane is None:
+                return
+            d = self.drag
+            if d.mode == "draw":
+                d.preview = geometry.box_from_corners(d.start, (u, v), self.default_status, self.plane)
+            elif d.mode == "move":
+                d.preview = geometry.move_box(self.boxes[d.index], u - d.start[0], v - d.start[1], self.plane)
+            else:
+                d.preview = geometry.resize_box(self.boxes[d.index], d.corner, u, v, self.plane)
+
+    def drag_end(self, u: float, v: float) -> None:
+        with self.lock:
+            if self.drag is None:
+                return
+            self.drag_update(u, v)
+            d, self.drag = self.drag, None
+            self.timer.tick()
+            if d.preview is None:
+                return
+            if d.mode == "draw":
+                self._saved_edit(select=self.history.add(d.preview))
+            else:
+                self.history.replace(d.index, d.preview)
+                self._saved_edit(select=d.index)
+
+    def cancel(self) -> None:
+        """Escape: drop a half-drawn box and the selection."""
+        with self.lock:
+            self._key()
+            self.first_corner = None
+            self.drag = None
+            self.selected = None
+
+    # ------------------------------------------------------------------ keys
+    def set_status(self, status: DoorStatus) -> None:
+        """1 / C, 2 / O: the status of the selected box (and of the next boxes drawn)."""
+        with self.lock:
+            self._key()
+            self.default_status = DoorStatus(status)
+            if self.selected is None:
+                return
+            self.history.set_status(self.selected, status)
+            self._saved_edit(select=self.selected)
+
+    def delete_selected(self) -> None:
+        with self.lock:
+            self._key()
+            if self.selected is None:
+                return
+            self.history.remove(self.selected)
+            self._saved_edit(select=None)
+
+    def nudge(self, du: float, dv: float) -> None:
+        """Move the selected box by keyboard."""
+        with self.lock:
+            self._key()
+            if self.selected is None or self.plane is None:
+                return
+            moved = geometry.nudge_box(self.boxes[self.selected], du, dv, self.plane)
+            self.history.replace(self.selected, moved)
+            self._saved_edit(select=self.selected)
+
+    def undo(self) -> None:
+        with self.lock:
+            self._key()
+            if self.history.undo():
+                self._saved_edit(select=None)
+
+    def redo(self) -> None:
+        with self.lock:
+            self._key()
+            if self.history.redo():
+                self._saved_edit(select=None)
+
+    def toggle_hidden(self) -> None:
+        with self.lock:
+            self._key()
+            self.hidden = not self.hidden
+
+    def copy_previous(self) -> None:
+        """Add the boxes of the previous capture in the order (consecutive frames look alike)."""
+        with self.lock:
+            self._key()
+            if self.position <= 0 or self.plane is None:
+                return
+            previous = self.store.boxes(self.order[self.position - 1])
+            boxes = self.boxes
+            added = [_fit(b, self.plane) for b in previous if b not in boxes]
+            added = [b for b in added if b is not None]
+            if added:
+                self.history.replace_all(boxes + added)
+                self._saved_edit(select=None)
+
+    def no_doors(self) -> None:
+        """One key: this capture has no doors (saved, counts as labelled), then the next one."""
+        with self.lock:
+            self._key()
+            self.suggestions = []
+            if self.boxes or self.capture is None or self.capture.state != "labelled":
+                self.history.clear()
+                self.history.mark_saved()  # even an unchanged empty list must reach the store
+                self._save()
+            self.open(self.position + 1)
+
+    # ------------------------------------------------------------------ saving
+    def _key(self) -> None:
+        self.counters.keys += 1
+        self.timer.tick()
+
+    def _saved_edit(self, *, select: int | None) -> None:
+        """After one edit of the history: select a box and save at once (if anything changed)."""
+        self.selected = select if select is None or select < len(self.history.boxes) else None
+        if self.history.dirty:
+            self._save()
+
+    def _save(self) -> None:
+        """Save the current box list with the version check; a conflict reloads theirs."""
+        if self.capture is None:
+            return
+        mine = self.boxes
+        try:
+            self.capture = self.store.save_boxes(self.capture.id, mine, author=self.author,
+                                                 base_version=self.capture.version)
+            self.history.mark_saved()
+            self.counters.saves += 1
+        except StaleVersion:
+            self.capture = self.store.capture(self.capture.id)
+            self.counters.conflicts += 1
+            theirs = self.store.boxes(self.capture.id)
+            self.history.replace_all(theirs)  # ours stays one Ctrl+Z away
+            self.history.mark_saved()
+            self.selected = None
+            self.notices.append(
+                f"Someone else saved capture {self.capture.id} meanwhile: their {len(theirs)} "
+                f"box(es) are shown; your {len(mine)} box(es) are one undo (Ctrl+Z) away.")
+
+
+def _as_prelabel(box: Box) -> Box:
+    return Box(box.x1, box.y1, box.x2, box.y2, box.status, source="prelabel")
+
+
+def _fit(box: Box, plane: ImagePlane) -> Box | None:
+    """`box` clipped to this image (the previous capture may be larger)."""
+    return geometry.box_from_corners((box.x1, box.y1), (box.x2, box.y2), box.status, plane,
+                                     source=box.source)
+
+
+def _covered(candidate: Box, boxes: Sequence[Box], iou: float = 0.7) -> bool:
+    """Whether a box already labelled sits where `candidate` is (no need to suggest it)."""
+    for b in boxes:
+        ix = max(0.0, min(b.x2, candidate.x2) - max(b.x1, candidate.x1))
+        iy = max(0.0, min(b.y2, candidate.y2) - max(b.y1, candidate.y1))
+        inter = ix * iy
+        union = b.width * b.height + candidate.width * candidate.height - inter
+        if union > 0 and inter / union >= iou:
+            return True
+    return False

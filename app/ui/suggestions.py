@@ -1,0 +1,116 @@
+"""Where the dashed suggestion boxes come from: stored pre-labels, else the detector on the fly.
+
+`prelabel` jobs store a model's detections per capture (`Store.suggestions`). When none are
+stored, the current best model (the deployed qualified one when there is one, else the shipped
+general detector) runs on the image in a background thread, so changing capture never waits
+for it; results are cached per capture.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+from concurrent.futures import Future, ThreadPoolExecutor
+from pathlib import Path
+from typing import Callable
+
+from labeling import Box
+from storage import Store
+from storage.records import Capture, Suggestion
+
+log = logging.getLogger(__name__)
+
+MIN_SCORE = 0.5  # detections below this are noise to a technician, not a suggestion
+
+
+def shipped_model_path() -> Path | None:
+    """The general detector shipped with the package, if it is installed."""
+    try:
+        from models import ModelError
+        from models.weights import shipped_general_path
+    except ImportError:
+        return None
+    try:
+        path = Path(shipped_general_path())
+    except ModelError:  # not trained yet: labelling works, without on-the-fly suggestions
+        return None
+    return path if path.exists() else None
+
+
+class Suggester:
+    """Suggestions for captures of one store, computed at most once per capture."""
+
+    def __init__(self, store: Store, model_path: str | Path | None = None, *,
+                 min_score: float = MIN_SCORE, threads: int = 1) -> None:
+        self.store = store
+        self.model_path = Path(model_path) if model_path else shipped_model_path()
+        self.min_score = min_score
+        self.threads = threads
+        self._detector = None
+        self._lock = threading.Lock()
+        self._cache: dict[int, tuple[str | None, list[Suggestion]]] = {}
+        self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="doorqual-suggest")
+
+    @property
+    def model_name(self) -> str | None:
+        return self.model_path.name if self.model_path else None
+
+    def stored(self, capture: Capture) -> tuple[str | None, list[Suggestion]] | None:
+        """The pre-labels a job stored for this capture, or None when there are none."""
+        stored = [s for s in self.store.suggestions(capture.id) if s.score >= self.min_score]
+        if not stored and not self.store.suggestions(capture.id):
+            return None
+        return (stored[0].model if stored else None), stored
+
+    def compute(self, capture: Capture) -> tuple[str | None, list[Suggestion]]:
+        """Stored pre-labels, else the model's detections on the image (slow: call off-thread)."""
+        if capture.id in self._cache:
+            return self._cache[capture.id]
+        result = self.stored(capture)
+        if result is None:
+            result = self._predict(capture)
+        self._cache[capture.id] = result
+        return result
+
+    def submit(self, capture: Capture, done: Callable[[int, str | None, list[Suggestion]], None]) -> Future:
+        """Compute in the background; `done(capture_id, model, suggestions)` is called after."""
+        def run():
+            try:
+                model, suggestions = self.compute(capture)
+            except Exception:  # a broken checkpoint must not break labelling; it is logged
+                log.exception("suggestions for capture %s failed", capture.id)
+                model, suggestions = None, []
+            done(capture.id, model, suggestions)
+        return self._pool.submit(run)
+
+    def forget(self, capture_id: int) -> None:
+        self._cache.pop(capture_id, None)
+
+    def close(self) -> None:
+        self._pool.shutdown(wait=False, cancel_futures=True)
+
+    def _predict(self, capture: Capture) -> tuple[str | None, list[Suggestion]]:
+        detector = self._load()
+        if detector is None:
+            return None, []
+        rgb = self.store.image(capture.id)
+        out = []
+        for d in detector.predict(rgb):
+            if d.score < self.min_score:
+                continue
+            x1, y1 = max(0.0, float(d.x1)), max(0.0, float(d.y1))
+            x2, y2 = min(float(capture.width), float(d.x2)), min(float(capture.height), float(d.y2))
+            if x2 - x1 >= 2 and y2 - y1 >= 2:
+                out.append(Suggestion(Box(x1, y1, x2, y2, int(d.status), source="prelabel"),
+                                      float(d.score), self.model_name))
+        out.sort(key=lambda s: -s.score)
+        return self.model_name, out
+
+    def _load(self):
+        with self._lock:
+            if self._detector is None and self.model_path is not None:
+                import torch
+                from models import Detector
+
+                torch.set_num_threads(self.threads)
+                self._detector = Detector.load(self.model_path)
+            return self._detector

@@ -1,0 +1,283 @@
+"""Everything one browser tab sees: the name prompt, the labelling tab, the dashboard, the map.
+
+Browser events arrive as `async` viser callbacks, so they run in order on viser's event loop;
+each becomes one `LabelSession` call followed by a redraw. Only the suggestion model runs on
+another thread (it can take a while on a CPU) and its result is drawn when it arrives.
+"""
+from __future__ import annotations
+
+import asyncio
+import html
+import logging
+import re
+from typing import TYPE_CHECKING
+
+import viser
+
+from app.ui.canvas import Canvas
+from app.ui.dashboard import Dashboard
+from app.ui.keys import HELP_MARKDOWN, KEYMAP
+from app.ui.mapview import MapView
+from app.ui.session import QUARTER_ORDER, LabelSession
+from labeling import DoorStatus
+
+if TYPE_CHECKING:
+    from app.ui.server import UI
+
+log = logging.getLogger(__name__)
+
+NAME_KEY = "doorqual.technician"
+NAME_RE = re.compile(r"^[\w .@'-]{1,60}$")
+QUARTER_TRIGGERS = {
+    4: "the GD baseline: the general detector is evaluated on it",
+    1: "QD25: fine-tune on quarter 1, evaluate on quarter 4",
+    2: "QD50: fine-tune on quarters 1–2",
+    3: "QD75: fine-tune on quarters 1–3",
+}
+
+
+class ClientView:
+    """The UI of one connected browser tab (a reload is a new tab: state lives in the store)."""
+
+    def __init__(self, ui: "UI", client: viser.ClientHandle) -> None:
+        self.ui, self.client, self.store = ui, client, ui.store
+        self.loop: asyncio.AbstractEventLoop = ui.server.get_event_loop()
+        self.session: LabelSession | None = None
+        self.author: str | None = None
+        self._image_for: int | None = None  # capture id whose picture the canvas shows
+        self._clickable = None
+        client.gui.configure_theme(show_share_button=False, dark_mode=False)
+        client.gui.main_panel.dock_right()
+        self.canvas = Canvas(client)
+        self._build_gui()
+
+    # ---------------------------------------------------------------- start-up
+    def start(self) -> None:
+        """Ask for the technician's name unless this browser already told us (thread pool)."""
+        name = None
+        try:
+            name = self.client.local_storage.get_item(NAME_KEY, timeout=5.0)
+        except (RuntimeError, TimeoutError):
+            name = None
+        if name and NAME_RE.match(name):
+            self._begin(name)
+        else:
+            self._ask_name()
+
+    def _ask_name(self, problem: str = "") -> None:
+        modal = self.client.gui.add_modal("Who is labelling?")
+        with modal:
+            self.client.gui.add_markdown(
+                "Your name is recorded as the author of your labels (asked once per browser)."
+                + (f"\n\n**{html.escape(problem)}**" if problem else ""))
+            field = self.client.gui.add_text("Name", initial_value="")
+            button = self.client.gui.add_button("Start labelling")
+
+        @button.on_click
+        def _(_event) -> None:
+            name = field.value.strip()
+            modal.close()
+            if not NAME_RE.match(name):
+                self._ask_name("Use 1–60 letters, digits, spaces or . @ ' - (try again).")
+                return
+            self.client.local_storage.set_item(NAME_KEY, name)
+            self._begin(name)
+
+    def _begin(self, name: str) -> None:
+        self.author = name
+        self.who.content = f"Labelling as **{html.escape(name)}**"
+        envs = self.store.environments()
+        if not envs:
+            self.info.content = "_No environment yet: import captures with `doorqual import`._"
+            return
+        names = [e.name for e in envs]
+        self.env_menu.options = names
+        preferred = self.ui.default_environment
+        self.env_menu.value = preferred if preferred in names else names[0]
+        self._open_environment(self.env_menu.value)
+
+    def _open_environment(self, name: str) -> None:
+        env = self.store.environment(name)
+        if self.session is not None:
+            self.session.leave()
+        self.session = LabelSession(self.store, env.id, self.author)
+        self.session.open(self.session.first_unlabelled())
+        self.dashboard.env_id = env.id
+        self.mapview.set_environment(env)
+        self._after_action(new_capture=True)
+
+    # ---------------------------------------------------------------- GUI
+    def _build_gui(self) -> None:
+        gui = self.client.gui
+        self.who = gui.add_markdown("")
+        self.env_menu = gui.add_dropdown("Environment", options=("—",))
+
+        @self.env_menu.on_update
+        def _(event) -> None:
+            if event.client is not None and self.author and self.env_menu.value != "—":
+                self._open_environment(self.env_menu.value)
+
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Label"):
+            self.info = gui.add_markdown("Connecting…")
+            self.model_line = gui.add_markdown("")
+            self.box_line = gui.add_markdown("")
+            buttons = gui.add_button_group("Go", ("Previous", "Next", "No doors"))
+            buttons.on_click(self._on_nav_button)
+            edit = gui.add_button_group("Edit", ("Closed", "Open", "Delete", "Undo", "Redo"))
+            edit.on_click(self._on_edit_button)
+            more = gui.add_button_group("Boxes", ("Accept all", "Copy previous", "Hide"))
+            more.on_click(self._on_more_button)
+            self.quarters = gui.add_markdown("")
+            with gui.add_folder("Keys", expand_by_default=False):
+                gui.add_markdown(HELP_MARKDOWN)
+        with tabs.add_tab("Dashboard"):
+            self.dashboard = Dashboard(self.client, self.store)
+        with tabs.add_tab("Map"):
+            self.mapview = MapView(self.client, self.store, self.canvas, self._open_from_map)
+        for label, key, modifier, method, args in KEYMAP:
+            command = gui.add_command(label, hotkey=key, modifier=modifier)
+            command.on_trigger(self._key_handler(method, args))
+
+    def _key_handler(self, method: str, args: tuple):
+        async def handler(_event) -> None:
+            self._act(method, *args)
+        return handler
+
+    async def _on_nav_button(self, event) -> None:
+        self._act({"Previous": "previous", "Next": "next", "No doors": "no_doors"}[event.target.value])
+
+    async def _on_edit_button(self, event) -> None:
+        value = event.target.value
+        if value in ("Closed", "Open"):
+            self._act("set_status", DoorStatus.CLOSED if value == "Closed" else DoorStatus.OPEN)
+        else:
+            self._act({"Delete": "delete_selected", "Undo": "undo", "Redo": "redo"}[value])
+
+    async def _on_more_button(self, event) -> None:
+        self._act({"Accept all": "accept_all", "Copy previous": "copy_previous",
+                   "Hide": "toggle_hidden"}[event.target.value])
+
+    # ---------------------------------------------------------------- events
+    def _act(self, method: str, *args) -> None:
+        """Run one session action and redraw; a bad action becomes a notice, never a crash."""
+        session = self.session
+        if session is None or session.capture is None:
+            return
+        before = session.capture.id
+        try:
+            getattr(session, method)(*args)
+        except Exception as error:  # shown to the technician; the store refused nothing silently
+            log.exception("action %s failed", method)
+            self.client.add_notification("Not done", str(error).splitlines()[0][:200],
+                                         color="red", auto_close_seconds=8)
+        self._after_action(new_capture=session.capture.id != before)
+
+    async def _on_click(self, event) -> None:
+        session = self.session
+        if session is None or session.plane is None:
+            return
+        pixel = session.plane.ray_to_pixel(event.ray_origin, event.ray_direction)
+        if pixel is not None:
+            self._act("click", pixel[0], pixel[1], self.canvas.tolerance())
+
+    async def _on_drag(self, event) -> None:
+        session = self.session
+        if session is None or session.plane is None:
+            return
+        u, v = session.plane.world_to_pixel(event.end_position[0], event.end_position[1])
+        if event.phase == "start":
+            su, sv = session.plane.world_to_pixel(event.start_position[0], event.start_position[1])
+            session.drag_start(su, sv, self.canvas.tolerance())
+            session.drag_update(u, v)
+            self._draw()
+        elif event.phase == "update":
+            session.drag_update(u, v)
+            self._draw()
+        else:
+            self._act("drag_end", u, v)
+
+    def _open_from_map(self, capture_id: int) -> None:
+        if self.session is not None:
+            self._act("open_capture", capture_id)
+
+    # ---------------------------------------------------------------- drawing
+    def _after_action(self, *, new_capture: bool) -> None:
+        session = self.session
+        if session is None or session.capture is None:
+            return
+        cap = session.capture
+        with self.client.atomic():
+            if new_capture or self._image_for != cap.id:
+                self._show_capture()
+            self._draw()
+            self._update_panel()
+        for notice in session.notices:
+            self.client.add_notification("Saved by someone else", notice, color="yellow",
+                                         auto_close_seconds=12)
+        session.notices.clear()
+
+    def _show_capture(self) -> None:
+        session = self.session
+        cap = session.capture
+        image = self.canvas.show_image(self.store.image(cap.id))
+        if image is not self._clickable:  # a new node: viser forgets the old node's callbacks
+            image.on_click(self._on_click)
+            image.on_drag(self._on_drag)
+            self._clickable = image
+        self._image_for = cap.id
+        self.ui.suggester.submit(cap, self._suggestions_ready)
+
+    def _suggestions_ready(self, capture_id: int, model, suggestions) -> None:
+        """From the suggestion thread: hand the result to the event loop, in order with clicks."""
+        def apply() -> None:
+            session = self.session
+            if session is None or session.capture is None or session.capture.id != capture_id:
+                return
+            session.set_suggestions(model, suggestions)
+            self._draw()
+            self._update_panel()
+        self.loop.call_soon_threadsafe(apply)
+
+    def _draw(self) -> None:
+        s = self.session
+        self.canvas.draw(s.boxes, selected=s.selected, suggestions=[x.box for x in s.suggestions],
+                         first_corner=s.first_corner, preview=s.drag.preview if s.drag else None,
+                         hidden=s.hidden)
+
+    def _update_panel(self) -> None:
+        s = self.session
+        cap = s.capture
+        state = {"labelled": "labelled ✓", "skipped": "skipped", "unlabelled": "not labelled yet"}
+        quarter = "4 (test)" if cap.quarter == 4 else str(cap.quarter)
+        self.info.content = (f"**Capture {s.position + 1} / {len(s.order)}** · id {cap.id} · "
+                             f"quarter {quarter} · {state.get(cap.state, cap.state)}")
+        n_open = sum(1 for b in s.boxes if b.status == DoorStatus.OPEN)
+        parts = [f"Boxes: {len(s.boxes)} ({n_open} open, {len(s.boxes) - n_open} closed)"]
+        if s.selected is not None:
+            parts.append(f"selected #{s.selected + 1} {s.boxes[s.selected].status.name.lower()}")
+        if s.first_corner is not None:
+            parts.append("click the opposite corner")
+        if s.hidden:
+            parts.append("boxes hidden (H)")
+        self.box_line.content = " · ".join(parts)
+        model = s.suggestion_model or self.ui.suggester.model_name or "none"
+        self.model_line.content = (f"Suggestions: {len(s.suggestions)} from model `{model}`"
+                                   + (" · Enter accepts all" if s.suggestions else ""))
+        self.quarters.content = quarter_panel(self.store, s.environment_id)
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.leave()
+
+
+def quarter_panel(store, env_id: int) -> str:
+    """Per quarter, in protocol order: labelled / total, and what finishing it triggers."""
+    counts = store.quarter_counts(env_id)
+    lines = ["| quarter | labelled | when complete |", "|---|---|---|"]
+    for q in QUARTER_ORDER:
+        c = counts[q]
+        done = c.labelled + c.skipped
+        mark = " ✓" if c.complete else ""
+        lines.append(f"| {q}{' (test)' if q == 4 else ''} | {done} / {c.total}{mark} | {QUARTER_TRIGGERS[q]} |")
+    return "\n".join(lines)

@@ -1,0 +1,172 @@
+"""The labelling state machine over a real Store (app/ui/session.py): what a browser tab does."""
+import cv2
+import numpy as np
+import pytest
+
+from app.ui.session import LabelSession, protocol_order
+from app.ui.timer import ActiveTimer
+from labeling import Box, DoorStatus
+from storage import Store, Suggestion
+
+W, H = 320, 240
+TOL = 3.0
+
+
+def jpeg(i: int) -> bytes:
+    img = np.full((H, W, 3), 40 + 7 * i, np.uint8)
+    cv2.rectangle(img, (20 + i, 30), (120 + i, 200), (200, 180, 90), -1)
+    return cv2.imencode(".jpg", img)[1].tobytes()
+
+
+@pytest.fixture
+def store(tmp_path):
+    s = Store.open(tmp_path / "data")
+    env = s.create_environment("floor-1", seed=3)
+    for i in range(8):
+        s.add_capture(env.id, jpeg(i), robot="r1", pose=(float(i), 0.0, 0.0))
+    return s
+
+
+def session(store, author="ana", **kw):
+    env = store.environments()[0]
+    s = LabelSession(store, env.id, author, **kw)
+    s.open(s.first_unlabelled())
+    return s
+
+
+def test_order_is_test_quarter_first_then_1_2_3(store):
+    env = store.environments()[0]
+    order = [c.quarter for c in protocol_order(store.captures(env.id))]
+    assert order == sorted(order, key=lambda q: (4, 1, 2, 3).index(q))
+    s = session(store)
+    assert s.capture.quarter == 4 and s.position == 0
+
+
+def test_two_clicks_draw_a_box_and_a_key_sets_its_status_saved_with_the_author(store):
+    s = session(store)
+    cap = s.capture
+    s.click(30, 40, TOL)
+    assert s.first_corner == (30, 40) and store.boxes(cap.id) == []
+    s.click(130.5, 200, TOL)
+    assert s.boxes == [Box(30, 40, 130.5, 200, DoorStatus.CLOSED)] and s.selected == 0
+    s.set_status(DoorStatus.OPEN)
+    assert store.boxes(cap.id) == [Box(30, 40, 130.5, 200, DoorStatus.OPEN)]
+    saved = store.capture(cap.id)
+    assert saved.state == "labelled" and saved.version == s.capture.version
+    assert store.history(cap.id)[-1].replaced_by == "ana"
+    # the tool stays armed: the next two clicks make a second box, with the last status used
+    s.click(200, 50, TOL)
+    s.click(260, 150, TOL)
+    assert [b.status for b in store.boxes(cap.id)] == [DoorStatus.OPEN, DoorStatus.OPEN]
+
+
+def test_select_delete_undo_redo_each_saved(store):
+    s = session(store)
+    cap = s.capture
+    for a, b in [((10, 10), (100, 100)), ((150, 20), (300, 220))]:
+        s.click(*a, TOL)
+        s.click(*b, TOL)
+    s.click(150, 30, TOL)  # on the second box's left edge
+    assert s.selected == 1
+    s.delete_selected()
+    assert len(store.boxes(cap.id)) == 1
+    s.undo()
+    assert len(store.boxes(cap.id)) == 2
+    s.undo()
+    s.undo()
+    assert store.boxes(cap.id) == [] and store.capture(cap.id).state == "labelled"
+    s.redo()
+    assert store.boxes(cap.id) == [Box(10, 10, 100, 100, DoorStatus.CLOSED)]
+
+
+def test_drag_draws_moves_and_resizes(store):
+    s = session(store)
+    cap = s.capture
+    s.drag_start(20, 20, TOL)
+    s.drag_update(60, 60)
+    assert s.drag.preview == Box(20, 20, 60, 60, DoorStatus.CLOSED) and store.boxes(cap.id) == []
+    s.drag_end(100, 150)
+    assert store.boxes(cap.id) == [Box(20, 20, 100, 150, DoorStatus.CLOSED)]
+    s.drag_start(20, 80, TOL)  # grab the left edge: move
+    s.drag_end(50, 90)
+    assert store.boxes(cap.id) == [Box(50, 30, 130, 160, DoorStatus.CLOSED)]
+    s.drag_start(130, 160, TOL)  # grab the bottom-right corner: resize
+    s.drag_end(200, 230)
+    assert store.boxes(cap.id) == [Box(50, 30, 200, 230, DoorStatus.CLOSED)]
+
+
+def test_a_conflicting_save_shows_theirs_and_keeps_ours_one_undo_away(store):
+    ana, bo = session(store, "ana"), session(store, "bo")
+    assert ana.capture.id == bo.capture.id
+    ana.click(10, 10, TOL)
+    ana.click(100, 100, TOL)
+    bo.click(200, 20, TOL)
+    bo.click(300, 200, TOL)  # bo's base version is stale: refused, nothing overwritten
+    cap = ana.capture.id
+    assert store.boxes(cap) == [Box(10, 10, 100, 100, DoorStatus.CLOSED)]
+    assert bo.boxes == store.boxes(cap) and bo.counters.conflicts == 1
+    assert "Someone else saved" in bo.notices[0]
+    bo.undo()  # bring ours back on top of theirs, knowingly
+    assert store.boxes(cap) == [Box(200, 20, 300, 200, DoorStatus.CLOSED)]
+    assert [h.replaced_by for h in store.history(cap)][-1] == "bo"
+
+
+def test_suggestions_accept_all_or_one_click_each(store):
+    s = session(store)
+    suggested = [Suggestion(Box(10, 10, 60, 120, DoorStatus.OPEN, "prelabel"), 0.9, "gd"),
+                 Suggestion(Box(100, 10, 160, 120, DoorStatus.CLOSED, "prelabel"), 0.8, "gd")]
+    s.set_suggestions("gd", suggested)
+    s.click(130, 60, TOL)  # inside the second: accepted alone
+    assert store.boxes(s.capture.id) == [suggested[1].box] and len(s.suggestions) == 1
+    s.accept_all()
+    boxes = store.boxes(s.capture.id)
+    assert boxes == [suggested[1].box, suggested[0].box] and {b.source for b in boxes} == {"prelabel"}
+    s.set_suggestions("gd", suggested)  # both already labelled: nothing left to suggest
+    assert s.suggestions == []
+
+
+def test_no_doors_counts_as_labelled_and_moves_on(store):
+    s = session(store)
+    first = s.capture.id
+    s.no_doors()
+    assert store.capture(first).state == "labelled" and store.boxes(first) == []
+    assert s.capture.id != first and s.position == 1
+
+
+def test_copy_previous_boxes(store):
+    s = session(store)
+    s.click(10, 10, TOL)
+    s.click(100, 100, TOL)
+    s.next()
+    s.copy_previous()
+    assert store.boxes(s.capture.id) == [Box(10, 10, 100, 100, DoorStatus.CLOSED)]
+
+
+def test_active_time_skips_idle_gaps_and_is_stored_on_leaving(store):
+    now = [0.0]
+    s = session(store, timer=ActiveTimer(clock=lambda: now[0]))
+    s.timer.start()
+    cap = s.capture.id
+    for t in (5.0, 12.0, 200.0, 203.0):  # the 188 s gap is a coffee break
+        now[0] = t
+        s.click(10 + t % 50, 10, TOL)
+    s.next()
+    row = store.db.execute("SELECT seconds, author FROM label_time WHERE capture_id = ?", [cap]).fetchone()
+    assert row == (pytest.approx(15.0), "ana")
+
+
+def test_timer_ignores_gaps_over_the_idle_limit():
+    now = [0.0]
+    t = ActiveTimer(idle_s=60, clock=lambda: now[0])
+    t.start()
+    for x in (30, 90, 151, 160):
+        now[0] = x
+        t.tick()
+    assert t.stop() == pytest.approx(30 + 60 + 9)
+
+
+def test_click_outside_the_image_does_nothing(store):
+    s = session(store)
+    s.click(-5, 10, TOL)
+    s.click(W + 10, 10, TOL)
+    assert s.first_corner is None and s.boxes == []
