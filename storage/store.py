@@ -190,14 +190,14 @@ class Store:
         if camera_height is not None and not math.isfinite(camera_height):
             raise StoreError(f"camera height must be a finite number, got {camera_height!r}")
         sha256 = hashlib.sha256(data).hexdigest()
-        existing = self._capture_by_sha(env.id, sha256)
+        existing = self.find_capture(env.id, sha256)
         if existing is not None:
             return existing
         info = probe(data)  # before anything is written
         wrote = self.images.put(data, sha256, info.ext)
         try:
             with self.transaction() as db:
-                existing = self._capture_by_sha(env.id, sha256)  # another process won the race
+                existing = self.find_capture(env.id, sha256)  # another process won the race
                 if existing is not None:
                     return existing
                 key = quarter_key(env.seed, sha256)
@@ -259,7 +259,8 @@ class Store:
         """The capture's pixels, RGB uint8 [H, W, 3]."""
         return decode_rgb(self.image_path(capture_id))
 
-    def _capture_by_sha(self, env_id: int, sha256: str) -> Capture | None:
+    def find_capture(self, env_id: int, sha256: str) -> Capture | None:
+        """The environment's capture of the image with this SHA-256, or None."""
         rows = list(self.db["captures"].rows_where(
             "environment_id = ? AND sha256 = ?", [env_id, sha256]))
         return _capture(rows[0]) if rows else None

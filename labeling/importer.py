@@ -1,0 +1,251 @@
+"""`import_path`: bring a folder of images, a COCO / Pascal VOC / YOLO export or a ROS bag into
+an environment, reporting every messy case instead of failing on it.
+
+Two passes. The first reads all label files and checks the class mapping, so an unmapped class
+stops the import before anything is stored. The second adds the images in the environment's
+quarter order (the same quarters whatever order the files are listed in); for each, the image
+is decoded and its boxes checked against it before anything is written, so a refused file leaves
+nothing behind while the rest of the import goes on.
+"""
+from __future__ import annotations
+
+import hashlib
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from storage import Box, DoorStatus, Store, StoreError
+from storage.images import probe
+from storage.records import box_problem
+
+from labeling.classes import check_mapped, parse_classes, status_of
+from labeling.coco import is_coco, read_coco
+from labeling.dataset import DatasetRead, LabelledImage, collect_images, files_under
+from labeling.errors import LabelError
+from labeling.quarters import ingest_order
+from labeling.validation import clamp_to_image
+from labeling.voc import read_voc
+from labeling.yolo import find_yaml, read_yolo
+
+FORMATS = ("auto", "images", "coco", "voc", "yolo")
+AUTHOR = "import"
+DECIMALS = 4  # coordinates are kept to 1/10000 px: exports round-trip exactly
+
+
+@dataclass
+class ImportSummary:
+    """What an import did; `to_dict()` is the `--json` document."""
+
+    environment: str
+    format: str
+    path: str
+    added: int = 0  # new captures
+    existing: int = 0  # images the environment already had
+    labelled: int = 0  # captures that got boxes (or "no doors") from this import
+    unlabelled: int = 0  # images without labels, stored for the technician to label
+    boxes: Counter = field(default_factory=Counter)  # "closed"/"open" -> boxes stored
+    ignored_boxes: int = 0  # boxes of classes mapped to `ignore`
+    skipped: list[dict] = field(default_factory=list)  # {"file", "reason"}
+    notes: Counter = field(default_factory=Counter)  # messy cases handled: name -> count
+    quarters: dict = field(default_factory=dict)  # the environment's captures per quarter
+
+    def to_dict(self) -> dict:
+        return {
+            "environment": self.environment, "format": self.format, "path": self.path,
+            "images": self.added + self.existing, "added": self.added, "existing": self.existing,
+            "labelled": self.labelled, "unlabelled": self.unlabelled,
+            "boxes": {"closed": self.boxes["closed"], "open": self.boxes["open"]},
+            "ignored_boxes": self.ignored_boxes, "skipped": self.skipped,
+            "notes": dict(self.notes), "quarters": self.quarters,
+        }
+
+    def text(self) -> str:
+        boxes = f"boxes: {self.boxes['closed']} closed, {self.boxes['open']} open"
+        if self.ignored_boxes:
+            boxes += f", {self.ignored_boxes} ignored"
+        lines = [
+            f"imported {self.path} ({self.format}) into {self.environment}: "
+            f"{self.added} new image(s), {self.existing} already there; "
+            f"{self.labelled} labelled, {self.unlabelled} unlabelled",
+            boxes,
+            "quarters: " + ", ".join(f"Q{q} {n}" for q, n in self.quarters.items()),
+        ]
+        lines += [f"note: {name}: {n}" for name, n in sorted(self.notes.items())]
+        if self.skipped:
+            lines.append(f"skipped {len(self.skipped)}:")
+            lines += [f"  {s['file']}: {s['reason']}" for s in self.skipped]
+        return "\n".join(lines)
+
+
+def detect_format(path: Path) -> str:
+    """auto: data.yaml -> yolo; a COCO .json -> coco; .xml files -> voc; labels/ -> yolo; else images."""
+    if path.is_file():
+        if path.suffix.lower() == ".json":
+            return "coco"
+        return "images"
+    if find_yaml(path):
+        return "yolo"
+    files = files_under(path)
+    if any(is_coco(p) for p in files if p.suffix.lower() == ".json"):
+        return "coco"
+    if any(p.suffix.lower() == ".xml" for p in files):
+        return "voc"
+    if any("labels" in p.relative_to(path).parts and p.suffix == ".txt" for p in files):
+        return "yolo"
+    return "images"
+
+
+def read_dataset(path: Path, fmt: str) -> DatasetRead:
+    if fmt == "coco":
+        return read_coco(path)
+    if fmt == "voc":
+        return read_voc(path)
+    if fmt == "yolo":
+        return read_yolo(path)
+    read = DatasetRead(path if path.is_dir() else path.parent)
+    read.items = [LabelledImage(image, None) for image in collect_images(read, files_under(path))]
+    return read
+
+
+def import_path(
+    store: Store,
+    path: str | Path,
+    env_name: str,
+    *,
+    fmt: str = "auto",
+    classes: str | dict | None = None,
+    topic: str | None = None,
+    fps: float = 1.0,
+    pose_topic: str | None = None,
+    robot: str | None = None,
+) -> ImportSummary:
+    """Import `path` into the environment `env_name` (which must exist); see the module doc."""
+    path = Path(path)
+    if not path.exists():
+        raise LabelError(f"{path}: no such file or folder; check the path")
+    if fmt not in FORMATS:
+        raise LabelError(f"--format must be one of {', '.join(FORMATS)}, got {fmt!r}")
+    env = store.environment(env_name)
+    mapping = parse_classes(classes)
+    bag = _bag_reader(path) if fmt == "auto" else None
+    if bag is not None:
+        return _import_bag(store, env, path, bag, topic=topic, fps=fps, pose_topic=pose_topic, robot=robot)
+    fmt = detect_format(path) if fmt == "auto" else fmt
+    read = read_dataset(path, fmt)
+    check_mapped(Counter(b.label for item in read.items if item.boxes and not item.problem
+                         for b in item.boxes), mapping)
+
+    summary = ImportSummary(env.name, fmt, str(path), notes=read.notes)
+    for file, reason in read.skipped:
+        summary.skipped.append({"file": _rel(file, read.root), "reason": reason})
+    hashed = []
+    for item in read.items:
+        try:
+            hashed.append((item, hashlib.sha256(item.image.read_bytes()).hexdigest()))
+        except OSError as error:
+            summary.skipped.append({"file": _rel(item.image, read.root), "reason": f"cannot be read ({error.strerror})"})
+    for index in ingest_order(env.seed, [sha for _, sha in hashed]):
+        item = hashed[index][0]
+        try:
+            _import_one(store, env.id, item, mapping, summary, read.root, robot)
+        except (StoreError, LabelError) as error:
+            # A label problem is the label file's; an undecodable image is the image's.
+            blame = item.label_file if isinstance(error, LabelError) and item.label_file else item.image
+            summary.skipped.append({"file": _rel(blame, read.root), "reason": str(error)})
+    summary.quarters = {q: c.total for q, c in store.quarter_counts(env.id).items()}
+    return summary
+
+
+def _import_one(store: Store, env_id: int, item: LabelledImage, mapping: dict,
+                summary: ImportSummary, root: Path, robot: str | None) -> None:
+    """Check one image and its labels completely, then store them (or nothing)."""
+    data = item.image.read_bytes()
+    info = probe(data)
+    if item.problem:
+        raise LabelError(f"{item.problem}; the image was not imported, fix the label file and import again")
+    boxes = None if item.boxes is None else _boxes(item, info.width, info.height, mapping, summary, root)
+    existed = store.find_capture(env_id, hashlib.sha256(data).hexdigest())
+    capture = existed or store.add_capture(env_id, data, robot=robot)
+    if existed:
+        summary.existing += 1
+    else:
+        summary.added += 1
+    if boxes is None:
+        summary.unlabelled += capture.state == "unlabelled"
+        return
+    if capture.state != "unlabelled":
+        if store.boxes(capture.id) != boxes:
+            summary.skipped.append({"file": _rel(item.label_file or item.image, root),
+                                    "reason": f"capture {capture.id} is already {capture.state} in the "
+                                    "store with other boxes; kept the stored labels"})
+        return
+    store.save_boxes(capture.id, boxes, author=AUTHOR, base_version=capture.version)
+    summary.labelled += 1
+    for box in boxes:
+        summary.boxes[box.status.name.lower()] += 1
+
+
+def _boxes(item: LabelledImage, width: int, height: int, mapping: dict,
+           summary: ImportSummary, root: Path) -> list[Box]:
+    """The item's boxes in pixels, mapped, clamped by at most half a pixel, and checked."""
+    label_file = _rel(item.label_file or item.image, root)
+    if item.declared_size and item.declared_size != (width, height):
+        raise LabelError(
+            f"{label_file}: says {item.image.name} is {item.declared_size[0]}x{item.declared_size[1]} "
+            f"but the image is {width}x{height}; the labels belong to another version of the image"
+        )
+    boxes = []
+    for raw in item.boxes:
+        status = status_of(raw.label, mapping)
+        if status is None:
+            summary.ignored_boxes += 1
+            continue
+        sx, sy = (width, height) if raw.normalized else (1, 1)
+        coords = (round(raw.x1 * sx, DECIMALS), round(raw.y1 * sy, DECIMALS),
+                  round(raw.x2 * sx, DECIMALS), round(raw.y2 * sy, DECIMALS))
+        box, clamped = clamp_to_image(Box(*coords, DoorStatus(status), "imported"), width, height)
+        if clamped:
+            summary.notes["boxes clamped into the image (< 0.5 px)"] += 1
+        problem = box_problem(box, width, height)
+        if problem:
+            raise LabelError(f"{label_file}: {raw.where} ({raw.label}) of {item.image.name} {problem}; "
+                             "the image was not imported, fix the label file and import again")
+        boxes.append(box)
+    return boxes
+
+
+def _bag_reader(path: Path):
+    """labeling.bags.read_bag when `path` is a ROS bag (and the bag reader is installed)."""
+    try:
+        from labeling import bags
+    except ImportError:
+        return None
+    return bags.read_bag if bags.is_bag(path) else None
+
+
+def _import_bag(store, env, path, read_bag, *, topic, fps, pose_topic, robot) -> ImportSummary:
+    summary = ImportSummary(env.name, "bag", str(path))
+    frames = list(read_bag(path, topic or "", fps=fps, pose_topic=pose_topic))
+    shas = [hashlib.sha256(f.image_bytes).hexdigest() for f in frames]
+    for index in ingest_order(env.seed, shas):
+        frame = frames[index]
+        try:
+            existed = store.find_capture(env.id, shas[index])
+            capture = existed or store.add_capture(
+                env.id, frame.image_bytes, robot=robot, pose=frame.pose, captured_at=frame.captured_at)
+        except StoreError as error:
+            summary.skipped.append({"file": f"{path} @ {frame.captured_at}", "reason": str(error)})
+            continue
+        summary.existing += bool(existed)
+        summary.added += not existed
+        summary.unlabelled += capture.state == "unlabelled"
+    summary.notes["frames without a pose"] = sum(f.pose is None for f in frames)
+    summary.quarters = {q: c.total for q, c in store.quarter_counts(env.id).items()}
+    return summary
+
+
+def _rel(path: Path, root: Path) -> str:
+    try:
+        return str(path.relative_to(root)) if path != root else path.name
+    except ValueError:
+        return str(path)
