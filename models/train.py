@@ -41,7 +41,8 @@ class Progress:
     eta_s: float          # seconds left, from this run's average speed
     fraction: float       # step / steps
     lr: float = 0.0
-    val: dict | None = field(default=None)  # at an epoch's end: held-out "loss" (and "ap50")
+    epoch_done: bool = False  # True once per epoch, after its checkpoint is saved
+    val: dict | None = field(default=None)  # then: held-out "loss", "ap50", "ap50_paper"
 
 
 def lr_factor(recipe: Recipe, step: int, total: int) -> float:
@@ -89,8 +90,9 @@ def validate(detector: Detector, samples: list[Sample], criterion, batch_size: i
         from models import metrics  # written alongside (the evaluation part); optional here
     except ImportError:
         return result
-    scores = metrics.evaluate(predictions, truth, mode="standard", iou=0.5)
-    result["ap50"] = {k: float(v) for k, v in scores["ap"].items()}
+    for key, mode in (("ap50", "standard"), ("ap50_paper", "paper")):
+        scores = metrics.evaluate(predictions, truth, mode=mode, iou=0.5, rho_c=0.75)
+        result[key] = {k: (None if v is None else float(v)) for k, v in scores["ap"].items()}
     return result
 
 
@@ -192,7 +194,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
             try:
                 callback(Progress(epoch, recipe.epochs, epoch * steps_per_epoch, total_steps, record["loss"] or 0.0,
                                   0.0 if epoch == recipe.epochs else eta, epoch / recipe.epochs,
-                                  recipe.lr, record.get("val")))
+                                  recipe.lr, True, record.get("val")))
             except Stop:
                 return detector_eval(detector)
     detector.meta.update({"recipe": recipe.to_dict(), "seed": seed, "history": history,

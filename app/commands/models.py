@@ -104,7 +104,7 @@ def train_general(args) -> int:
     started = time.monotonic()
 
     def report(p) -> None:
-        if p.val is not None or p.step % 50 == 0:
+        if p.epoch_done or p.step % 50 == 0:
             val = f" val {p.val}" if p.val else ""
             sys.stderr.write(f"epoch {p.epoch}/{p.epochs} step {p.step}/{p.steps} loss {p.loss:.3f} "
                              f"eta {p.eta_s / 60:.1f} min{val}\n")

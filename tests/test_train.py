@@ -1,0 +1,127 @@
+"""The training loop: progress, seeds, resume after a stop, thread limit, schedules."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from models import Detector, ModelError, Sample
+from models.recipes import Recipe, general_recipe, qualified_recipe
+from models.train import Stop, lr_factor, train
+
+torch.set_num_threads(1)
+
+
+def scene(seed: int) -> Sample:
+    """A small wall with one or two door-like panels (closed: light leaf, open: dark opening)."""
+    rng = np.random.default_rng(seed)
+    image = np.empty((96, 128, 3), np.uint8)
+    image[:] = rng.integers(100, 220, 3)
+    boxes, labels = [], []
+    for k in range(int(rng.integers(1, 3))):
+        w, h = int(rng.integers(16, 28)), int(rng.integers(40, 70))
+        x, y = 10 + k * 60 + int(rng.integers(0, 20)), int(rng.integers(10, 96 - h))
+        status = int(rng.integers(0, 2))
+        image[y:y + h, x:x + w] = (20, 20, 20) if status else (180, 120, 60)
+        boxes.append([x, y, x + w, y + h])
+        labels.append(status)
+    return Sample(image, boxes, labels, seed)
+
+
+SAMPLES = [scene(s) for s in range(6)]
+TINY = general_recipe("small").with_(epochs=2, batch_size=3, warmup_steps=2, scales=(96, 112), max_size=160)
+
+
+def tiny_detector(seed: int = 0) -> Detector:
+    return Detector.build(Detector.build("small").config.with_(input_short=96, input_max=128), seed=seed)
+
+
+def weights(detector: Detector) -> list[torch.Tensor]:
+    return [p.detach().clone() for p in detector.model.parameters()]
+
+
+def test_progress_reports_every_step_and_epoch(tmp_path):
+    seen = []
+    train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path, callback=seen.append, val_samples=SAMPLES[:2])
+    steps = [p for p in seen if not p.epoch_done]
+    ends = [p for p in seen if p.epoch_done]
+    assert [p.step for p in steps] == [1, 2, 3, 4] and steps[-1].steps == 4
+    assert [p.epoch for p in ends] == [1, 2] and ends[-1].fraction == 1.0
+    assert all(p.loss > 0 and p.eta_s >= 0 for p in seen)
+    assert "loss" in ends[0].val and "ap50" in ends[0].val
+    assert (tmp_path / "last.pt").exists() and len((tmp_path / "history.jsonl").read_text().splitlines()) == 2
+
+
+def test_same_seed_same_weights_other_seed_differs(tmp_path):
+    a = train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "a", seed=5)
+    b = train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "b", seed=5)
+    c = train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "c", seed=6)
+    assert all(torch.equal(x, y) for x, y in zip(weights(a), weights(b)))
+    assert not all(torch.equal(x, y) for x, y in zip(weights(a), weights(c)))
+
+
+def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path):
+    whole = train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "whole")
+
+    def stop_after_three(progress):
+        if not progress.epoch_done and progress.step == 3:
+            raise Stop
+
+    train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "split", callback=stop_after_three)
+    resumed_steps = []
+    resumed = train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "split",
+                    callback=lambda p: resumed_steps.append(p.step) if not p.epoch_done else None)
+    assert resumed_steps == [4]  # it went on from the saved position, not from the start
+    assert all(torch.allclose(x, y, atol=1e-6) for x, y in zip(weights(whole), weights(resumed)))
+    assert len(resumed.meta["history"]) == 2
+
+
+def test_resume_refuses_another_runs_workdir(tmp_path):
+    train(tiny_detector(), SAMPLES, TINY.with_(epochs=1), workdir=tmp_path)
+    with pytest.raises(ModelError, match="another run"):
+        train(tiny_detector(), SAMPLES, TINY.with_(epochs=1, lr=1e-3), workdir=tmp_path)
+
+
+def test_thread_limit_applies_during_training_only(tmp_path):
+    before = torch.get_num_threads()
+    seen = []
+    train(tiny_detector(), SAMPLES[:3], TINY.with_(epochs=1), workdir=tmp_path, threads=1,
+          callback=lambda p: seen.append(torch.get_num_threads()))
+    assert set(seen) == {1} and torch.get_num_threads() == before
+
+
+def test_frozen_stem_is_not_trained(tmp_path):
+    detector = tiny_detector()
+    stem = detector.model.backbone[0].body.conv1.weight.detach().clone()
+    layer2 = detector.model.backbone[0].body.layer2[0].conv1.weight.detach().clone()
+    train(detector, SAMPLES[:3], TINY.with_(epochs=1, freeze_stem=True), workdir=tmp_path)
+    assert torch.equal(stem, detector.model.backbone[0].body.conv1.weight)
+    assert not torch.equal(layer2, detector.model.backbone[0].body.layer2[0].conv1.weight)
+
+
+def test_schedules():
+    warm = Recipe(schedule="cosine", warmup_steps=10, min_lr_ratio=0.1)
+    assert lr_factor(warm, 0, 100) == pytest.approx(0.1)
+    assert lr_factor(warm, 10, 100) == pytest.approx(1.0)
+    assert lr_factor(warm, 99, 100) == pytest.approx(0.1, abs=0.01)
+    step = Recipe(schedule="step", lr_drop=0.5)
+    assert lr_factor(step, 49, 100) == 1.0 and lr_factor(step, 50, 100) == pytest.approx(0.1)
+    with pytest.raises(ModelError, match="schedule"):
+        lr_factor(Recipe(schedule="linear"), 0, 10)
+
+
+def test_recipes_are_plain_data_with_the_papers_defaults():
+    paper = general_recipe("r50")
+    assert (paper.lr, paper.lr_backbone, paper.weight_decay, paper.batch_size, paper.epochs) == (1e-5, 1e-6, 1e-4, 1, 60)
+    assert paper.freeze_stem and not paper.aux_loss and paper.clip_max_norm == 0 and paper.schedule == "constant"
+    assert qualified_recipe("r50").epochs == 40
+    assert paper.scales == tuple(range(256, 577, 32)) and paper.max_size == 800
+    small = general_recipe("small")
+    assert Recipe.from_dict(small.to_dict()) == small
+    with pytest.raises(ModelError, match="unknown recipe fields"):
+        Recipe.from_dict({"learning_rate": 1})
+
+
+def test_no_samples_is_a_model_error(tmp_path):
+    with pytest.raises(ModelError, match="no training samples"):
+        train(tiny_detector(), [], TINY, workdir=tmp_path)
