@@ -1,0 +1,98 @@
+"""Data commands: `env create|list`, `import`, `export` (DESIGN.md, "Command line").
+
+Handlers open the store at `--data`, call `labeling`, and print through `app.cli.emit`; bad input
+raises StoreError / LabelError / UsageError, which the CLI reports in one line (exit 2).
+"""
+from __future__ import annotations
+
+import argparse
+from dataclasses import asdict
+
+from app.errors import UsageError
+
+
+def register(subparsers, common: argparse.ArgumentParser) -> None:
+    env = subparsers.add_parser("env", parents=[common], help="create and list environments")
+    actions = env.add_subparsers(dest="env_command", required=True, parser_class=type(env))
+    create = actions.add_parser("create", parents=[common], help="create an environment")
+    create.add_argument("name", metavar="NAME", help="e.g. lab-floor-1")
+    create.add_argument("--seed", type=int, default=None, help="seed of the quarter split (default random)")
+    create.set_defaults(func=env_create)
+    listing = actions.add_parser("list", parents=[common], help="list environments with label progress")
+    listing.set_defaults(func=env_list)
+
+    importer = subparsers.add_parser("import", parents=[common],
+                                     help="import images, a COCO/VOC/YOLO export or a ROS bag")
+    importer.add_argument("path", metavar="PATH")
+    importer.add_argument("--env", required=True, metavar="NAME", help="environment to import into")
+    importer.add_argument("--format", default="auto", choices=["auto", "images", "coco", "voc", "yolo"])
+    importer.add_argument("--classes", metavar="MAP",
+                          help='class names to statuses, e.g. "closed=closed,open=open,semi=closed" '
+                               "(targets: closed, open, ignore)")
+    importer.add_argument("--topic", metavar="T", help="ROS bag: the image topic")
+    importer.add_argument("--fps", type=float, default=1.0, metavar="F", help="ROS bag: frames per second (1)")
+    importer.add_argument("--pose-topic", metavar="T", help="ROS bag: the pose topic (default: found)")
+    importer.add_argument("--robot", metavar="NAME", help="robot that took the images")
+    importer.set_defaults(func=import_command)
+
+    exporter = subparsers.add_parser("export", parents=[common], help="export an environment's labels")
+    exporter.add_argument("--env", required=True, metavar="NAME")
+    exporter.add_argument("--format", required=True, choices=["coco", "voc", "yolo"])
+    exporter.add_argument("--out", required=True, metavar="DIR", help="a new or empty folder")
+    exporter.set_defaults(func=export_command)
+
+
+def _store(args):
+    from storage import Store
+
+    return Store.open(args.data)
+
+
+def env_create(args) -> None:
+    from app.cli import emit
+
+    with _store(args) as store:
+        env = store.create_environment(args.name, seed=args.seed)
+    emit(args, asdict(env), f"created environment {env.name} (id {env.id}, split seed {env.seed})")
+
+
+def env_list(args) -> None:
+    from app.cli import emit
+
+    rows = []
+    with _store(args) as store:
+        for env in store.environments():
+            counts = store.quarter_counts(env.id)
+            rows.append({**asdict(env), "captures": sum(c.total for c in counts.values()),
+                         "quarters": {q: {"total": c.total, "labelled": c.labelled, "skipped": c.skipped}
+                                      for q, c in counts.items()},
+                         "label_hours": round(store.label_hours(env.id), 3)})
+    lines = [f"{'name':24} {'captures':>8}  labelled per quarter (Q1 Q2 Q3 Q4)"]
+    for row in rows:
+        done = "  ".join(f"{q['labelled']}/{q['total']}" for q in row["quarters"].values())
+        lines.append(f"{row['name']:24} {row['captures']:>8}  {done}")
+    emit(args, {"environments": rows}, "\n".join(lines) if rows else
+         "no environments yet; create one with `doorqual env create NAME`")
+
+
+def import_command(args) -> None:
+    from app.cli import emit
+    from labeling.importer import import_path
+
+    if not args.fps > 0:
+        raise UsageError(f"--fps must be a positive number, got {args.fps}")
+    with _store(args) as store:
+        summary = import_path(store, args.path, args.env, fmt=args.format, classes=args.classes,
+                              topic=args.topic, fps=args.fps, pose_topic=args.pose_topic, robot=args.robot)
+    emit(args, summary.to_dict(), summary.text())
+
+
+def export_command(args) -> None:
+    from app.cli import emit
+    from labeling.exporter import export_env
+
+    with _store(args) as store:
+        result = export_env(store, args.env, args.format, args.out)
+    emit(args, result, f"exported {result['images']} image(s) of {result['environment']} "
+         f"({result['labelled']} labelled: {result['boxes']['closed']} closed, {result['boxes']['open']} "
+         f"open boxes; {result['unlabelled']} unlabelled) as {result['format']} to {result['out']}")
