@@ -17,11 +17,7 @@ from typing import Iterator
 import cv2
 import numpy as np
 
-try:
-    from labeling import LabelError
-except ImportError:  # until the labeling package defines its error type (same name, same role)
-    class LabelError(ValueError):
-        """Bad labelling input: the message says what was wrong and how to fix it."""
+from labeling.errors import LabelError
 
 IMAGE_TYPES = ("sensor_msgs/msg/Image", "sensor_msgs/msg/CompressedImage")
 # Preferred first: a localisation estimate (map frame) beats raw odometry.
