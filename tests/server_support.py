@@ -3,8 +3,12 @@ from __future__ import annotations
 
 import io
 import json
+import socket
+import threading
+import time
 
 import numpy as np
+import uvicorn
 from PIL import Image
 
 # Tables whose contents a refused request must leave as they were.
@@ -49,3 +53,35 @@ def upload(client, env: str, data: bytes, *, token: str | None = None, metadata=
     if metadata is not None:
         form["metadata"] = metadata if isinstance(metadata, str) else json.dumps(metadata)
     return client.post(f"/api/v1/environments/{env}/captures", headers=headers, files=files, data=form)
+
+
+class LiveServer:
+    """uvicorn in a thread on a fixed loopback port, stoppable and restartable (a lost network)."""
+
+    def __init__(self, app, port: int = 0) -> None:
+        self.app = app
+        self.sock = socket.socket()
+        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self.sock.bind(("127.0.0.1", port))
+        self.port = self.sock.getsockname()[1]
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.server = uvicorn.Server(uvicorn.Config(app, log_level="error", lifespan="off"))
+        self.thread: threading.Thread | None = None
+
+    def start(self, delay_s: float = 0.0) -> LiveServer:
+        def run():
+            time.sleep(delay_s)
+            self.server.run(sockets=[self.sock])
+
+        self.thread = threading.Thread(target=run, daemon=True)
+        self.thread.start()
+        if delay_s == 0:
+            deadline = time.monotonic() + 10
+            while not self.server.started and time.monotonic() < deadline:
+                time.sleep(0.01)
+        return self
+
+    def stop(self) -> None:
+        self.server.should_exit = True
+        self.thread.join(10)
+        self.sock.close()

@@ -2,51 +2,14 @@
 from __future__ import annotations
 
 import json
-import socket
-import threading
-import time
 
 import pytest
-import uvicorn
-
 from app.cli import main
 from app.server import create_app
 from app.upload import upload
 from storage.accounts import Accounts
-from tests.server_support import jpeg
+from tests.server_support import LiveServer, jpeg
 from tests.test_bags import write_ros1
-
-
-class LiveServer:
-    """uvicorn in a thread on a fixed loopback port, stoppable and restartable (a lost network)."""
-
-    def __init__(self, app, port: int = 0) -> None:
-        self.app = app
-        self.sock = socket.socket()
-        self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self.sock.bind(("127.0.0.1", port))
-        self.port = self.sock.getsockname()[1]
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.server = uvicorn.Server(uvicorn.Config(app, log_level="error", lifespan="off"))
-        self.thread: threading.Thread | None = None
-
-    def start(self, delay_s: float = 0.0) -> LiveServer:
-        def run():
-            time.sleep(delay_s)
-            self.server.run(sockets=[self.sock])
-
-        self.thread = threading.Thread(target=run, daemon=True)
-        self.thread.start()
-        if delay_s == 0:
-            deadline = time.monotonic() + 10
-            while not self.server.started and time.monotonic() < deadline:
-                time.sleep(0.01)
-        return self
-
-    def stop(self) -> None:
-        self.server.should_exit = True
-        self.thread.join(10)
-        self.sock.close()
 
 
 class FlakyUploads:
