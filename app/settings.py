@@ -1,0 +1,78 @@
+"""The worker's settings: plain data, kept in the data directory's `settings` table so every
+worker on the same data (this machine or another) runs the same way.
+
+    settings = WorkerSettings.load(store)
+    WorkerSettings(qualified_recipe={"epochs": 2}).save(store)
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+from app.errors import UsageError
+
+KEY = "worker"
+# Where a data directory's own general detector goes (it wins over the shipped one).
+LOCAL_GENERAL = Path("models") / "general.pt"
+
+
+@dataclass(frozen=True)
+class WorkerSettings:
+    general: str | None = None            # general detector checkpoint; None: LOCAL_GENERAL, else shipped
+    qualified_recipe: dict[str, Any] = field(default_factory=dict)  # overrides of the config's QD recipe
+    seed: int = 0                         # training seed (same labels + seed -> same model)
+    debounce_s: float = 30.0              # wait this long after the last label edit before a (re-)run
+    poll_s: float = 2.0                   # idle worker: how often to look for work
+    heartbeat_s: float = 5.0              # running job: how often to beat and write progress
+    stale_after_s: float = 60.0           # a running job silent this long is re-queued
+    prelabel: bool = True                 # store the best model's detections on unlabelled captures
+    prelabel_min_score: float = 0.05      # detections below this are not stored as suggestions
+    deploy: bool = False                  # train QD100 on all four quarters once they are labelled
+
+    @classmethod
+    def load(cls, store) -> "WorkerSettings":
+        row = store.db.execute("SELECT value FROM settings WHERE key = ?", [KEY]).fetchone()
+        return cls.from_dict(json.loads(row[0])) if row else cls()
+
+    def save(self, store) -> None:
+        with store.transaction() as db:
+            db.execute("INSERT INTO settings (key, value) VALUES (?, ?)"
+                       " ON CONFLICT (key) DO UPDATE SET value = excluded.value",
+                       [KEY, json.dumps(self.to_dict(), sort_keys=True)])
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> "WorkerSettings":
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise UsageError(f"unknown worker settings {unknown}; known: {sorted(known)}")
+        return cls(**data)
+
+    def with_(self, **changes: Any) -> "WorkerSettings":
+        return replace(self, **changes)
+
+
+def general_checkpoint(store, settings: WorkerSettings) -> Path:
+    """The general detector the protocol starts from: `settings.general`, else the data
+    directory's models/general.pt, else the shipped one. UsageError when there is none."""
+    if settings.general:
+        path = Path(settings.general)
+        path = path if path.is_absolute() else store.data_dir / path
+        if not path.is_file():
+            raise UsageError(f"the configured general detector {path} does not exist; fix the "
+                             "worker setting `general` or remove it to use the shipped detector")
+        return path
+    local = store.data_dir / LOCAL_GENERAL
+    if local.is_file():
+        return local
+    from models.weights import shipped_general_path
+    shipped = shipped_general_path(must_exist=False)
+    if shipped.is_file():
+        return shipped
+    raise UsageError(f"no general detector is configured: copy a checkpoint to {local} (e.g. from "
+                     "`doorqual train-general`) or set the worker setting `general` to one")

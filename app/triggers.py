@@ -1,0 +1,199 @@
+"""What the labelling state asks of the worker (DESIGN.md, "The qualification protocol").
+
+    Triggers(store, queue, settings).sync()      # every worker calls this while it polls
+
+- test quarter (4) complete -> `evaluate` the general detector on it (the GD row);
+- quarters 1..k and 4 complete -> `qualify` k (QD25, QD50, QD75; QD100 as `deploy` when the
+  settings ask for it); a model whose test labels changed is `evaluate`d again;
+- unlabelled captures a model has not seen yet -> `prelabel` them with the best fresh model.
+
+Each result remembers the `fingerprint` of the labels it came from (ids, versions and states of
+the captures used). When the labels change, the result is marked stale and a re-run is queued to
+start `debounce_s` after the last edit, not one per click. Jobs carry a key (one live job per key,
+enforced by the database), so several workers running the triggers queue each job once. A job
+that failed or was cancelled for the current labels is not queued again until they change.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+from dataclasses import dataclass
+from typing import Any
+
+from app.errors import UsageError
+from app.settings import WorkerSettings, general_checkpoint
+from storage.errors import StoreError
+from storage.queue import Job, JobQueue, utc
+from storage.results import ModelRecord, Results
+
+TEST_QUARTER = 4
+TEST_SPLIT = "quarter4"
+TRAINING_QUARTERS = {25: (1,), 50: (1, 2), 75: (1, 2, 3), 100: (1, 2, 3, 4)}
+# Lower runs first: suggestions help the technician now, the baseline is quick, training is long.
+PRIORITY = {"prelabel": 0, "evaluate": 1, "qualify": 2, "deploy": 3}
+
+
+def label_fingerprint(store, env_id: int, quarters: tuple[int, ...]) -> str:
+    """A hash of (id, version, state) of every capture of these quarters: any save, skip or new
+    capture changes it."""
+    marks = ", ".join("?" * len(quarters))
+    rows = store.db.execute(
+        f"SELECT id, version, state FROM captures WHERE environment_id = ? AND quarter IN ({marks})"
+        " ORDER BY id", [int(env_id), *quarters]).fetchall()
+    return hashlib.sha256(json.dumps([list(r) for r in rows]).encode()).hexdigest()[:16]
+
+
+def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int) -> str:
+    """Which labels and which general detector a qualified model at `fraction` comes from."""
+    return f"{(general.sha256 or '')[:12]}:{label_fingerprint(store, env_id, TRAINING_QUARTERS[fraction])}"
+
+
+@dataclass(frozen=True)
+class Want:
+    """A job the labelling state calls for; `payload["fingerprint"]` names the labels it is for."""
+
+    kind: str
+    key: str
+    payload: dict[str, Any]
+
+
+class Triggers:
+    def __init__(self, store, queue: JobQueue, settings: WorkerSettings):
+        self.store, self.queue, self.settings = store, queue, settings
+        self.results = Results(store)
+        self._general: tuple[tuple, ModelRecord] | None = None  # (path, mtime, size) -> row
+
+    def sync(self) -> list[Job]:
+        """Mark stale results, queue or postpone what the labels call for; returns those jobs."""
+        touched = []
+        for env in self.store.environments():
+            self.mark_stale(env.id)
+            for want in self.wants(env.id):
+                job = self._ensure(want)
+                if job is not None:
+                    touched.append(job)
+        return touched
+
+    # --- what is wanted ---------------------------------------------------------------------
+
+    def general(self) -> ModelRecord:
+        """The general detector's models row (UsageError when none is configured)."""
+        path = general_checkpoint(self.store, self.settings)
+        stat = os.stat(path)
+        identity = (str(path), stat.st_mtime_ns, stat.st_size)
+        if self._general is None or self._general[0] != identity:  # hash the file only when it changed
+            self._general = (identity, self.results.general_model(path))
+        return self._general[1]
+
+    def wants(self, env_id: int) -> list[Want]:
+        counts = self.store.quarter_counts(env_id)
+        if not counts[TEST_QUARTER].complete:
+            return []
+        test = label_fingerprint(self.store, env_id, (TEST_QUARTER,))
+        try:
+            general = self.general()
+        except UsageError:
+            # Queue the baseline anyway: its job fails at once with the reason, where the
+            # technician sees it (`doorqual jobs`, the dashboard), instead of nothing happening.
+            return [Want("evaluate", f"evaluate:{env_id}:GD",
+                         {"environment_id": env_id, "model_id": None, "fingerprint": f"no-general:{test}"})]
+        wants = []
+        if not self._evaluated(general.id, env_id, test):
+            wants.append(Want("evaluate", f"evaluate:{env_id}:GD", {
+                "environment_id": env_id, "model_id": general.id,
+                "fingerprint": f"{general.id}:{test}"}))
+        fractions = [25, 50, 75] + ([100] if self.settings.deploy else [])
+        for fraction in fractions:
+            if not all(counts[q].complete for q in TRAINING_QUARTERS[fraction]):
+                continue
+            trained_on = training_fingerprint(self.store, env_id, general, fraction)
+            model = self._model(env_id, fraction, trained_on)
+            if model is None:
+                kind = "deploy" if fraction == 100 else "qualify"
+                wants.append(Want(kind, f"{kind}:{env_id}:{fraction}", {
+                    "environment_id": env_id, "fraction": fraction, "general_id": general.id,
+                    "fingerprint": trained_on}))
+            elif not self._evaluated(model.id, env_id, test):
+                wants.append(Want("evaluate", f"evaluate:{env_id}:{model.id}", {
+                    "environment_id": env_id, "model_id": model.id, "fingerprint": f"{model.id}:{test}"}))
+        if self.settings.prelabel:
+            wants.extend(self._prelabel(env_id, general))
+        return wants
+
+    def best_model(self, env_id: int, general: ModelRecord) -> ModelRecord:
+        """The fresh qualified model trained on the most data, else the general detector."""
+        for fraction in (100, 75, 50, 25):
+            model = self.results.current_model(env_id, fraction)
+            if model is not None and model.parent_id == general.id:
+                return model
+        return general
+
+    def _prelabel(self, env_id: int, general: ModelRecord) -> list[Want]:
+        model = self.best_model(env_id, general)
+        pending, newest = self.store.db.execute(
+            "SELECT COUNT(*), (SELECT MAX(id) FROM captures WHERE environment_id = ?) FROM captures c"
+            " WHERE c.environment_id = ? AND c.state = 'unlabelled' AND NOT EXISTS (SELECT 1 FROM"
+            " prelabelled p WHERE p.capture_id = c.id AND p.model = ?)",
+            [env_id, env_id, model.label]).fetchone()
+        if not pending:
+            return []
+        # New captures (a higher newest id) or a new model make a new fingerprint; labelling
+        # the pending ones does not, so the job isn't postponed while the technician works.
+        return [Want("prelabel", f"prelabel:{env_id}", {
+            "environment_id": env_id, "model_id": model.id, "fingerprint": f"{model.label}:{newest}"})]
+
+    def _model(self, env_id: int, fraction: int, trained_on: str) -> ModelRecord | None:
+        found = [m for m in self.results.models(environment_id=env_id, fraction=fraction, fresh_only=True)
+                 if m.fingerprint == trained_on]
+        return found[-1] if found else None
+
+    def _evaluated(self, model_id: int, env_id: int, test: str) -> bool:
+        return any(e.fingerprint == test for e in self.results.evaluations(
+            environment_id=env_id, model_id=model_id, split=TEST_SPLIT, fresh_only=True))
+
+    # --- staleness --------------------------------------------------------------------------
+
+    def mark_stale(self, env_id: int) -> int:
+        """Flag results made from labels that have changed since; returns how many."""
+        test = label_fingerprint(self.store, env_id, (TEST_QUARTER,))
+        marked = 0
+        for evaluation in self.results.evaluations(environment_id=env_id, split=TEST_SPLIT, fresh_only=True):
+            if evaluation.fingerprint != test:
+                self.results.mark_evaluation_stale(evaluation.id)
+                self._mark_job(evaluation.job_id)
+                marked += 1
+        for model in self.results.models(environment_id=env_id, kind="qualified", fresh_only=True):
+            if model.parent_id is None or model.fraction not in TRAINING_QUARTERS:
+                continue
+            parent = self.results.model(model.parent_id)
+            if model.fingerprint != training_fingerprint(self.store, env_id, parent, model.fraction):
+                self.results.mark_model_stale(model.id)
+                self._mark_job(model.job_id)
+                marked += 1
+        return marked
+
+    def _mark_job(self, job_id: int | None) -> None:
+        if job_id is not None:
+            self.queue.mark_stale(job_id)
+
+    # --- queueing ---------------------------------------------------------------------------
+
+    def _ensure(self, want: Want) -> Job | None:
+        """Queue `want` unless a job already covers it; postpone a queued one whose labels moved."""
+        latest = self.queue.latest(want.key)
+        start = utc(self.settings.debounce_s) if self.settings.debounce_s > 0 else None
+        if latest is not None:
+            same = latest.payload.get("fingerprint") == want.payload["fingerprint"]
+            if latest.state == "running" or (latest.state == "queued" and same):
+                return None  # in hand; a running job's result is checked again when it is done
+            if latest.state == "queued":
+                return self.queue.get(latest.id) if self.queue.reschedule(latest.id, want.payload, start) else None
+            if same:
+                return None  # done, failed or cancelled for exactly these labels: respect that
+        try:
+            return self.queue.enqueue(want.kind, want.payload, key=want.key, run_after=start,
+                                      priority=PRIORITY[want.kind])
+        except StoreError:
+            return None  # another worker's triggers queued it a moment ago
+

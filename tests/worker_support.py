@@ -1,0 +1,63 @@
+"""Real labelled environments for the worker tests: drawn room images with doors whose boxes are
+known exactly, stored and labelled through the storage API as a technician would."""
+from __future__ import annotations
+
+import io
+
+import numpy as np
+from PIL import Image, ImageDraw
+
+from storage import Box, DoorStatus
+
+
+def door_scene(seed: int, width: int = 160, height: int = 120) -> tuple[bytes, list[Box]]:
+    """A PNG of a wall with 0-2 doors (closed: a panel in a frame; open: a dark opening with the
+    panel swung aside) and the doors' boxes."""
+    rng = np.random.default_rng(seed)
+    wall = tuple(int(c) for c in rng.integers(150, 230, 3))
+    image = Image.new("RGB", (width, height), wall)
+    draw = ImageDraw.Draw(image)
+    floor = int(height * rng.uniform(0.75, 0.85))
+    draw.rectangle([0, floor, width, height], fill=tuple(int(c) for c in rng.integers(60, 120, 3)))
+    boxes, x = [], int(rng.integers(4, 20))
+    for _ in range(int(rng.integers(0, 3))):
+        w, h = int(rng.integers(28, 44)), int(rng.integers(60, floor - 8))
+        if x + w + 4 > width:
+            break
+        y1 = floor - h
+        status = DoorStatus(int(rng.integers(0, 2)))
+        draw.rectangle([x, y1, x + w, floor], fill=(90, 60, 30))  # frame
+        if status == DoorStatus.CLOSED:
+            draw.rectangle([x + 3, y1 + 3, x + w - 3, floor], fill=tuple(int(c) for c in rng.integers(100, 200, 3)))
+            draw.ellipse([x + w - 9, y1 + h // 2, x + w - 6, y1 + h // 2 + 3], fill=(20, 20, 20))
+        else:
+            draw.rectangle([x + 3, y1 + 3, x + w - 3, floor], fill=(25, 25, 30))
+            draw.polygon([(x + 3, y1 + 3), (x + 10, y1 + 8), (x + 10, floor - 2), (x + 3, floor)],
+                         fill=tuple(int(c) for c in rng.integers(100, 200, 3)))
+        boxes.append(Box(x, y1, x + w, floor, status))
+        x += w + int(rng.integers(10, 30))
+    noise = rng.integers(-6, 7, size=(height, width, 3))
+    pixels = np.clip(np.asarray(image, dtype=np.int16) + noise, 0, 255).astype(np.uint8)
+    out = io.BytesIO()
+    Image.fromarray(pixels).save(out, "PNG")
+    return out.getvalue(), boxes
+
+
+def add_scenes(store, env_id: int, count: int, *, seed: int = 0) -> dict[int, list[Box]]:
+    """Store `count` drawn captures; returns {capture id: its true boxes}."""
+    truth = {}
+    for i in range(count):
+        data, boxes = door_scene(seed * 100_000 + i)
+        capture = store.add_capture(env_id, data, robot="test-robot", lighting="day")
+        truth[capture.id] = boxes
+    return truth
+
+
+def label_quarter(store, env_id: int, quarter: int, truth: dict[int, list[Box]], *,
+                  author: str = "ana", seconds: float = 24.0) -> int:
+    """Save the true boxes of every capture of the quarter (and the time spent); returns how many."""
+    captures = store.captures(env_id, quarter=quarter)
+    for capture in captures:
+        store.save_boxes(capture.id, truth[capture.id], author=author, base_version=capture.version)
+        store.record_label_time(capture.id, seconds, author)
+    return len(captures)
