@@ -43,7 +43,7 @@ class ImportSummary:
     existing: int = 0  # images the environment already had
     labelled: int = 0  # captures that got boxes (or "no doors") from this import
     unlabelled: int = 0  # images without labels, stored for the technician to label
-    boxes: Counter = field(default_factory=Counter)  # "closed"/"open" -> boxes stored
+    boxes: Counter = field(default_factory=lambda: Counter(closed=0, open=0))  # boxes stored
     ignored_boxes: int = 0  # boxes of classes mapped to `ignore`
     skipped: list[dict] = field(default_factory=list)  # {"file", "reason"}
     notes: Counter = field(default_factory=Counter)  # messy cases handled: name -> count
