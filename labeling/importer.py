@@ -24,7 +24,7 @@ from labeling.dataset import DatasetRead, LabelledImage, collect_images, files_u
 from labeling.errors import LabelError
 from labeling.quarters import ingest_order
 from labeling.validation import clamp_to_image
-from labeling.voc import read_voc
+from labeling.voc import is_voc_layout, read_voc
 from labeling.yolo import find_yaml, read_yolo
 
 FORMATS = ("auto", "images", "coco", "voc", "yolo")
@@ -88,7 +88,7 @@ def detect_format(path: Path) -> str:
     files = files_under(path)
     if any(is_coco(p) for p in files if p.suffix.lower() == ".json"):
         return "coco"
-    if any(p.suffix.lower() == ".xml" for p in files):
+    if is_voc_layout(path) or any(p.suffix.lower() == ".xml" for p in files):
         return "voc"
     if any("labels" in p.relative_to(path).parts and p.suffix == ".txt" for p in files):
         return "yolo"

@@ -21,7 +21,7 @@ def read_voc(root: Path) -> DatasetRead:
     read = DatasetRead(root if root.is_dir() else root.parent)
     files = files_under(root)
     xmls = [p for p in files if p.suffix.lower() == ".xml"]
-    if not xmls:
+    if not xmls and not is_voc_layout(root):
         raise LabelError(f"{root}: no Pascal VOC .xml files found; pick another --format")
     images = collect_images(read, files)
     by_name: dict[str, list[Path]] = {}
@@ -56,6 +56,11 @@ def read_voc(root: Path) -> DatasetRead:
             read.items.append(LabelledImage(image, None))
             read.notes["images without labels"] += 1
     return read
+
+
+def is_voc_layout(root: Path) -> bool:
+    """The VOC folders (an export whose images are all unlabelled has no XML at all)."""
+    return root.is_dir() and ((root / "Annotations").is_dir() or (root / "JPEGImages").is_dir())
 
 
 def _find_image(xml_path: Path, filename: str, by_name: dict[str, list[Path]]) -> Path | None:
