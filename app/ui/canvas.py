@@ -16,7 +16,7 @@ from app.ui.geometry import ImagePlane
 # The paper's colours: open green, closed red; suggestions dashed in the same colours.
 STATUS_RGB = {DoorStatus.CLOSED: (230, 40, 40), DoorStatus.OPEN: (30, 200, 60)}
 CORNER_RGB = (255, 255, 255)
-LINE_PX = 3.0
+LINE_PX = 4.0
 BOX_Z = -0.002  # boxes float just in front of the picture (the camera is at -Z)
 HIT_SCREEN_PX = 8.0  # how close (in screen pixels) a click must be to an outline to pick it
 

@@ -31,23 +31,35 @@ def available() -> bool:
 
 
 @contextmanager
-def browser_page(url: str, *, profile: str | None = None):
-    """One Chromium process, one page on `url` (a fresh profile unless `profile` is given)."""
+def browsers(url: str, count: int = 1):
+    """`count` Chromium processes (one page each, fresh profiles) on `url`: a list of Technicians."""
     from playwright.sync_api import sync_playwright
 
-    own = profile is None
-    profile = profile or tempfile.mkdtemp(prefix="doorqual-chromium-")
+    profiles = [tempfile.mkdtemp(prefix="doorqual-chromium-") for _ in range(count)]
     with sync_playwright() as pw:
-        context = pw.chromium.launch_persistent_context(
-            profile, executable_path=CHROMIUM, headless=True, args=FLAGS, viewport=VIEWPORT)
+        contexts = []
         try:
-            page = context.pages[0] if context.pages else context.new_page()
-            page.goto(url)
-            yield Technician(page)
+            for profile in profiles:
+                contexts.append(pw.chromium.launch_persistent_context(
+                    profile, executable_path=CHROMIUM, headless=True, args=FLAGS, viewport=VIEWPORT))
+            technicians = []
+            for context in contexts:
+                page = context.pages[0] if context.pages else context.new_page()
+                page.goto(url)
+                technicians.append(Technician(page))
+            yield technicians
         finally:
-            context.close()
-            if own:
+            for context in contexts:
+                context.close()
+            for profile in profiles:
                 shutil.rmtree(profile, ignore_errors=True)
+
+
+@contextmanager
+def browser_page(url: str):
+    """One Chromium, one page on `url`, a fresh profile: the Technician using it."""
+    with browsers(url, 1) as (technician,):
+        yield technician
 
 
 class Technician:

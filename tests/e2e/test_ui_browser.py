@@ -1,0 +1,156 @@
+"""The labelling UI in a real headless Chromium: clicks and keys in, rows in SQLite out.
+
+Each step leaves a screenshot under test-artifacts/ (git-ignored) to look at.
+"""
+import time
+
+import pytest
+
+from labeling import Box, DoorStatus
+from storage import Suggestion
+from tests.e2e.browser import browser_page, browsers
+from tests.e2e.conftest import H, W
+
+pytestmark = pytest.mark.e2e
+PX_TOL = 2.0
+
+
+def in_order(store):
+    from app.ui.session import protocol_order
+
+    env = store.environments()[0]
+    return protocol_order(store.captures(env.id))
+
+
+def first_capture(store):
+    return in_order(store)[0]
+
+
+def assert_box_at(box: Box, corners, status):
+    (u1, v1), (u2, v2) = corners
+    got = (box.x1, box.y1, box.x2, box.y2)
+    want = (min(u1, u2), min(v1, v2), max(u1, u2), max(v1, v2))
+    assert all(abs(g - w) <= PX_TOL for g, w in zip(got, want)), (got, want)
+    assert box.status == status
+
+
+def test_draw_two_boxes_set_status_next_reload_and_find_them_in_sqlite(ui, labelled_store):
+    store = labelled_store
+    cap = first_capture(store)
+    with browser_page(ui.url) as tech:
+        tech.sign_in("ana")
+        tech.wait_text(rf"Capture 1 / 8\S* · id {cap.id}\b")
+        tech.shot("01-start")
+        clicked = []
+        for (a, b), key in [(((62.5, 91), (181, 399)), "2"), (((300, 120), (377, 390)), "c")]:
+            pa = tech.pixel_of_screen(*tech.click_pixel(*a, W, H), W, H)
+            tech.wait_text("click the opposite corner")
+            pb = tech.pixel_of_screen(*tech.click_pixel(*b, W, H), W, H)
+            n = len(clicked) + 1
+            tech.wait_text(rf"Boxes: {n} .*selected #{n}")
+            tech.press(key)
+            tech.wait_text(rf"selected #{n} {'open' if key == '2' else 'closed'}")
+            clicked.append((pa, pb))
+        tech.shot("02-two-boxes")
+        tech.press("n")
+        tech.wait_text(r"Capture 2 / 8")
+        tech.shot("03-next-capture")
+        tech.page.reload()
+        tech.wait_text(r"Capture 2 / 8")  # the first capture is labelled: we resume after it
+        assert "Who is labelling" not in tech.page.inner_text("body")  # asked once per browser
+        tech.shot("04-after-reload")
+        tech.press("p")
+        tech.wait_text(rf"Capture 1 / 8.*labelled ✓")
+        tech.wait_text(r"Boxes: 2 \(1 open, 1 closed\)")
+        tech.shot("05-boxes-back-after-reload")
+    boxes = store.boxes(cap.id)
+    assert len(boxes) == 2
+    assert_box_at(boxes[0], clicked[0], DoorStatus.OPEN)
+    assert_box_at(boxes[1], clicked[1], DoorStatus.CLOSED)
+    author = store.db.execute("SELECT labelled_by FROM captures WHERE id = ?", [cap.id]).fetchone()[0]
+    assert author == "ana"
+    seconds = store.db.execute("SELECT SUM(seconds) FROM label_time WHERE capture_id = ?", [cap.id]).fetchone()[0]
+    assert seconds and seconds > 1.0  # the clicks above took a few real seconds
+
+
+def test_undo_redo_delete_and_drag_in_the_browser(ui, labelled_store):
+    store = labelled_store
+    cap = first_capture(store)
+    with browser_page(ui.url) as tech:
+        tech.sign_in("bo")
+        tech.wait_text(rf"id {cap.id}\b")
+        tech.drag_pixels((100, 100), (220, 380), W, H)
+        tech.wait_text(r"Boxes: 1 ")
+        tech.shot("06-dragged-box")
+        assert len(store.boxes(cap.id)) == 1
+        tech.press("Control+z")
+        tech.wait_text(r"Boxes: 0 ")
+        assert store.boxes(cap.id) == []
+        tech.shot("07-undone")
+        tech.press("Control+Shift+z")
+        tech.wait_text(r"Boxes: 1 ")
+        (box,) = store.boxes(cap.id)
+        tech.click_pixel(box.x1, (box.y1 + box.y2) / 2, W, H)  # its left edge: select
+        tech.wait_text(r"selected #1")
+        tech.press("x")
+        tech.wait_text(r"Boxes: 0 ")
+        assert store.boxes(cap.id) == []
+        tech.shot("08-deleted")
+
+
+def test_accept_suggestions_with_enter_and_by_click(ui, labelled_store):
+    store = labelled_store
+    cap = first_capture(store)
+    proposals = [Suggestion(Box(60, 90, 180, 400, DoorStatus.OPEN, "prelabel"), 0.93, "gd-small"),
+                 Suggestion(Box(280, 110, 360, 390, DoorStatus.CLOSED, "prelabel"), 0.81, "gd-small")]
+    store.save_suggestions(cap.id, proposals, model="gd-small")
+    second = in_order(store)[1]
+    with browser_page(ui.url) as tech:
+        tech.sign_in("cy")
+        tech.wait_text(r"Suggestions: 2 from model gd-small")
+        tech.shot("09-suggestions-dashed")
+        tech.press("Enter")
+        tech.wait_text(r"Boxes: 2 \(1 open, 1 closed\)")
+        tech.shot("10-suggestions-accepted")
+    assert store.boxes(cap.id) == [p.box for p in proposals]
+    assert {b.source for b in store.boxes(cap.id)} == {"prelabel"}
+    store.save_suggestions(second.id, proposals[:1], model="gd-small")
+    with browser_page(ui.url) as tech:
+        tech.sign_in("cy")
+        tech.wait_text(r"Capture 2 / 8")
+        tech.press("p")
+        tech.press("n")  # there and back: the suggestion of capture 2 is shown again
+        tech.wait_text(rf"Capture 2 / 8 · id {second.id}\b")
+        tech.wait_text(r"Suggestions: 1 from model gd-small")
+        tech.click_pixel(120, 250, W, H)  # inside the dashed box: accepts that one
+        tech.wait_text(r"Boxes: 1 \(1 open")
+        tech.shot("11-suggestion-accepted-by-click")
+    assert store.boxes(second.id) == [proposals[0].box]
+
+
+def test_conflict_between_two_browsers_loses_nothing(ui, labelled_store):
+    store = labelled_store
+    cap = first_capture(store)
+    with browsers(ui.url, 2) as (ana, bo):
+        ana.sign_in("ana")
+        bo.sign_in("bo")
+        for tech in (ana, bo):
+            tech.wait_text(rf"id {cap.id}\b")
+        ana.click_pixel(60, 90, W, H)
+        ana.click_pixel(180, 400, W, H)
+        ana.wait_text(r"Boxes: 1 ")
+        bo.click_pixel(300, 110, W, H)
+        bo.click_pixel(370, 390, W, H)
+        bo.wait_text(r"Someone else saved capture")
+        bo.wait_text(r"Boxes: 1 ")
+        bo.shot("12-conflict-notice")
+        (saved,) = store.boxes(cap.id)
+        assert saved.x1 < 100  # ana's box stayed; bo's edit was refused, not written over it
+        bo.press("Control+z")  # bo brings back their own box, knowingly
+        bo.wait_text(r"Boxes: 1 ")
+        time.sleep(0.5)
+        (saved,) = store.boxes(cap.id)
+        assert saved.x1 > 250
+        last = store.history(cap.id)[-1]  # ana's set is kept, replaced by bo in the open
+        assert (last.author, last.replaced_by) == ("ana", "bo") and last.boxes[0].x1 < 100
+        bo.shot("13-conflict-resolved")
