@@ -1,0 +1,277 @@
+"""The paper's qualification protocol on one environment (Section IV-B and Table I).
+
+Quarter 4 is the test set. The general detector GD is evaluated on it; then GD is fine-tuned on
+quarter 1, on quarters 1-2 and on 1-3 (always from the GD weights, with a fresh optimizer),
+giving QD25, QD50, QD75, each evaluated on quarter 4. The table has AP per status, the increment
+over the row above, and TP / FP / BFD at rho_c.
+
+Each step is its own function so that the worker can run it as its own job and store its result:
+
+    detector = fine_tune(general, training_samples(quarters, "QD25"), recipe, workdir / "QD25")
+    evaluation = evaluate_on_test(detector, quarters[TEST_QUARTER])
+    document = table({"GD": gd_eval, "QD25": evaluation, ...})
+
+and `qualify` runs them all in order.
+"""
+from __future__ import annotations
+
+import copy
+import time
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+from models import metrics
+from models.config import ModelError
+from models.data import Sample
+from models.detector import Detector
+from models.evaluation import evaluate_detector
+from models.recipes import Recipe
+from models.train import Progress, Stop, train
+
+TEST_QUARTER = 4
+# Each qualified row and the quarters it is fine-tuned on. QD100 (all four) is the deployed
+# model; it has no honest test set of its own.
+TRAINING_QUARTERS: dict[str, tuple[int, ...]] = {
+    "QD25": (1,), "QD50": (1, 2), "QD75": (1, 2, 3), "QD100": (1, 2, 3, 4),
+}
+ROW_ORDER = ("GD", "QD25", "QD50", "QD75", "QD100")
+NOT_TESTED = "QD100 is trained on the test quarter too: its scores are not an honest test"
+
+# callback(row, progress): progress is the training Progress of that row's fine-tuning, or
+# None when the row's evaluation on the test quarter starts.
+ProtocolCallback = Callable[[str, "Progress | None"], None]
+
+
+def training_samples(quarters: Mapping[int, Sequence[Sample]], row: str) -> list[Sample]:
+    """The samples a qualified row is fine-tuned on (quarters 1..k, in quarter order)."""
+    if row not in TRAINING_QUARTERS:
+        raise ModelError(f"unknown qualified row {row!r}; use one of {sorted(TRAINING_QUARTERS)}")
+    return [sample for quarter in TRAINING_QUARTERS[row] for sample in quarters.get(quarter, ())]
+
+
+def _check_quarters(quarters: Mapping[int, Sequence[Sample]], rows: Sequence[str]) -> None:
+    unknown = sorted(set(quarters) - {1, 2, 3, 4})
+    if unknown:
+        raise ModelError(f"quarters {unknown} do not exist; quarters are 1, 2, 3 and 4 (the test quarter)")
+    if not quarters.get(TEST_QUARTER):
+        raise ModelError("the test quarter (4) is empty; label quarter 4 first, the protocol tests on it")
+    for row in rows:
+        if row != "GD" and not training_samples(quarters, row):
+            raise ModelError(f"{row} has no training images (quarters {TRAINING_QUARTERS[row]} are empty); "
+                             "label them first or leave the row out")
+
+
+def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, workdir: "str | Path", *,
+              callback: Callable[[Progress], None] | None = None, threads: int | None = None,
+              seed: int = 0) -> Detector:
+    """A qualified detector: a copy of `general` trained on `samples`; `general` is untouched.
+
+    Always starts from the GD weights with a fresh optimizer (the paper's recipe); `workdir`
+    keeps the epoch checkpoints, so a stopped fine-tuning resumes there. A callback raising
+    models.train.Stop ends it after saving, and Stop is raised again here so that nobody
+    mistakes a half-trained model for a finished one.
+    """
+    if not samples:
+        raise ModelError("no training samples for fine-tuning; label at least one image of quarter 1")
+    workdir = Path(workdir)
+    workdir.mkdir(parents=True, exist_ok=True)
+    detector = Detector(copy.deepcopy(general.model), copy.deepcopy(general.meta))
+    stopped = []
+
+    def relay(progress: Progress) -> None:
+        if callback is None:
+            return
+        try:
+            callback(progress)
+        except Stop:
+            stopped.append(progress)
+            raise
+
+    started = time.monotonic()
+    detector = train(detector, list(samples), recipe, workdir=workdir, callback=relay, threads=threads, seed=seed)
+    if stopped:
+        raise Stop(f"fine-tuning stopped at epoch {stopped[0].epoch}; run it again with {workdir} to resume")
+    detector.meta.update({
+        "kind": "qualified",
+        "parent": general.meta.get("init") or general.meta.get("kind", "general"),
+        "fine_tune_seconds": round(time.monotonic() - started, 1),
+    })
+    return detector
+
+
+def evaluate_on_test(detector: Detector, test: Sequence[Sample], *, iou: float = 0.5, rho_c: float = 0.75,
+                     threads: int | None = None) -> dict[str, Any]:
+    """One row's evaluation on the test quarter: models.evaluation.evaluate_detector."""
+    if not test:
+        raise ModelError("the test quarter (4) is empty; label quarter 4 first, the protocol tests on it")
+    return evaluate_detector(detector, test, iou=iou, rho_c=rho_c, threads=threads)
+
+
+def _increment(now: float | None, before: float | None) -> float | None:
+    """Relative increment over the row above, as the paper's tables (70% = 0.70)."""
+    if now is None or before is None or before == 0:
+        return None
+    return (now - before) / before
+
+
+def row(name: str, evaluation: Mapping[str, Any], *, mode: str = "paper", above: Mapping[str, Any] | None = None,
+        label_hours: float | None = None, train_images: int | None = None) -> dict[str, Any]:
+    """One row of the table from one evaluation (see table_rows); `above` is the previous row."""
+    if mode not in metrics.MODES:
+        raise ModelError(f"unknown evaluation mode {mode!r}; use 'paper' or 'standard'")
+    ap = dict(evaluation[mode]["ap"])
+
+    def difference(status: str) -> float | None:
+        if above is None or ap[status] is None or above["ap"][status] is None:
+            return None
+        return ap[status] - above["ap"][status]
+
+    out = {
+        "name": name,
+        "ap": ap,
+        "increment": {s: _increment(ap[s], above["ap"][s]) if above else None for s in metrics.STATUSES},
+        "increment_points": {s: difference(s) for s in metrics.STATUSES},
+        "ap_paper": dict(evaluation["paper"]["ap"]),
+        "ap_standard": dict(evaluation["standard"]["ap"]),
+        **{key: evaluation["robot"][key] for key in ("gt", "tp", "fp", "bfd", "tp_pct", "fp_pct", "bfd_pct")},
+        "training_quarters": list(TRAINING_QUARTERS.get(name, ())),
+        "train_images": train_images,
+        "label_hours": label_hours,
+    }
+    if name == "QD100":
+        out["note"] = NOT_TESTED
+    return out
+
+
+def table_rows(evaluations: Mapping[str, Mapping[str, Any]], *, mode: str = "paper",
+               label_hours: Mapping[int, float] | None = None,
+               train_images: Mapping[str, int] | None = None) -> list[dict[str, Any]]:
+    """The table of `qualify --json`, one row per evaluated detector, in GD, QD25 ... order.
+
+    evaluations: {row name: evaluate_on_test(...)}; mode picks which AP fills "ap".
+    Each row: "name", "ap" {"closed", "open"} (0..1), "increment" (relative to the row above,
+    0.70 = +70 %, None for the first row or when the row above is 0), "increment_points" (AP
+    difference), "ap_paper", "ap_standard", "gt", "tp", "fp", "bfd", "tp_pct", "fp_pct",
+    "bfd_pct" (0..100 of gt), "training_quarters", "train_images", "label_hours" (hours spent
+    labelling its training quarters; GD 0; None when unknown), and for QD100 a "note".
+    """
+    unknown = sorted(set(evaluations) - set(ROW_ORDER))
+    if unknown:
+        raise ModelError(f"unknown table rows {unknown}; rows are {list(ROW_ORDER)}")
+    rows: list[dict[str, Any]] = []
+    for name in (n for n in ROW_ORDER if n in evaluations):
+        quarters = TRAINING_QUARTERS.get(name, ())
+        hours = None
+        if label_hours is not None and all(q in label_hours for q in quarters):
+            hours = float(sum(label_hours[q] for q in quarters))
+        rows.append(row(name, evaluations[name], mode=mode, above=rows[-1] if rows else None,
+                        label_hours=hours, train_images=(train_images or {}).get(name)))
+    return rows
+
+
+def table(evaluations: Mapping[str, Mapping[str, Any]], *, mode: str = "paper",
+          label_hours: Mapping[int, float] | None = None,
+          train_images: Mapping[str, int] | None = None) -> dict[str, Any]:
+    """The whole `qualify --json` document: {"rows", "mode", "iou", "rho_c", "test_images", "gt"}."""
+    rows = table_rows(evaluations, mode=mode, label_hours=label_hours, train_images=train_images)
+    first = next(iter(evaluations.values()), None)
+    return {
+        "rows": rows,
+        "mode": mode,
+        "iou": first["iou"] if first else None,
+        "rho_c": first["rho_c"] if first else None,
+        "test_images": first["images"] if first else 0,
+        "gt": first["robot"]["gt"] if first else 0,
+    }
+
+
+def qualify(general: Detector, quarters: Mapping[int, Sequence[Sample]], *, recipe: Recipe,
+            workdir: "str | Path", callback: ProtocolCallback | None = None, rows: Sequence[str] = ROW_ORDER[:4],
+            mode: str = "paper", iou: float = 0.5, rho_c: float = 0.75, threads: int | None = None,
+            seed: int = 0, label_hours: Mapping[int, float] | None = None) -> dict[str, Any]:
+    """The whole protocol: evaluate GD on quarter 4, fine-tune and evaluate each qualified row.
+
+    quarters: {1: [Sample], 2: ..., 3: ..., 4: test}. rows: which rows to produce (default GD,
+    QD25, QD50, QD75; add "QD100" for the deployed model). Each fine-tuning keeps its epoch
+    checkpoints in workdir/<row>/ and its final weights in workdir/<row>.pt, so running again
+    with the same workdir resumes instead of starting over.
+    Returns table(...) plus "checkpoints" {row: path} and "evaluations" {row: full evaluation}.
+    """
+    unknown = [row for row in rows if row not in ROW_ORDER]
+    if unknown:
+        raise ModelError(f"unknown table rows {unknown}; rows are {list(ROW_ORDER)}")
+    if mode not in metrics.MODES:
+        raise ModelError(f"unknown evaluation mode {mode!r}; use 'paper' or 'standard'")
+    _check_quarters(quarters, rows)
+    workdir = Path(workdir)
+    test = list(quarters[TEST_QUARTER])
+    evaluations: dict[str, dict[str, Any]] = {}
+    checkpoints: dict[str, str] = {}
+    sizes: dict[str, int] = {}
+    for row in (r for r in ROW_ORDER if r in rows):
+        if row == "GD":
+            detector = general
+        else:
+            samples = training_samples(quarters, row)
+            sizes[row] = len(samples)
+            progress = (lambda p, row=row: callback(row, p)) if callback else None
+            detector = fine_tune(general, samples, recipe, workdir / row, callback=progress,
+                                 threads=threads, seed=seed)
+            checkpoints[row] = str(detector.save(workdir / f"{row}.pt", {"row": row, "train_images": len(samples)}))
+        if callback:
+            callback(row, None)
+        evaluations[row] = evaluate_on_test(detector, test, iou=iou, rho_c=rho_c, threads=threads)
+    document = table(evaluations, mode=mode, label_hours=label_hours, train_images=sizes)
+    document["recipe"] = recipe.to_dict()
+    document["checkpoints"] = checkpoints
+    document["evaluations"] = evaluations
+    return document
+
+
+# ---------------------------------------------------------------------------------------------
+# The paper's layout, as text
+
+
+def _pct(value: float | None) -> str:
+    return "--" if value is None else f"{100 * value:.0f}"
+
+
+def _increment_text(value: float | None) -> str:
+    return "--" if value is None else f"{100 * value:+.0f}%"
+
+
+def format_table(document: Mapping[str, Any]) -> str:
+    """Two blocks in the paper's layout: AP per status with increments (Table I), then GT, TP
+    (TP%), FP (FP%), BFD (BFD%) (Table III)."""
+    mode, rows = document["mode"], document["rows"]
+    w = max([6] + [len(r["name"]) + 1 for r in rows])
+    lines = [
+        f"AP ({mode} mode, IoU {document['iou']}, rho_c {document['rho_c']}) on the test quarter: "
+        f"{document['test_images']} images, {document['gt']} doors",
+        f"{'Exp.':<{w}} {'Label':<7} {'AP':>4} {'Increment':>10}",
+    ]
+    for row in rows:
+        for k, status in enumerate(metrics.STATUSES):
+            name = row["name"] if k == 0 else ""
+            lines.append(f"{name:<{w}} {status.capitalize():<7} {_pct(row['ap'][status]):>4} "
+                         f"{_increment_text(row['increment'][status]):>10}")
+    lines.append("")
+    lines.append(f"{'Exp.':<{w}} {'GT':>5} {'TP (TP%)':>12} {'FP (FP%)':>12} {'BFD (BFD%)':>12}")
+
+    def count(row: Mapping[str, Any], kind: str) -> str:
+        share = row[f"{kind}_pct"]
+        return f"{row[kind]} ({'--' if share is None else f'{share:.0f}%'})"
+
+    for row in rows:
+        lines.append(f"{row['name']:<{w}} {row['gt']:>5} {count(row, 'tp'):>12} {count(row, 'fp'):>12} "
+                     f"{count(row, 'bfd'):>12}")
+    if any(row["name"] == "QD100" for row in rows):
+        lines.append(f"note: {NOT_TESTED}")
+    return "\n".join(lines)
+
+
+def format_row(name: str, evaluation: Mapping[str, Any], *, mode: str = "paper") -> str:
+    """One evaluation in the table's layout (what `doorqual evaluate` prints)."""
+    return format_table({"rows": [row(name, evaluation, mode=mode)], "mode": mode, "iou": evaluation["iou"],
+                         "rho_c": evaluation["rho_c"], "test_images": evaluation["images"],
+                         "gt": evaluation["robot"]["gt"]})
