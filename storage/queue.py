@@ -132,11 +132,13 @@ class JobQueue:
 
     def progress(self, job_id: int, worker: str, *, fraction: float, epoch: int | None = None,
                  epochs: int | None = None, loss: float | None = None, eta_s: float | None = None) -> bool:
-        """Record progress (fraction 0..1) and beat; False when the job is no longer its own."""
+        """Record progress (fraction 0..1) and beat; False when the job is no longer its own.
+        Epoch, epochs and loss left None keep their last values (an evaluation after training)."""
         fraction = min(1.0, max(0.0, float(fraction)))
         with self.store.transaction() as db:
             cursor = db.execute(
-                "UPDATE jobs SET progress = ?, epoch = ?, epochs = ?, loss = ?, eta_s = ?, heartbeat = ?"
+                "UPDATE jobs SET progress = ?, epoch = COALESCE(?, epoch), epochs = COALESCE(?, epochs),"
+                " loss = COALESCE(?, loss), eta_s = ?, heartbeat = ?"
                 " WHERE id = ? AND state = 'running' AND worker = ?",
                 [fraction, epoch, epochs, loss, eta_s, utc(), int(job_id), worker])
             return cursor.rowcount == 1

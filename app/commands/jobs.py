@@ -1,0 +1,102 @@
+"""Worker commands: `worker`, `jobs [cancel ID]`, `report --env NAME` (DESIGN.md, "Command line")."""
+from __future__ import annotations
+
+import argparse
+
+
+def register(subparsers, common: argparse.ArgumentParser) -> None:
+    worker = subparsers.add_parser("worker", parents=[common],
+                                   help="run a background worker (training, evaluation, pre-labels)")
+    worker.add_argument("--threads", type=int, default=None, metavar="N",
+                        help="torch threads for training (default: torch's choice); keep the UI responsive")
+    worker.add_argument("--until-idle", action="store_true",
+                        help="exit once no job is queued or running (for scripts)")
+    worker.set_defaults(func=worker_command)
+
+    jobs = subparsers.add_parser("jobs", parents=[common], help="list jobs with state and progress")
+    jobs.add_argument("--last", type=int, default=30, metavar="N", help="finished jobs to show (30)")
+    jobs.set_defaults(func=jobs_command)
+    actions = jobs.add_subparsers(dest="jobs_command", required=False, parser_class=type(jobs))
+    cancel = actions.add_parser("cancel", parents=[common], help="cancel a queued or running job")
+    cancel.add_argument("id", type=int, metavar="ID")
+    cancel.set_defaults(func=cancel_command)
+
+    report = subparsers.add_parser("report", parents=[common],
+                                   help="the qualification table and plots of an environment")
+    report.add_argument("--env", required=True, metavar="NAME")
+    report.add_argument("--mode", default="paper", choices=["paper", "standard"])
+    report.add_argument("--out", metavar="DIR", help="where report.json and the PNGs go "
+                                                     "(default: DATA/reports/<id>-<env>/)")
+    report.set_defaults(func=report_command)
+
+
+def _store(args):
+    from storage import Store
+
+    return Store.open(args.data)
+
+
+def worker_command(args) -> int:
+    import logging
+
+    from app.errors import UsageError
+    from app.worker import run_worker
+
+    if args.threads is not None and args.threads < 1:
+        raise UsageError(f"--threads must be at least 1, got {args.threads}")
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
+    run_worker(args.data, threads=args.threads, exit_when_idle=args.until_idle)
+    return 0
+
+
+def jobs_command(args) -> None:
+    from app.cli import emit
+    from app.errors import UsageError
+    from storage.queue import JobQueue
+
+    if args.last < 0:
+        raise UsageError(f"--last must be 0 or more, got {args.last}")
+    with _store(args) as store:
+        every = JobQueue(store).jobs()
+    live = [j for j in every if j.state in ("queued", "running")]
+    finished = [j for j in every if j.state not in ("queued", "running")][-args.last:] if args.last else []
+    shown = sorted(live + finished, key=lambda j: j.id)
+    emit(args, {"jobs": [j.to_dict() for j in shown]}, format_jobs(shown))
+
+
+def format_jobs(jobs) -> str:
+    if not jobs:
+        return "no jobs yet (label the test quarter of an environment; a worker queues them)"
+    lines = [f"{'id':>4}  {'kind':<8}  {'state':<9}  {'progress':>8}  {'epoch':>7}  {'loss':>7}  "
+             f"{'eta':>6}  {'try':>3}  what"]
+    for job in jobs:
+        epoch = f"{job.epoch}/{job.epochs}" if job.epoch is not None and job.epochs else ""
+        loss = f"{job.loss:.3f}" if job.loss is not None else ""
+        eta = f"{job.eta_s:.0f}s" if job.eta_s and job.state == "running" else ""
+        what = (job.key or "") + (" (stale)" if job.stale else "")
+        if job.error:
+            what += f"  error: {job.error[:100]}"
+        lines.append(f"{job.id:>4}  {job.kind:<8}  {job.state:<9}  {100 * job.progress:>7.0f}%  {epoch:>7}  "
+                     f"{loss:>7}  {eta:>6}  {job.attempts:>3}  {what}")
+    return "\n".join(lines)
+
+
+def cancel_command(args) -> None:
+    from app.cli import emit
+    from storage.queue import JobQueue
+
+    with _store(args) as store:
+        job = JobQueue(store).cancel(args.id)
+    emit(args, job.to_dict(), f"cancelled job {job.id} ({job.kind}); a running one stops at its next step")
+
+
+def report_command(args) -> None:
+    from app.cli import emit
+    from app.report import build_report, format_report, write_report
+
+    with _store(args) as store:
+        env = store.environment(args.env)
+        document = build_report(store, env, mode=args.mode)
+        paths = write_report(store, env, document, args.out)
+    document["files"] = [str(p) for p in paths]
+    emit(args, document, format_report(document) + "\nwrote " + ", ".join(str(p) for p in paths))

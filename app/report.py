@@ -1,0 +1,190 @@
+"""The qualification report of one environment, from the rows the worker stored.
+
+    document = build_report(store, env, mode="paper")   # what `doorqual report --json` prints
+    paths = write_report(store, env, document)           # reports/<env>/report.json + 2 PNGs
+
+The table is the paper's layout (models.protocol.table): GD, QD25, QD50, QD75 (QD100 when
+deployed, flagged as having no honest test set), AP per status with the increment over the row
+above, TP% / FP% / BFD% at rho_c, and the hours of labelling each row's training data cost.
+Each row uses the newest fresh evaluation of that row's model on the test quarter (a stale one
+only when there is no fresh one, and then it says so). Plots: AP against the % of the building's
+data used (with the GD baseline), and TP/FP/BFD against rho_c for the latest QD (the paper's
+Fig. 8).
+"""
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+from typing import Any
+
+from app.errors import UsageError
+from app.triggers import TEST_SPLIT
+from models import metrics
+from models.protocol import ROW_ORDER, format_table, table
+from storage.results import EvaluationRecord, ModelRecord, Results
+
+FRACTION_OF = {"GD": 0, "QD25": 25, "QD50": 50, "QD75": 75, "QD100": 100}
+
+
+def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
+    """The report document: models.protocol.table(...) plus, per row, its model, whether it is
+    stale and when it was evaluated; and the environment's labelling progress."""
+    if mode not in metrics.MODES:
+        raise UsageError(f"unknown evaluation mode {mode!r}; use paper or standard")
+    picked = latest_rows(store, environment.id)
+    evaluations = {name: document for name, (_, document, _) in picked.items()}
+    hours = {q: store.label_hours(environment.id, [q]) for q in (1, 2, 3, 4)}
+    sizes = {name: document.get("train_images") for name, (_, document, _) in picked.items()
+             if document.get("train_images") is not None}
+    report = table(evaluations, mode=mode, label_hours=hours, train_images=sizes)
+    for row in report["rows"]:
+        model, document, stale = picked[row["name"]]
+        row.update({"model_id": model.id, "stale": stale, "evaluated": document["evaluated"]})
+        if row["name"] != "GD":
+            row["label_hours"] = model.label_hours if model.label_hours is not None else row["label_hours"]
+    report["environment"] = environment.name
+    report["quarters"] = {q: {"total": c.total, "labelled": c.labelled, "skipped": c.skipped,
+                              "complete": c.complete}
+                          for q, c in store.quarter_counts(environment.id).items()}
+    report["test_label_hours"] = hours[4]
+    report["sweep"] = _latest_qd_sweep(picked)
+    return report
+
+
+def latest_rows(store, env_id: int) -> dict[str, tuple[ModelRecord, dict[str, Any], bool]]:
+    """{row name: (model, evaluate_detector-shaped document, stale)} for the rows that have an
+    evaluation on this environment's test quarter."""
+    results = Results(store)
+    groups: dict[tuple, dict[str, EvaluationRecord]] = {}
+    for evaluation in results.evaluations(environment_id=env_id, split=TEST_SPLIT):
+        key = (evaluation.model_id, evaluation.job_id, evaluation.fingerprint)
+        groups.setdefault(key, {})[evaluation.mode] = evaluation
+    best: dict[str, tuple[tuple, ModelRecord, dict[str, Any], bool]] = {}
+    for (model_id, _, _), modes in groups.items():
+        if set(modes) != set(metrics.MODES):
+            continue
+        model = results.model(model_id)
+        if model.kind == "qualified" and model.environment_id != env_id:
+            continue
+        paper, standard = modes["paper"], modes["standard"]
+        stale = paper.stale or standard.stale or model.stale
+        rank = (not stale, paper.id)  # fresh beats stale, then newest
+        name = model.row_name
+        if name in FRACTION_OF and (name not in best or rank > best[name][0]):
+            best[name] = (rank, model, _document(results, paper, standard), stale)
+    return {name: best[name][1:] for name in ROW_ORDER if name in best}
+
+
+def _document(results: Results, paper: EvaluationRecord, standard: EvaluationRecord) -> dict[str, Any]:
+    """Two stored mode rows back into models.evaluation.evaluate_detector's shape."""
+    scores = paper.result or {}
+    document = {
+        "iou": scores.get("iou"), "rho_c": scores.get("rho_c"), "images": scores.get("images"),
+        "negative_images": scores.get("negative_images"), "paper": paper.result,
+        "standard": standard.result,
+        "robot": {k: scores.get(k) for k in ("gt", "tp", "fp", "bfd", "duplicates", "detections",
+                                              "tp_pct", "fp_pct", "bfd_pct")},
+        "sweep": paper.sweep or [], "evaluated": paper.created,
+    }
+    if paper.job_id is not None:
+        job = results.store.db.execute("SELECT result FROM jobs WHERE id = ?", [paper.job_id]).fetchone()
+        if job and job[0]:
+            document["train_images"] = json.loads(job[0]).get("train_images")
+    return document
+
+
+def _latest_qd_sweep(picked: dict[str, tuple]) -> dict[str, Any] | None:
+    for name in ("QD75", "QD50", "QD25"):
+        if name in picked:
+            return {"name": name, "rows": picked[name][1]["sweep"]}
+    return None
+
+
+# --- text and files -----------------------------------------------------------------------------
+
+def format_report(report: dict[str, Any]) -> str:
+    """The paper's layout (models.protocol.format_table) with labelling progress and staleness."""
+    quarters = report["quarters"]
+    progress = ", ".join(f"q{q} {c['labelled'] + c['skipped']}/{c['total']}" for q, c in quarters.items())
+    head = f"environment {report['environment']}: labelled {progress}"
+    if not report["rows"]:
+        return head + "\nno evaluation yet: label the test quarter (4) and let a worker run (`doorqual worker`)"
+    lines = [head, format_table(report)]
+    hours = ", ".join(f"{r['name']} {r['label_hours']:.2f} h" for r in report["rows"] if r["label_hours"] is not None)
+    lines.append(f"labelling (training data): {hours}; test quarter {report['test_label_hours']:.2f} h")
+    stale = [r["name"] for r in report["rows"] if r["stale"]]
+    if stale:
+        lines.append(f"stale (labels changed since; a re-run is queued): {', '.join(stale)}")
+    return "\n".join(lines)
+
+
+def report_dir(store, environment) -> Path:
+    safe = re.sub(r"[^A-Za-z0-9._-]+", "_", environment.name).strip("._") or "env"
+    return store.data_dir / "reports" / f"{environment.id}-{safe}"
+
+
+def write_report(store, environment, report: dict[str, Any], out_dir: str | Path | None = None) -> list[Path]:
+    """report.json and the two PNG plots into `out_dir` (default reports/<id>-<env>/)."""
+    out = Path(out_dir) if out_dir is not None else report_dir(store, environment)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as error:
+        raise UsageError(f"cannot write the report to {out}: {error.strerror}; pass another --out") from None
+    paths = [out / "report.json"]
+    paths[0].write_text(json.dumps(report, indent=2, default=str) + "\n")
+    if report["rows"]:
+        paths.append(plot_ap(report, out / "ap_vs_data.png"))
+    if report["sweep"]:
+        paths.append(plot_sweep(report, out / "tp_fp_bfd_vs_rho_c.png"))
+    return paths
+
+
+def plot_ap(report: dict[str, Any], path: Path) -> Path:
+    """AP per status (%) against the % of the building's data used for training; GD dashed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = [r for r in report["rows"] if r["name"] in FRACTION_OF and r["name"] != "QD100"]
+    figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=120)
+    for status, colour in (("closed", "tab:red"), ("open", "tab:green")):
+        points = [(FRACTION_OF[r["name"]], 100 * r["ap"][status]) for r in rows if r["ap"][status] is not None]
+        if points:
+            axes.plot(*zip(*points), marker="o", color=colour, label=f"{status}")
+        gd = next((r for r in rows if r["name"] == "GD" and r["ap"][status] is not None), None)
+        if gd is not None:
+            axes.axhline(100 * gd["ap"][status], color=colour, linestyle="--", linewidth=1,
+                         label=f"GD baseline ({status})")
+    axes.set(xlabel="% of the building's data used for fine-tuning", ylabel=f"AP (%, {report['mode']} mode)",
+             title=f"{report['environment']}: AP vs labelled data", xticks=[0, 25, 50, 75], ylim=(0, 100))
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+    return path
+
+
+def plot_sweep(report: dict[str, Any], path: Path) -> Path:
+    """TP%, FP%, BFD% of GT doors against rho_c for the latest qualified detector."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sweep = report["sweep"]
+    rows = sweep["rows"]
+    rho = [r["rho_c"] for r in rows]
+    figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=120)
+    for kind, colour in (("tp", "tab:green"), ("fp", "tab:orange"), ("bfd", "tab:red")):
+        axes.plot(rho, [r[f"{kind}_pct"] if r[f"{kind}_pct"] is not None else float("nan") for r in rows],
+                  marker=".", color=colour, label=f"{kind.upper()} %")
+    axes.axvline(report["rho_c"] or 0.75, color="grey", linestyle=":", linewidth=1, label="ρc used")
+    axes.set(xlabel="confidence threshold ρc", ylabel="% of GT doors",
+             title=f"{report['environment']}: {sweep['name']} robot metrics vs ρc")
+    axes.grid(alpha=0.3)
+    axes.legend(fontsize=8)
+    figure.tight_layout()
+    figure.savefig(path)
+    plt.close(figure)
+    return path

@@ -1,0 +1,401 @@
+"""The background worker: runs the qualification protocol by itself while the technician labels.
+
+    run_worker("doorqual-data", threads=1)        # `doorqual worker --threads 1`
+
+Each poll it re-queues jobs of dead workers, runs the triggers (app/triggers.py) and claims the
+next due job. While a job runs, a thread beats its heartbeat; training writes progress (epoch,
+loss, ETA) every few seconds and saves a checkpoint every epoch. SIGTERM (or `stop_event`) stops
+the job at the next step, saves where it was and hands the job back to the queue; a cancelled
+job stops the same way. A SIGKILLed worker's job is re-queued once its heartbeat is stale and
+resumes from the last epoch checkpoint. Results (model and evaluation rows) are written in the
+same transaction that marks the job done, so a job makes its rows exactly once.
+
+Job kinds (payloads as the triggers write them):
+- `evaluate` {environment_id, model_id}: the model on the environment's test quarter;
+- `qualify` {environment_id, fraction, general_id}: fine-tune the general detector on quarters
+  1..k (QD25/50/75), evaluate on the test quarter;
+- `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
+- `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
+  as suggestions for the UI.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import shutil
+import signal
+import socket
+import threading
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import torch
+
+from app.errors import UsageError
+from app.settings import WorkerSettings, general_checkpoint
+from app.triggers import (TEST_QUARTER, TEST_SPLIT, TRAINING_QUARTERS, Triggers, label_fingerprint,
+                          training_fingerprint)
+from models import Detector, ModelError, Sample
+from models import evaluation as model_evaluation
+from models.protocol import fine_tune
+from models.recipes import Recipe, qualified_recipe
+from models.train import Progress, Stop
+from storage import Box, Store, StoreError, Suggestion
+from storage.queue import Job, JobQueue, LostJob, utc
+from storage.records import box_problem
+from storage.results import MODES, ModelRecord, Results
+
+log = logging.getLogger("doorqual.worker")
+
+WORK_DIR = Path("models") / "work"      # epoch checkpoints of running jobs, inside the data dir
+TRAINING_SHARE = 0.9                    # of a qualify job's progress bar; evaluation is the rest
+PREDICT_BATCH = 8
+
+
+class Interrupted(Stop):
+    """The job must stop now: the worker is stopping, or the job was cancelled or taken away.
+    A models.train.Stop, so training saves where it is before it ends."""
+
+
+def default_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
+
+
+def run_worker(data_dir: str | Path, *, threads: int | None = None, stop_event: threading.Event | None = None,
+               name: str | None = None, exit_when_idle: bool = False, max_jobs: int | None = None) -> int:
+    """Run jobs from the data directory's queue until SIGTERM / `stop_event` (or, with
+    `exit_when_idle`, until no job is queued or running; with `max_jobs`, after that many).
+    `threads` caps torch's threads so a UI on the same machine stays responsive. Returns the
+    number of jobs this worker finished, failed or handed back."""
+    if threads is not None and threads < 1:
+        raise UsageError(f"--threads must be at least 1, got {threads}")
+    stop = stop_event or threading.Event()
+    store = Store.open(data_dir)
+    restore = _stop_on_sigterm(stop)
+    if threads:
+        torch.set_num_threads(threads)
+    try:
+        return Worker(store, name or default_name(), threads).loop(stop, exit_when_idle, max_jobs)
+    finally:
+        restore()
+        store.close()
+
+
+def _stop_on_sigterm(stop: threading.Event) -> Callable[[], None]:
+    """SIGTERM sets `stop` (the job saves and goes back to the queue); returns the undo."""
+    if threading.current_thread() is not threading.main_thread():
+        return lambda: None
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
+    return lambda: signal.signal(signal.SIGTERM, previous)
+
+
+class Worker:
+    def __init__(self, store: Store, name: str, threads: int | None = None):
+        self.store, self.name, self.threads = store, name, threads
+        self.results = Results(store)
+        self._triggers: Triggers | None = None
+
+    def loop(self, stop: threading.Event, exit_when_idle: bool = False, max_jobs: int | None = None) -> int:
+        handled = 0
+        log.info("worker %s on %s", self.name, self.store.data_dir)
+        while not stop.is_set():
+            settings = WorkerSettings.load(self.store)  # read each poll: settings may change
+            queue = JobQueue(self.store, stale_after_s=settings.stale_after_s)
+            for job in queue.requeue_stale():
+                log.warning("job %s (%s) %s: %s", job.id, job.kind, job.state, job.error)
+            self.triggers(queue, settings).sync()
+            self._clean_work_dirs(queue)
+            job = queue.claim(self.name)
+            if job is None:
+                if exit_when_idle and not queue.jobs(states=["queued", "running"]):
+                    break
+                stop.wait(settings.poll_s)
+                continue
+            self.run(job, queue, settings, stop)
+            handled += 1
+            if max_jobs is not None and handled >= max_jobs:
+                break
+        return handled
+
+    def triggers(self, queue: JobQueue, settings: WorkerSettings) -> Triggers:
+        if self._triggers is None or self._triggers.settings != settings:
+            self._triggers = Triggers(self.store, queue, settings)
+        self._triggers.queue = queue
+        return self._triggers
+
+    def run(self, job: Job, queue: JobQueue, settings: WorkerSettings, stop: threading.Event) -> None:
+        """Run one claimed job to done / failed / handed back."""
+        log.info("job %s: %s %s (attempt %s)", job.id, job.kind, job.payload, job.attempts)
+        context = JobContext(self.store, queue, job, self.name, settings, self.threads, stop)
+        handler = HANDLERS.get(job.kind)
+        try:
+            with Heartbeat(queue, job.id, self.name, settings.heartbeat_s, context.lost):
+                if handler is None:
+                    raise UsageError(f"unknown job kind {job.kind!r}; kinds are {', '.join(sorted(HANDLERS))}")
+                handler(context)
+        except (Interrupted, Stop, LostJob):
+            if context.lost.is_set():
+                log.info("job %s was cancelled or taken over; dropped it", job.id)
+            elif queue.release(job.id, self.name):
+                log.info("job %s handed back to the queue (it resumes from its checkpoint)", job.id)
+        except (UsageError, ModelError, StoreError) as error:  # another try would fail the same way
+            self._fail(queue, job, _one_line(error), retry=False)
+        except Exception as error:  # a bug or a passing problem (disk, memory): try again
+            log.exception("job %s failed", job.id)
+            self._fail(queue, job, f"{type(error).__name__}: {_one_line(error)}", retry=True)
+
+    def _fail(self, queue: JobQueue, job: Job, error: str, *, retry: bool) -> None:
+        try:
+            after = queue.fail(job.id, self.name, error, retry=retry)
+            log.warning("job %s %s: %s", job.id, "failed" if after.state == "failed" else "will be retried", error)
+        except LostJob:
+            pass
+
+    def _clean_work_dirs(self, queue: JobQueue) -> None:
+        """Remove epoch checkpoints of jobs that will not resume (done, failed, cancelled)."""
+        root = self.store.data_dir / WORK_DIR
+        if not root.is_dir():
+            return
+        for path in root.iterdir():
+            job_id = path.name.split("-")[1] if path.name.startswith("job-") else ""
+            if job_id.isdigit():
+                try:
+                    state = queue.get(int(job_id)).state
+                except StoreError:
+                    state = "gone"
+                if state not in ("queued", "running"):
+                    shutil.rmtree(path, ignore_errors=True)
+
+
+@dataclass
+class JobContext:
+    """What a handler needs: the job, where to report, when to stop."""
+
+    store: Store
+    queue: JobQueue
+    job: Job
+    worker: str
+    settings: WorkerSettings
+    threads: int | None
+    stop: threading.Event
+    lost: threading.Event = field(default_factory=threading.Event)
+    _last_report: float = 0.0
+
+    @property
+    def results(self) -> Results:
+        return Results(self.store)
+
+    def check(self) -> None:
+        """Raise Interrupted when the job must stop."""
+        if self.stop.is_set() or self.lost.is_set():
+            raise Interrupted()
+
+    def report(self, fraction: float, *, epoch: int | None = None, epochs: int | None = None,
+               loss: float | None = None, eta_s: float | None = None, force: bool = False) -> None:
+        """Write progress at most every heartbeat_s (or when forced); stop if the job is gone."""
+        self.check()
+        now = time.monotonic()
+        if not force and now - self._last_report < self.settings.heartbeat_s:
+            return
+        self._last_report = now
+        if not self.queue.progress(self.job.id, self.worker, fraction=fraction, epoch=epoch, epochs=epochs,
+                                   loss=loss, eta_s=eta_s):
+            self.lost.set()
+            raise Interrupted()
+
+
+class Heartbeat:
+    """A thread that beats the job's heartbeat every `every_s`; sets `lost` when the job is no
+    longer this worker's (cancelled, or re-queued after the worker looked dead)."""
+
+    def __init__(self, queue: JobQueue, job_id: int, worker: str, every_s: float, lost: threading.Event):
+        self.queue, self.job_id, self.worker, self.every_s, self.lost = queue, job_id, worker, every_s, lost
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._beat, name=f"heartbeat-{job_id}", daemon=True)
+
+    def _beat(self) -> None:
+        while not self._done.wait(self.every_s):
+            try:
+                if not self.queue.heartbeat(self.job_id, self.worker):
+                    self.lost.set()
+                    return
+            except Exception:  # a locked database for a moment: beat again next time
+                log.exception("heartbeat of job %s", self.job_id)
+
+    def __enter__(self) -> "Heartbeat":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._done.set()
+        self._thread.join()
+
+
+# --- data from the store ------------------------------------------------------------------------
+
+def samples(store: Store, env_id: int, quarters: tuple[int, ...]) -> list[Sample]:
+    """Labelled captures of these quarters as models.Sample (image file, boxes, labels); skipped
+    captures are left out, labelled ones without doors are negatives."""
+    out = []
+    for quarter in quarters:
+        for capture in store.captures(env_id, quarter=quarter, labelled=True):
+            boxes = store.boxes(capture.id)
+            out.append(Sample(str(store.image_path(capture.id)),
+                              [[b.x1, b.y1, b.x2, b.y2] for b in boxes], [int(b.status) for b in boxes],
+                              image_id=capture.id))
+    return out
+
+
+def test_set(store: Store, env_id: int) -> tuple[list[Sample], str]:
+    """The test quarter's samples and the fingerprint of their labels, read together."""
+    with store.transaction():
+        found = samples(store, env_id, (TEST_QUARTER,))
+        fingerprint = label_fingerprint(store, env_id, (TEST_QUARTER,))
+    if not found:
+        raise UsageError(f"the test quarter (4) of environment {env_id} has no labelled image; "
+                         "label some of its captures instead of skipping them all")
+    return found, fingerprint
+
+
+def load_detector(results: Results, model: ModelRecord) -> Detector:
+    path = results.resolve(model.path)
+    if not path.is_file():
+        raise UsageError(f"the checkpoint of model {model.id} ({model.row_name}) is missing: {path}")
+    return Detector.load(path)
+
+
+def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
+    """The config's qualified recipe with the settings' overrides (unknown fields are refused)."""
+    return Recipe.from_dict({**qualified_recipe(detector.config).to_dict(), **settings.qualified_recipe})
+
+
+# --- job kinds ----------------------------------------------------------------------------------
+
+def evaluate_job(ctx: JobContext) -> None:
+    payload, results = ctx.job.payload, ctx.results
+    env = ctx.store.environment(int(payload["environment_id"]))
+    if payload.get("model_id") is None:
+        general_checkpoint(ctx.store, ctx.settings)  # raises the reason when none is configured
+        raise UsageError("this baseline job was queued while no general detector was configured; "
+                         "it is queued again by itself now that there is one")
+    model = results.model(int(payload["model_id"]))
+    test, fingerprint = test_set(ctx.store, env.id)
+    detector = load_detector(results, model)
+    evaluation = _evaluate(ctx, detector, test, start=0.0)
+    with ctx.store.transaction():
+        ids = _record_evaluation(results, model, env.id, evaluation, fingerprint, ctx.job.id)
+        ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
+                                                   "fingerprint": fingerprint})
+    log.info("job %s: %s on %s: AP %s", ctx.job.id, model.row_name, env.name, evaluation["paper"]["ap"])
+
+
+def qualify_job(ctx: JobContext) -> None:
+    payload, results, store = ctx.job.payload, ctx.results, ctx.store
+    env = store.environment(int(payload["environment_id"]))
+    fraction = int(payload["fraction"])
+    if fraction not in TRAINING_QUARTERS:
+        raise UsageError(f"training fraction must be one of {sorted(TRAINING_QUARTERS)}, got {fraction}")
+    general = results.model(int(payload["general_id"]))
+    quarters = TRAINING_QUARTERS[fraction]
+    with store.transaction():  # the training labels and their fingerprint, read together
+        training = samples(store, env.id, quarters)
+        trained_on = training_fingerprint(store, env.id, general, fraction)
+    test, tested_on = test_set(store, env.id)
+    parent = load_detector(results, general)
+    recipe = recipe_for(parent, ctx.settings)
+    # One work directory per job, labels and recipe: a retry resumes; a change starts afresh.
+    run = json.dumps([trained_on, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
+    tag = hashlib.sha256(run.encode()).hexdigest()[:10]
+    workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{tag}"
+
+    def on_progress(progress: Progress) -> None:
+        ctx.report(TRAINING_SHARE * progress.fraction, epoch=progress.epoch, epochs=progress.epochs,
+                   loss=progress.loss, eta_s=progress.eta_s, force=progress.epoch_done)
+
+    detector = fine_tune(parent, training, recipe, workdir, callback=on_progress, threads=ctx.threads,
+                         seed=ctx.settings.seed)
+    name = f"QD{fraction}"
+    path = store.data_dir / "models" / f"env-{env.id}" / f"{name.lower()}-job{ctx.job.id}.pt"
+    detector.save(path, {"row": name, "environment": env.name, "train_images": len(training),
+                         "fingerprint": trained_on})
+    evaluation = _evaluate(ctx, detector, test, start=TRAINING_SHARE)
+    hours = store.label_hours(env.id, quarters)
+    with store.transaction():
+        model = results.add_model("qualified", path, environment_id=env.id, fraction=fraction,
+                                  parent_id=general.id, name=name, recipe=recipe.to_dict(),
+                                  fingerprint=trained_on, label_hours=hours, job_id=ctx.job.id)
+        ids = _record_evaluation(results, model, env.id, evaluation, tested_on, ctx.job.id)
+        ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
+                                                   "fingerprint": trained_on, "train_images": len(training)})
+    shutil.rmtree(workdir, ignore_errors=True)
+    log.info("job %s: %s on %s (%s images): AP %s", ctx.job.id, name, env.name, len(training),
+             evaluation["paper"]["ap"])
+
+
+def prelabel_job(ctx: JobContext) -> None:
+    payload, results, store = ctx.job.payload, ctx.results, ctx.store
+    env = store.environment(int(payload["environment_id"]))
+    model = results.model(int(payload["model_id"]))
+    detector = load_detector(results, model)
+    pending = [c for c in store.captures(env.id, state="unlabelled") if not _prelabelled(store, c.id, model.label)]
+    for start in range(0, len(pending), PREDICT_BATCH):
+        ctx.report(start / max(1, len(pending)))
+        chunk = pending[start:start + PREDICT_BATCH]
+        found = detector.predict_batch([store.image(c.id) for c in chunk], ctx.settings.prelabel_min_score)
+        for capture, detections in zip(chunk, found):
+            proposals = [Suggestion(Box(d.x1, d.y1, d.x2, d.y2, d.status, "prelabel"), d.score, model.label)
+                         for d in detections]
+            proposals = [s for s in proposals if box_problem(s.box, capture.width, capture.height) is None]
+            with store.transaction() as db:
+                if store.capture(capture.id).state != "unlabelled":
+                    continue  # labelled meanwhile: a suggestion would only be noise
+                store.save_suggestions(capture.id, proposals, model=model.label)
+                db.execute("INSERT OR REPLACE INTO prelabelled (capture_id, model, created) VALUES (?, ?, ?)",
+                           [capture.id, model.label, utc()])
+    ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "captures": len(pending)})
+    log.info("job %s: %s pre-labelled %s captures of %s", ctx.job.id, model.label, len(pending), env.name)
+
+
+HANDLERS: dict[str, Callable[[JobContext], None]] = {
+    "evaluate": evaluate_job,
+    "qualify": qualify_job,
+    "deploy": qualify_job,  # QD100: the same steps on all four quarters
+    "prelabel": prelabel_job,
+}
+
+
+# --- helpers ------------------------------------------------------------------------------------
+
+def _evaluate(ctx: JobContext, detector: Detector, test: list[Sample], *, start: float) -> dict[str, Any]:
+    """evaluate_on_test with progress from `start` to 1 and a stop check after each batch."""
+    ctx.report(start, force=True)
+
+    def on_batch(done: int, total: int) -> None:
+        ctx.report(start + (1 - start) * done / total)
+
+    predictions = model_evaluation.predict_samples(detector, test, callback=on_batch)
+    return model_evaluation.score(predictions, model_evaluation.ground_truth(test))
+
+
+def _record_evaluation(results: Results, model: ModelRecord, env_id: int, evaluation: dict[str, Any],
+                       fingerprint: str, job_id: int) -> list[int]:
+    """One evaluations row per mode (the sweep with the paper row)."""
+    return [results.add_evaluation(model.id, env_id, TEST_SPLIT, evaluation[mode],
+                                   sweep=evaluation["sweep"] if mode == "paper" else None,
+                                   fingerprint=fingerprint, job_id=job_id).id
+            for mode in MODES]
+
+
+def _prelabelled(store: Store, capture_id: int, label: str) -> bool:
+    return store.db.execute("SELECT 1 FROM prelabelled WHERE capture_id = ? AND model = ?",
+                            [capture_id, label]).fetchone() is not None
+
+
+def _one_line(error: BaseException) -> str:
+    text = str(error).strip()
+    return text.splitlines()[0] if text else type(error).__name__
