@@ -12,6 +12,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from app.server import login, routes
 from app.server.proxy import ViserProxy
 from app.server.uploads import MAX_UPLOAD_BYTES
+from labeling import LabelError
 from storage import Store, StoreError
 from storage.accounts import Accounts
 
@@ -124,7 +125,8 @@ def create_app(data_dir: str | Path, *, ui_port: int | None = None) -> FastAPI:
         return _error(422, _one_line(error))
 
     @app.exception_handler(StoreError)
-    async def store_error(request: Request, error: StoreError):
+    @app.exception_handler(LabelError)
+    async def bad_input(request: Request, error: Exception):
         return _error(400, str(error).splitlines()[0])
 
     app.include_router(routes.router)

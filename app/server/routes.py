@@ -22,6 +22,7 @@ from starlette.datastructures import UploadFile
 from app.server import uploads
 from app.server.auth import SESSION_COOKIE, Principal, current, technician
 from app.server.login import check_login, logged_in
+from app.server import report
 from app.server.schemas import (
     CaptureList,
     CaptureOut,
@@ -34,6 +35,7 @@ from app.server.schemas import (
     LoginAnswer,
     LoginRequest,
 )
+from labeling.exporter import export_env
 from storage import Store, StoreError
 from storage.records import Environment
 
@@ -41,7 +43,7 @@ try:
     VERSION = importlib.metadata.version("doorqual")
 except importlib.metadata.PackageNotFoundError:  # running from a source tree that was not installed
     VERSION = "0+unknown"
-ERRORS = {code: {"model": ErrorBody} for code in (400, 401, 403, 404, 413, 415, 422, 429, 503)}
+ERRORS = {code: {"model": ErrorBody} for code in (400, 401, 403, 404, 409, 413, 415, 422, 429)}
 router = APIRouter(prefix="/api/v1", responses=ERRORS)
 
 UPLOAD_BODY = {
@@ -237,10 +239,6 @@ def export_labels(
 ) -> Response:
     store = _store(request)
     environment = _environment(store, principal, env)
-    try:
-        from labeling.exporter import export_env
-    except ImportError:
-        raise HTTPException(503, "label export is not part of this installation; update doorqual") from None
     with tempfile.TemporaryDirectory(prefix="doorqual-export-") as folder:
         export_env(store, environment.name, format, Path(folder))
         buffer = io.BytesIO()
@@ -261,11 +259,7 @@ def qualification_report(
     """The qualification table (GD, QD25, ...) as `doorqual report --json` prints it."""
     store = _store(request)
     environment = _environment(store, principal, env)
-    try:
-        from app.report import build_report
-    except ImportError:
-        raise HTTPException(503, "the qualification report is not part of this installation; update doorqual") from None
-    return build_report(store, environment, mode=mode)
+    return report.qualification_report(store, environment, mode=mode)
 
 
 @router.get(

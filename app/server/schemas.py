@@ -55,7 +55,9 @@ class CaptureOut(BaseModel):
     boxes: int
     captured_at: str | None
     robot: str | None
-    pose: tuple[float, float, float] | None
+    pose: Annotated[list[float], Field(min_length=3, max_length=3)] | None = Field(
+        description="x, y (metres), yaw (radians), or null"
+    )
     camera_height: float | None
     lighting: Literal["day", "night", "unknown"]
     created: str
@@ -66,7 +68,7 @@ class CaptureOut(BaseModel):
             id=capture.id, environment=environment, sha256=capture.sha256, width=capture.width,
             height=capture.height, quarter=capture.quarter, state=capture.state, version=capture.version,
             boxes=boxes, captured_at=capture.captured_at, robot=capture.robot,
-            pose=capture.pose, camera_height=capture.camera_height, lighting=capture.lighting,
+            pose=list(capture.pose) if capture.pose is not None else None, camera_height=capture.camera_height, lighting=capture.lighting,
             created=capture.created,
         )
 
