@@ -161,3 +161,45 @@ def test_unknown_api_path_and_openapi_document(server):
     upload_op = document["paths"]["/api/v1/environments/{env}/captures"]["post"]
     assert "multipart/form-data" in upload_op["requestBody"]["content"]
     assert {"200", "201", "401", "403", "413", "415", "422"} <= set(upload_op["responses"])
+
+
+def test_report_model_download_and_export(server):
+    import io
+    import json
+    import zipfile
+
+    from labeling import Box, DoorStatus
+    from storage.results import Results
+
+    client, store, token = server
+    env = store.environment("floor-1")
+    capture = store.captures(env.id) or [store.add_capture(env.id, jpeg(11))]
+    store.save_boxes(capture[0].id, [Box(5, 5, 30, 40, DoorStatus.OPEN)], author="ana", base_version=0)
+    results = Results(store)
+    (store.data_dir / "models").mkdir(exist_ok=True)
+    (store.data_dir / "models" / "gd.pt").write_bytes(b"general weights")
+    (store.data_dir / "models" / "qd25.pt").write_bytes(b"qualified weights")
+    gd = results.add_model("general", store.data_dir / "models" / "gd.pt")
+    qd = results.add_model("qualified", store.data_dir / "models" / "qd25.pt", environment_id=env.id, fraction=25)
+    for model, ap in ((gd, {"closed": 0.5, "open": 0.4}), (qd, {"closed": 0.75, "open": 0.5})):
+        results.add_evaluation(model.id, env.id, "quarter4", {
+            "mode": "paper", "ap": ap, "tp": 8, "fp": 1, "bfd": 2, "gt": 10, "tp_pct": 80.0, "fp_pct": 10.0,
+            "bfd_pct": 20.0, "iou": 0.5, "rho_c": 0.75})
+
+    assert client.get("/api/v1/environments/floor-1/report").status_code == 401
+    client.post("/api/v1/login", json={"name": "ana", "password": "correct horse"})
+    document = client.get("/api/v1/environments/floor-1/report").json()
+    assert [row["name"] for row in document["rows"]] == ["GD", "QD25"] and document["mode"] == "paper"
+    assert document["rows"][1]["increment"] == {"closed": 0.25, "open": pytest.approx(0.1)}
+    assert client.get("/api/v1/environments/floor-1/report?mode=standard").json()["rows"] == []
+
+    model = client.get("/api/v1/environments/floor-1/model", headers={"Authorization": f"Bearer {token}"})
+    assert model.status_code == 200 and model.content == b"qualified weights"
+    assert model.headers["x-model-row"] == "QD25"
+
+    exported = client.get("/api/v1/environments/floor-1/export?format=coco")
+    assert exported.status_code == 200 and exported.headers["content-type"] == "application/zip"
+    archive = zipfile.ZipFile(io.BytesIO(exported.content))
+    coco = json.loads(archive.read(next(n for n in archive.namelist() if n.endswith(".json"))))
+    assert len(coco["annotations"]) == 1 and coco["annotations"][0]["bbox"] == [5.0, 5.0, 25.0, 35.0]
+    assert client.get("/api/v1/environments/floor-1/export?format=tiff").status_code == 422

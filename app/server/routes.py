@@ -38,6 +38,7 @@ from app.server.schemas import (
 from labeling.exporter import export_env
 from storage import Store, StoreError
 from storage.records import Environment
+from storage.results import Results
 
 try:
     VERSION = importlib.metadata.version("doorqual")
@@ -268,17 +269,16 @@ def qualification_report(
     responses={200: {"content": {"application/octet-stream": {}}, "description": "the deployed checkpoint"}},
 )
 def download_model(request: Request, env: str, principal: Principal = Depends(current)) -> FileResponse:
-    """The environment's deployed (qualified) detector checkpoint."""
+    """The environment's deployed detector: its newest fresh QD100, else its best-trained QD."""
     store = _store(request)
     environment = _environment(store, principal, env)
-    row = store.db.execute(
-        "SELECT path, sha256, fraction FROM models WHERE kind = 'qualified' AND environment_id = ? "
-        "ORDER BY (fraction = 100) DESC, fraction DESC, id DESC LIMIT 1", [environment.id]).fetchone()
-    if row is None:
+    results = Results(store)
+    model = next((m for m in (results.current_model(environment.id, f) for f in (100, 75, 50, 25)) if m), None)
+    if model is None:
         raise HTTPException(404, f"no qualified model for {environment.name!r} yet: label its quarters and let the worker train")
-    path = (store.data_dir / row[0]).resolve()
-    if not path.is_file() or store.data_dir.resolve() not in path.parents:
+    path = results.resolve(model.path)
+    if not path.is_file():
         raise HTTPException(404, f"the model file of {environment.name!r} is missing from the data directory")
-    headers = {"X-Model-Fraction": str(row[2]), "X-Model-SHA256": row[1] or ""}
+    headers = {"X-Model-Row": model.row_name, "X-Model-SHA256": model.sha256 or ""}
     return FileResponse(path, media_type="application/octet-stream",
-                        filename=f"{environment.name}-qd{row[2]}.pt", headers=headers)
+                        filename=f"{environment.name}-{model.row_name.lower()}.pt", headers=headers)
