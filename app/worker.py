@@ -41,6 +41,7 @@ from app.settings import WorkerSettings, general_checkpoint
 from app.triggers import (TEST_QUARTER, TEST_SPLIT, TRAINING_QUARTERS, Triggers, label_fingerprint,
                           training_fingerprint)
 from models import Detector, ModelError, Sample
+from models import checkpoint
 from models import evaluation as model_evaluation
 from models.protocol import fine_tune
 from models.recipes import Recipe, qualified_recipe
@@ -269,6 +270,15 @@ def load_detector(results: Results, model: ModelRecord) -> Detector:
     return Detector.load(path)
 
 
+def resume_point(workdir: Path) -> tuple[int, int] | None:
+    """(epochs done, steps done in the next) of the work directory's checkpoint, or None."""
+    last = workdir / "last.pt"
+    if not last.is_file():
+        return None
+    run = checkpoint.load_file(last).get("train", {})
+    return int(run.get("epoch", 0)), int(run.get("step_in_epoch", 0))
+
+
 def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
     """The config's qualified recipe with the settings' overrides (unknown fields are refused)."""
     return Recipe.from_dict({**qualified_recipe(detector.config).to_dict(), **settings.qualified_recipe})
@@ -317,6 +327,9 @@ def qualify_job(ctx: JobContext) -> None:
         ctx.report(TRAINING_SHARE * progress.fraction, epoch=progress.epoch, epochs=progress.epochs,
                    loss=progress.loss, eta_s=progress.eta_s, force=progress.epoch_done)
 
+    resumed = resume_point(workdir)
+    if resumed:
+        log.info("job %s: resuming %s at epoch %s, step %s", ctx.job.id, workdir.name, *resumed)
     detector = fine_tune(parent, training, recipe, workdir, callback=on_progress, threads=ctx.threads,
                          seed=ctx.settings.seed)
     name = f"QD{fraction}"
@@ -331,7 +344,8 @@ def qualify_job(ctx: JobContext) -> None:
                                   fingerprint=trained_on, label_hours=hours, job_id=ctx.job.id)
         ids = _record_evaluation(results, model, env.id, evaluation, tested_on, ctx.job.id)
         ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
-                                                   "fingerprint": trained_on, "train_images": len(training)})
+                                                   "fingerprint": trained_on, "train_images": len(training),
+                                                   "resumed_from": resumed})
     shutil.rmtree(workdir, ignore_errors=True)
     log.info("job %s: %s on %s (%s images): AP %s", ctx.job.id, name, env.name, len(training),
              evaluation["paper"]["ap"])

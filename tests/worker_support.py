@@ -61,3 +61,25 @@ def label_quarter(store, env_id: int, quarter: int, truth: dict[int, list[Box]],
         store.save_boxes(capture.id, truth[capture.id], author=author, base_version=capture.version)
         store.record_label_time(capture.id, seconds, author)
     return len(captures)
+
+
+TINY_INPUT = {"input_short": 96, "input_max": 128}
+
+
+def tiny_general(store) -> None:
+    """A `small` general detector at a tiny input size, as the data directory's own GD (random
+    weights: the tests check the protocol's mechanics, not the detector's quality)."""
+    from app.settings import LOCAL_GENERAL
+    from models import Detector
+    from models.config import get_config
+
+    Detector.build(get_config("small").with_(**TINY_INPUT)).save(store.data_dir / LOCAL_GENERAL)
+
+
+def tiny_settings(store, *, epochs: int = 1, batch_size: int = 2, **changes) -> None:
+    """Worker settings for tests: a 1-2 epoch recipe at the tiny input, no debounce, fast polls."""
+    from app.settings import WorkerSettings
+
+    recipe = {"epochs": epochs, "batch_size": batch_size, "scales": [96], "max_size": 128}
+    WorkerSettings(**{"qualified_recipe": recipe, "debounce_s": 0.0, "poll_s": 0.1, "heartbeat_s": 0.3,
+                      "prelabel": False, **changes}).save(store)
