@@ -30,6 +30,7 @@ class Canvas:
         self.image: viser.ImageHandle | None = None
         self.fixed = True  # False while the map view lets the camera roam
         self._image_size: tuple[int, int] | None = None
+        self._drawn: dict[str, bytes] = {}  # what each overlay node shows: skip resending it
         client.camera.on_update(self._keep_fitted)
 
     # ---------------------------------------------------------------- camera
@@ -119,12 +120,17 @@ class Canvas:
             self._segments("/marks", marks, marks_rgb, 2.0)
 
     def _segments(self, name: str, segments, colours, width: float) -> None:
+        points = np.asarray(segments, dtype=np.float32)
+        rgb = np.asarray(colours, dtype=np.uint8)
+        key = points.tobytes() + rgb.tobytes()
+        if self._drawn.get(name) == key:  # unchanged: every message costs the browser a frame
+            return
+        self._drawn[name] = key
         if not segments:
             self.client.scene.remove_by_name(name)
             return
-        self.client.scene.add_line_segments(
-            name, np.asarray(segments, dtype=np.float32), np.asarray(colours, dtype=np.uint8),
-            thickness=width, thickness_units="screen")
+        self.client.scene.add_line_segments(name, points, rgb, thickness=width,
+                                            thickness_units="screen")
 
 
 def _cross(plane: ImagePlane, u: float, v: float, half_px: float | None = None):

@@ -250,8 +250,8 @@ class ClientView:
         cap = s.capture
         state = {"labelled": "labelled ✓", "skipped": "skipped", "unlabelled": "not labelled yet"}
         quarter = "4 (test)" if cap.quarter == 4 else str(cap.quarter)
-        self.info.content = (f"**Capture {s.position + 1} / {len(s.order)}** · id {cap.id} · "
-                             f"quarter {quarter} · {state.get(cap.state, cap.state)}")
+        set_text(self.info, f"**Capture {s.position + 1} / {len(s.order)}** · id {cap.id} · "
+                 f"quarter {quarter} · {state.get(cap.state, cap.state)}")
         n_open = sum(1 for b in s.boxes if b.status == DoorStatus.OPEN)
         parts = [f"Boxes: {len(s.boxes)} ({n_open} open, {len(s.boxes) - n_open} closed)"]
         if s.selected is not None:
@@ -260,15 +260,21 @@ class ClientView:
             parts.append("click the opposite corner")
         if s.hidden:
             parts.append("boxes hidden (H)")
-        self.box_line.content = " · ".join(parts)
+        set_text(self.box_line, " · ".join(parts))
         model = s.suggestion_model or self.ui.suggester.model_name or "none"
-        self.model_line.content = (f"Suggestions: {len(s.suggestions)} from model `{model}`"
-                                   + (" · Enter accepts all" if s.suggestions else ""))
-        self.quarters.content = quarter_panel(self.store, s.environment_id)
+        set_text(self.model_line, f"Suggestions: {len(s.suggestions)} from model `{model}`"
+                 + (" · Enter accepts all" if s.suggestions else ""))
+        set_text(self.quarters, quarter_panel(self.store, s.environment_id))
 
     def close(self) -> None:
         if self.session is not None:
             self.session.leave()
+
+
+def set_text(markdown, text: str) -> None:
+    """Update a markdown widget only when its text changes (each update re-renders it)."""
+    if markdown.content != text:
+        markdown.content = text
 
 
 def quarter_panel(store, env_id: int) -> str:
