@@ -153,11 +153,12 @@ def _iso(time_ns: int) -> str:
 
 
 def read_bag(
-    path: str | Path, topic: str, fps: float = 1.0, pose_topic: str | None = None
+    path: str | Path, topic: str | None, fps: float = 1.0, pose_topic: str | None = None
 ) -> Iterator[BagFrame]:
     """Yield the images of `topic` at `fps` frames per second, each with its pose.
 
-    `pose_topic=None` picks the bag's localisation or odometry topic when it has one.
+    An empty `topic` means the bag's only image topic; `pose_topic=None` picks the bag's
+    localisation or odometry topic when it has one.
     """
     if not fps > 0:
         raise LabelError(f"--fps must be a positive number of frames per second, got {fps}")
@@ -165,12 +166,14 @@ def read_bag(
     reader = _open(path)
     try:
         by_topic = {c.topic: c for c in reader.connections}
+        image_topics = sorted(c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES)
+        if not topic and len(image_topics) == 1:
+            topic = image_topics[0]  # no topic given and there is only one: that one
         image_conn = by_topic.get(topic)
         if image_conn is None or image_conn.msgtype not in IMAGE_TYPES:
-            found = sorted(c.topic for c in reader.connections if c.msgtype in IMAGE_TYPES)
             raise LabelError(
                 f"{path}: no image topic {topic!r}; the bag's image topics are "
-                f"{', '.join(found) or 'none'} (pass one with --topic)"
+                f"{', '.join(image_topics) or 'none'} (pass one with --topic)"
             )
         pose_conns = _pose_connections(reader, path, pose_topic)
         track = _read_poses(reader, pose_conns)

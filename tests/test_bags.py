@@ -162,3 +162,25 @@ def test_bad_topic_and_not_a_bag(tmp_path):
     assert not is_bag(tmp_path)
     with pytest.raises(LabelError, match="not a ROS bag"):
         list(read_bag(fake, "/camera/rgb/image_raw"))
+
+
+def test_doorqual_import_of_a_ros2_bag_stores_poses(tmp_path, capsys):
+    from app.cli import main
+    from storage import Store
+
+    bag = tmp_path / "drive_ros2"
+    write_ros2(bag)
+    data = str(tmp_path / "data")
+    assert main(["env", "create", "lab", "--data", data]) == 0
+    assert main(["import", str(bag), "--env", "lab", "--fps", "1", "--data", data]) == 0  # the only image topic
+    capsys.readouterr()
+    with Store.open(data) as store:
+        captures = store.captures(store.environment("lab").id)
+        assert len(captures) == SECONDS
+        poses = sorted(c.pose for c in captures)
+        assert [round(p[0], 6) for p in poses] == [0.5 * k for k in range(SECONDS)]
+        assert all(c.captured_at and c.width == 64 and c.height == 48 for c in captures)
+    # Importing the same bag again adds nothing (same bytes, same captures).
+    assert main(["import", str(bag), "--env", "lab", "--data", data]) == 0
+    with Store.open(data) as store:
+        assert len(store.captures(store.environment("lab").id)) == SECONDS
