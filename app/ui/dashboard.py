@@ -87,15 +87,17 @@ def plot_data(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def deployed_model(store: Store, env_id: int) -> Path | None:
-    """The checkpoint to deploy: the qualified model with the most data, newest first."""
-    row = store.db.execute(
-        "SELECT path FROM models WHERE kind = 'qualified' AND environment_id = ?"
-        " ORDER BY fraction DESC, id DESC LIMIT 1", [int(env_id)]).fetchone()
-    if row is None:
-        return None
-    path = Path(row[0])
-    path = path if path.is_absolute() else store.data_dir / path
-    return path if path.exists() else None
+    """The checkpoint to deploy, chosen as the API's download does: the newest fresh QD100,
+    else the best-trained QD (storage.results)."""
+    from storage.results import Results
+
+    results = Results(store)
+    for fraction in (100, 75, 50, 25):
+        model = results.current_model(env_id, fraction)
+        if model is not None:
+            path = results.resolve(model.path)
+            return path if path.is_file() else None
+    return None
 
 
 class Dashboard:
