@@ -182,16 +182,19 @@ def test_report_model_download_and_export(server):
     gd = results.add_model("general", store.data_dir / "models" / "gd.pt")
     qd = results.add_model("qualified", store.data_dir / "models" / "qd25.pt", environment_id=env.id, fraction=25)
     for model, ap in ((gd, {"closed": 0.5, "open": 0.4}), (qd, {"closed": 0.75, "open": 0.5})):
-        results.add_evaluation(model.id, env.id, "quarter4", {
-            "mode": "paper", "ap": ap, "tp": 8, "fp": 1, "bfd": 2, "gt": 10, "tp_pct": 80.0, "fp_pct": 10.0,
-            "bfd_pct": 20.0, "iou": 0.5, "rho_c": 0.75})
+        for mode in ("paper", "standard"):  # the worker stores both modes of each evaluation
+            results.add_evaluation(model.id, env.id, "quarter4", {
+                "mode": mode, "ap": ap, "tp": 8, "fp": 1, "bfd": 2, "gt": 10, "tp_pct": 80.0, "fp_pct": 10.0,
+                "bfd_pct": 20.0, "iou": 0.5, "rho_c": 0.75, "images": 1})
 
     assert client.get("/api/v1/environments/floor-1/report").status_code == 401
     client.post("/api/v1/login", json={"name": "ana", "password": "correct horse"})
     document = client.get("/api/v1/environments/floor-1/report").json()
     assert [row["name"] for row in document["rows"]] == ["GD", "QD25"] and document["mode"] == "paper"
-    assert document["rows"][1]["increment"] == {"closed": 0.25, "open": pytest.approx(0.1)}
-    assert client.get("/api/v1/environments/floor-1/report?mode=standard").json()["rows"] == []
+    assert document["rows"][1]["ap"] == {"closed": 0.75, "open": 0.5}
+    assert document["rows"][1]["increment"]["closed"] == pytest.approx(0.5)  # relative to GD's 0.5
+    assert client.get("/api/v1/environments/floor-1/report?mode=standard").json()["mode"] == "standard"
+    assert client.get("/api/v1/environments/floor-1/report?mode=best").status_code == 422
 
     model = client.get("/api/v1/environments/floor-1/model", headers={"Authorization": f"Bearer {token}"})
     assert model.status_code == 200 and model.content == b"qualified weights"

@@ -19,10 +19,10 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse, Response
 from starlette.datastructures import UploadFile
 
+from app.report import build_report
 from app.server import uploads
 from app.server.auth import SESSION_COOKIE, Principal, current, technician
 from app.server.login import check_login, logged_in
-from app.server import report
 from app.server.schemas import (
     CaptureList,
     CaptureOut,
@@ -260,7 +260,7 @@ def qualification_report(
     """The qualification table (GD, QD25, ...) as `doorqual report --json` prints it."""
     store = _store(request)
     environment = _environment(store, principal, env)
-    return report.qualification_report(store, environment, mode=mode)
+    return build_report(store, environment, mode=mode)
 
 
 @router.get(
