@@ -49,6 +49,11 @@ def training_samples(quarters: Mapping[int, Sequence[Sample]], row: str) -> list
     return [sample for quarter in TRAINING_QUARTERS[row] for sample in quarters.get(quarter, ())]
 
 
+def ready_rows(quarters: Mapping[int, Sequence[Sample]], rows: Sequence[str] = ROW_ORDER) -> tuple[str, ...]:
+    """The rows of `rows` whose training quarters all hold at least one labelled image."""
+    return tuple(row for row in rows if all(quarters.get(q) for q in TRAINING_QUARTERS.get(row, ())))
+
+
 def _check_quarters(quarters: Mapping[int, Sequence[Sample]], rows: Sequence[str]) -> None:
     unknown = sorted(set(quarters) - {1, 2, 3, 4})
     if unknown:
@@ -56,9 +61,10 @@ def _check_quarters(quarters: Mapping[int, Sequence[Sample]], rows: Sequence[str
     if not quarters.get(TEST_QUARTER):
         raise ModelError("the test quarter (4) is empty; label quarter 4 first, the protocol tests on it")
     for row in rows:
-        if row != "GD" and not training_samples(quarters, row):
-            raise ModelError(f"{row} has no training images (quarters {TRAINING_QUARTERS[row]} are empty); "
-                             "label them first or leave the row out")
+        empty = [q for q in TRAINING_QUARTERS.get(row, ()) if not quarters.get(q)]
+        if empty:
+            raise ModelError(f"{row} trains on quarters {', '.join(map(str, TRAINING_QUARTERS[row]))} but quarter "
+                             f"{empty[0]} has no labelled image; label it first or leave the row out")
 
 
 def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, workdir: "str | Path", *,

@@ -91,6 +91,12 @@ def test_increment_is_undefined_over_a_zero_row_and_qd100_says_it_is_not_tested(
         protocol.table_rows({"GD": found([0])}, mode="coco")
 
 
+def test_ready_rows_need_every_training_quarter_labelled():
+    assert protocol.ready_rows(QUARTERS) == protocol.ROW_ORDER
+    assert protocol.ready_rows({1: QUARTERS[1], 2: QUARTERS[2], 4: QUARTERS[4]}) == ("GD", "QD25", "QD50")
+    assert protocol.ready_rows({2: QUARTERS[2], 4: QUARTERS[4]}) == ("GD",)
+
+
 def test_training_samples_are_quarters_one_to_k():
     assert protocol.training_samples(QUARTERS, "QD25") == QUARTERS[1]
     assert protocol.training_samples(QUARTERS, "QD75") == QUARTERS[1] + QUARTERS[2] + QUARTERS[3]
@@ -180,7 +186,8 @@ def test_a_stopped_fine_tuning_raises_stop_and_resumes_in_its_workdir(tmp_path):
         ({1: QUARTERS[1]}, ("GD", "QD25"), "test quarter (4) is empty"),
         ({1: QUARTERS[1], 4: [], 2: QUARTERS[2]}, ("GD",), "test quarter (4) is empty"),
         ({1: QUARTERS[1], 4: QUARTERS[4], 5: QUARTERS[2]}, ("GD",), "quarters [5] do not exist"),
-        ({4: QUARTERS[4]}, ("GD", "QD25"), "QD25 has no training images"),
+        ({4: QUARTERS[4]}, ("GD", "QD25"), "QD25 trains on quarters 1 but quarter 1 has no labelled image"),
+        ({1: QUARTERS[1], 2: [], 3: QUARTERS[3], 4: QUARTERS[4]}, ("GD", "QD75"), "quarter 2 has no labelled"),
         ({1: QUARTERS[1], 4: QUARTERS[4]}, ("GD", "QD30"), "unknown table rows"),
     ],
 )

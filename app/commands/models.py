@@ -42,7 +42,10 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 
 
 def register_evaluation(subparsers, common: argparse.ArgumentParser) -> None:
-    """`evaluate` and `qualify`: owned by the evaluation part (models.evaluation, models.protocol)."""
+    """`evaluate` and `qualify`: owned by the evaluation part, in app/commands/qualify.py."""
+    from app.commands import qualify
+
+    qualify.register(subparsers, common)
 
 
 def coco_folders(paths: list[str]) -> list[Path]:

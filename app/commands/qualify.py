@@ -1,0 +1,232 @@
+"""Evaluation commands: `evaluate` (one model on labelled images) and `qualify` (the protocol now).
+
+    doorqual evaluate --model CKPT --dataset DIR [--mode paper|standard] [--json]
+    doorqual qualify --dataset DIR [--model CKPT] [--json]     # a COCO folder, split in quarters
+    doorqual qualify --env NAME [--model CKPT] [--json]        # an environment's labelled quarters
+
+Registered from `app/commands/models.py` (`register_evaluation`). `qualify` runs every step in
+this process and prints the paper's table; the worker runs the same steps as separate jobs.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import re
+import sys
+from pathlib import Path
+from typing import Any
+
+from app.errors import UsageError
+
+ROWS = ("GD", "QD25", "QD50", "QD75", "QD100")
+
+
+def register(subparsers, common: argparse.ArgumentParser) -> None:
+    evaluate = subparsers.add_parser("evaluate", parents=[common],
+                                     help="score a model on labelled COCO folders (AP, TP/FP/BFD, rho_c sweep)")
+    evaluate.add_argument("--model", metavar="CKPT", help="checkpoint (default: the shipped general detector)")
+    evaluate.add_argument("--dataset", nargs="+", required=True, metavar="DIR",
+                          help="COCO folders, or folders of them (doorqual simulate / export output)")
+    _scoring_options(evaluate)
+    evaluate.add_argument("--sweep", action="store_true", help="also print TP/FP/BFD for rho_c 0.05 ... 0.95")
+    evaluate.set_defaults(func=evaluate_command)
+
+    qualify = subparsers.add_parser("qualify", parents=[common],
+                                    help="run the qualification protocol now and print the table (GD, QD25, QD50, QD75)")
+    source = qualify.add_mutually_exclusive_group(required=True)
+    source.add_argument("--dataset", metavar="DIR", help="one building's COCO folder, split into seeded quarters")
+    source.add_argument("--env", metavar="NAME", help="an environment of --data: its labelled quarters")
+    qualify.add_argument("--model", metavar="CKPT",
+                         help="general detector (default: the worker's, else the shipped one)")
+    _scoring_options(qualify)
+    qualify.add_argument("--seed", type=int, default=0,
+                         help="--dataset: seed of the quarter split; both: training seed (default 0)")
+    qualify.add_argument("--epochs", type=int, help="override the qualified recipe's epochs (paper: 40)")
+    qualify.add_argument("--full", action="store_true",
+                         help="also train QD100 on all four quarters (the deployed model; no honest test)")
+    qualify.add_argument("--workdir", metavar="DIR",
+                         help="checkpoints and resume (default DATA/models/qualify/NAME-seedS)")
+    qualify.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    qualify.set_defaults(func=qualify_command)
+
+
+def _scoring_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--mode", choices=["paper", "standard"], default="paper",
+                        help="AP as the paper's code (rho_c-filtered, default) or Pascal VOC over all detections")
+    parser.add_argument("--iou", type=float, default=0.5, help="IoU threshold (default 0.5)")
+    parser.add_argument("--rho-c", type=float, default=0.75, dest="rho_c",
+                        help="confidence threshold rho_c (default 0.75)")
+
+
+def _check_scoring(args) -> None:
+    if not 0.0 < args.iou <= 1.0:
+        raise UsageError(f"--iou must be in (0, 1], got {args.iou}; the paper uses 0.5")
+    if not 0.0 <= args.rho_c <= 1.0:
+        raise UsageError(f"--rho-c must be in [0, 1], got {args.rho_c}; the paper uses 0.75")
+    if getattr(args, "threads", None) is not None and args.threads < 1:
+        raise UsageError(f"--threads must be at least 1, got {args.threads}")
+
+
+def _detector(path: str | None):
+    from models import Detector
+    from models.weights import shipped_general_path
+
+    model = Path(path) if path else shipped_general_path()
+    if not model.is_file():
+        raise UsageError(f"--model {model} does not exist; give a checkpoint written by doorqual train-general")
+    return model, Detector.load(model)
+
+
+# --- evaluate ---------------------------------------------------------------------------------
+
+def evaluate_command(args) -> int:
+    from app.cli import emit
+    from app.commands.models import coco_folders, load_samples
+    from models.evaluation import evaluate_detector
+    from models.protocol import format_row, row
+
+    _check_scoring(args)
+    samples = load_samples(args.dataset)
+    if not samples:
+        raise UsageError(f"{' '.join(args.dataset)} holds no images; give a COCO folder with labelled images")
+    model, detector = _detector(args.model)
+    evaluation = evaluate_detector(detector, samples, iou=args.iou, rho_c=args.rho_c)
+    name = model.stem
+    fields = row(name, evaluation, mode=args.mode)
+    document: dict[str, Any] = {
+        **fields,
+        "model": str(model),
+        "datasets": [str(p) for p in coco_folders(args.dataset)],
+        "mode": args.mode,
+        "iou": evaluation["iou"],
+        "rho_c": evaluation["rho_c"],
+        "images": evaluation["images"],
+        "negative_images": evaluation["negative_images"],
+        "duplicates": evaluation["robot"]["duplicates"],
+        "classes": evaluation[args.mode]["classes"],
+        "sweep": evaluation["sweep"],
+    }
+    text = format_row(name, evaluation, mode=args.mode)
+    if args.sweep:
+        text += "\n\n" + format_sweep(evaluation["sweep"])
+    emit(args, document, text)
+    return 0
+
+
+def format_sweep(sweep: list[dict[str, Any]]) -> str:
+    """The paper's Fig. 7 as a table: TP%, FP%, BFD% and paper AP for each rho_c."""
+    lines = [f"{'rho_c':>5} {'TP%':>6} {'FP%':>6} {'BFD%':>6} {'AP closed':>10} {'AP open':>8}"]
+
+    def pct(value: float | None) -> str:
+        return "--" if value is None else f"{value:.0f}"
+
+    def ap(value: float | None) -> str:
+        return "--" if value is None else f"{100 * value:.0f}"
+
+    for point in sweep:
+        lines.append(f"{point['rho_c']:>5.2f} {pct(point['tp_pct']):>6} {pct(point['fp_pct']):>6} "
+                     f"{pct(point['bfd_pct']):>6} {ap(point['ap']['closed']):>10} {ap(point['ap']['open']):>8}")
+    return "\n".join(lines)
+
+
+# --- qualify ----------------------------------------------------------------------------------
+
+def dataset_quarters(folder: str, seed: int) -> tuple[dict[int, list], str]:
+    """A COCO folder's images in quarters 1..4 by the environments' seeded split (the quarters
+    `doorqual import` would give them in an environment with this seed) -> (quarters, name)."""
+    from app.commands.models import coco_folders
+    from labeling.quarters import QUARTERS, split
+    from models.data import load_coco_folder
+
+    folders = coco_folders([folder])
+    if len(folders) != 1:
+        raise UsageError(f"{folder} holds {len(folders)} COCO folders; qualify takes one building's folder "
+                         f"(e.g. {folders[0]})")
+    samples = load_coco_folder(folders[0])
+    missing = [s.image for s in samples if not Path(s.image).is_file()]
+    if missing:
+        raise UsageError(f"{folders[0]}: image {missing[0]} is missing ({len(missing)} in all); "
+                         "fix annotations.json or copy the images next to it")
+    if len(samples) < len(QUARTERS):
+        raise UsageError(f"{folders[0]} has {len(samples)} images; the protocol needs at least 4 (one per quarter)")
+    shas = [hashlib.sha256(Path(s.image).read_bytes()).hexdigest() for s in samples]
+    quarters: dict[int, list] = {q: [] for q in QUARTERS}
+    for sample, quarter in zip(samples, split(seed, shas)):
+        quarters[quarter].append(sample)
+    return quarters, folders[0].name
+
+
+def env_quarters(store, name: str) -> tuple[dict[int, list], dict[int, float], Any]:
+    """An environment's labelled captures by quarter, and the hours spent labelling each."""
+    from app.worker import samples
+    from labeling.quarters import QUARTERS
+
+    env = store.environment(name)
+    quarters = {q: samples(store, env.id, (q,)) for q in QUARTERS}
+    hours = {q: store.label_hours(env.id, (q,)) for q in QUARTERS}
+    return quarters, hours, env
+
+
+def qualify_command(args) -> int:
+    from app.cli import emit
+    from models.protocol import TEST_QUARTER, format_table, qualify, ready_rows
+    from models.recipes import qualified_recipe
+
+    _check_scoring(args)
+    if args.epochs is not None and args.epochs < 1:
+        raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
+    label_hours = None
+    if args.dataset:
+        quarters, name = dataset_quarters(args.dataset, args.seed)
+        model, general = _detector(args.model)
+        data_dir = Path(args.data)
+    else:
+        from app.settings import WorkerSettings, general_checkpoint
+        from storage import Store
+
+        store = Store.open(args.data)
+        try:
+            quarters, label_hours, env = env_quarters(store, args.env)
+            path = args.model or str(general_checkpoint(store, WorkerSettings.load(store)))
+            data_dir = store.data_dir
+        finally:
+            store.close()
+        name = env.name
+        model, general = _detector(path)
+        if not quarters[TEST_QUARTER]:
+            raise UsageError(f"environment {name!r} has no labelled image in the test quarter (4); "
+                             "label quarter 4 first (the UI shows it first)")
+    rows = ROWS if args.full else ROWS[:4]
+    # Leave out rows whose training quarters have no labelled image yet (an environment being
+    # labelled); say so on stderr.
+    ready = ready_rows(quarters, rows)
+    if ready != rows:
+        sys.stderr.write(f"skipping {', '.join(r for r in rows if r not in ready)}: "
+                         "their quarters have no labelled image yet\n")
+    recipe = qualified_recipe(general.config)
+    if args.epochs:
+        recipe = recipe.with_(epochs=args.epochs)
+    safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", name)
+    workdir = Path(args.workdir) if args.workdir else data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}"
+
+    def report(row: str, progress) -> None:
+        if progress is None:
+            sys.stderr.write(f"{row}: evaluating on the test quarter\n")
+        elif progress.epoch_done:
+            sys.stderr.write(f"{row}: epoch {progress.epoch}/{progress.epochs} loss {progress.loss:.3f} "
+                             f"eta {progress.eta_s / 60:.1f} min\n")
+
+    document = qualify(general, quarters, recipe=recipe, workdir=workdir, callback=report, rows=ready,
+                       mode=args.mode, iou=args.iou, rho_c=args.rho_c, threads=args.threads, seed=args.seed,
+                       label_hours=label_hours)
+    evaluations = document.pop("evaluations")
+    document.update({
+        "model": str(model),
+        "source": {"dataset": args.dataset} if args.dataset else {"env": name},
+        "seed": args.seed,
+        "quarters": {str(q): len(samples) for q, samples in quarters.items()},
+        "workdir": str(workdir),
+        "sweeps": {row: evaluation["sweep"] for row, evaluation in evaluations.items()},
+    })
+    emit(args, document, format_table(document))
+    return 0
