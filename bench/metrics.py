@@ -43,7 +43,8 @@ def machine() -> str:
             if line.startswith("model name"):
                 cpu = line.split(":", 1)[1].strip()
                 break
-    return f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} logical CPUs, Python {platform.python_version()}, numpy {np.__version__}"
+    return (f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} logical CPUs, "
+            f"Python {platform.python_version()}, numpy {np.__version__}")
 
 
 def random_case(images: int, seed: int = 0, queries: int = 10, width: int = 320, height: int = 240):
@@ -131,13 +132,15 @@ def main() -> None:
     args = parser.parse_args()
     print(f"machine: {machine()}")
     print("IoU 0.5, 10 detections per image, best of", args.repeat, "runs")
-    header = f"{'images':>7} {'dets':>6} {'ours std (s)':>12} {'ours paper (s)':>14} {'pycocotools (s)':>15} {'ratio ours/theirs':>17}   AP closed/open: VOC ours | COCO 101-pt | diff"
-    print(header)
+    print(f"{'images':>7} {'dets':>6} {'ours std (s)':>12} {'ours paper (s)':>14} {'pycocotools (s)':>15} "
+          f"{'ratio ours/theirs':>17}   AP closed/open: VOC ours | COCO 101-pt | diff")
     for images in args.images:
         predictions, ground_truth = random_case(images)
         dataset, results = coco_inputs(predictions, ground_truth)
-        ours_s, ours = best_time(lambda: metrics.evaluate(predictions, ground_truth, mode="standard"), args.repeat)
-        paper_s, _ = best_time(lambda: metrics.evaluate(predictions, ground_truth, mode="paper"), args.repeat)
+        ours_s, ours = best_time(lambda: metrics.evaluate(predictions, ground_truth, mode="standard"),
+                                 args.repeat)
+        paper_s, _ = best_time(lambda: metrics.evaluate(predictions, ground_truth, mode="paper"),
+                               args.repeat)
         coco_s, coco = best_time(lambda: run_coco(dataset, results), args.repeat)
         ap = ours["ap"]
         diff = {name: ap[name] - coco[name] for name in metrics.STATUSES}

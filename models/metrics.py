@@ -74,7 +74,8 @@ class _Flat:
 _SHAPES = {6: "(x1, y1, x2, y2, label, score)", 5: "(x1, y1, x2, y2, label)"}
 
 
-def _table(mapping: Mapping[Any, Any], images: Sequence[Any], width: int, name: str) -> tuple[np.ndarray, np.ndarray]:
+def _table(mapping: Mapping[Any, Any], images: Sequence[Any], width: int,
+           name: str) -> tuple[np.ndarray, np.ndarray]:
     """{image: [tuple of `width` numbers]} -> ([N, width] float64, [N] image index), validated.
 
     One numpy conversion for everything; only when it fails (or a value is out of range) do we
@@ -94,16 +95,18 @@ def _table(mapping: Mapping[Any, Any], images: Sequence[Any], width: int, name: 
         for image, entries in zip(images, lists):
             for k, row in enumerate(entries):
                 try:
-                    ok = len(row) == width and all(isinstance(float(v), float) for v in row)
+                    ok = len(row) == width and bool([float(v) for v in row])
                 except (TypeError, ValueError):
                     ok = False
                 if not ok:
-                    raise ModelError(f"{name}[{image!r}][{k}] is {row!r}; each entry is {_SHAPES[width]} of numbers")
+                    raise ModelError(f"{name}[{image!r}][{k}] is {row!r}; "
+                                     f"each entry is {_SHAPES[width]} of numbers")
         raise ModelError(f"{name} holds entries that are not {_SHAPES[width]} of numbers")
     return table, np.repeat(np.arange(len(images)), lengths)
 
 
-def _first_bad(bad: np.ndarray, image_index: np.ndarray, images: Sequence[Any], mapping: Mapping[Any, Any], name: str) -> str:
+def _first_bad(bad: np.ndarray, image_index: np.ndarray, images: Sequence[Any],
+               mapping: Mapping[Any, Any], name: str) -> str:
     """Name the first row flagged in `bad`: "name[image][k] is (...)"."""
     row = int(np.flatnonzero(bad)[0])
     image = images[image_index[row]]
@@ -111,7 +114,9 @@ def _first_bad(bad: np.ndarray, image_index: np.ndarray, images: Sequence[Any], 
     return f"{name}[{image!r}][{k}] is {tuple(mapping[image][k])!r}"
 
 
-def _check_rows(table: np.ndarray, image_index: np.ndarray, images: Sequence[Any], mapping: Mapping[Any, Any], name: str, strict_box: bool) -> None:
+def _check_rows(table: np.ndarray, image_index: np.ndarray, images: Sequence[Any],
+                mapping: Mapping[Any, Any], name: str, strict_box: bool) -> None:
+    """Refuse non-finite values, inverted boxes, labels other than 0 / 1, scores outside [0, 1]."""
     def fail(bad: np.ndarray, why: str) -> None:
         if bad.any():
             raise ModelError(f"{_first_bad(bad, image_index, images, mapping, name)}; {why}")
