@@ -198,31 +198,40 @@ def serve_command(args) -> None:
         raise UsageError(f"--port {args.port} is not a TCP port (0-65535)")
     store = Store.open(args.data)
     check_bind(args.host, Accounts(store).has_users())
-    if args.demo:
-        demo = _optional("app.demo", "the demo building")
-        if demo is not None:
-            env = demo.ensure_demo(store)
-            sys.stderr.write(f"doorqual serve: demo environment {env.name!r} ready\n")
-    ui = None
-    ui_module = _optional("app.ui", "the labelling UI")
-    if ui_module is not None and hasattr(ui_module, "start_ui"):
-        ui = ui_module.start_ui(Path(args.data), port=0)
-    worker = None if args.no_worker else _start_worker(args.data)
+    try:  # bound first, so a busy port is one clear line before anything starts
+        sock = socket.create_server((args.host, args.port), family=_family(args.host))
+    except OSError as error:
+        store.close()
+        raise UsageError(f"cannot listen on {args.host}:{args.port} ({error.strerror}); pick another --port") from None
+    # uvicorn stops gracefully on SIGTERM and then re-raises it to the handler it found; make that
+    # handler an orderly exit so the UI and the worker are stopped below (SIGINT already is one).
+    previous_sigterm = signal.signal(signal.SIGTERM, _exit_cleanly)
+    ui = worker = None
     try:
+        if args.demo:
+            demo = _optional("app.demo", "the demo building")
+            if demo is not None:
+                env = demo.ensure_demo(store)
+                sys.stderr.write(f"doorqual serve: demo environment {env.name!r} ready\n")
+        ui_module = _optional("app.ui", "the labelling UI")
+        if ui_module is not None:
+            ui = ui_module.start_ui(Path(args.data), port=0)
+        worker = None if args.no_worker else _start_worker(args.data)
         app = create_app(args.data, ui_port=ui.port if ui is not None else None)
-        try:  # bound here so a busy port is one clear line, and --port 0 prints the real port
-            sock = socket.create_server((args.host, args.port), family=_family(args.host))
-        except OSError as error:
-            raise UsageError(f"cannot listen on {args.host}:{args.port} ({error.strerror}); pick another --port") from None
-        port = sock.getsockname()[1]
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", proxy_headers=True))
         shown = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
         shown = f"[{shown}]" if ":" in shown else shown
-        sys.stdout.write(f"doorqual is serving {args.data}: open http://{shown}:{port}/\n")
+        sys.stdout.write(f"doorqual is serving {args.data}: open http://{shown}:{sock.getsockname()[1]}/\n")
         sys.stdout.flush()
         server.run(sockets=[sock])  # returns after Ctrl+C / SIGTERM (uvicorn handles both)
     finally:
         _stop_worker(worker)
         if ui is not None:
             ui.stop()
+        sock.close()
         store.close()
+        signal.signal(signal.SIGTERM, previous_sigterm)
+
+
+def _exit_cleanly(signum, frame) -> None:
+    raise SystemExit(0)

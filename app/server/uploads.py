@@ -1,9 +1,10 @@
 """What an upload must be before anything is stored: the image and its metadata.
 
 Checked in order, cheapest first, each failure a 4xx with the reason: size, type by content
-(JPEG/PNG magic bytes; the name and the declared content type are not trusted), file name, then
-the header's pixel count (a decompression bomb is refused before any pixel is decoded) and a
-full decode (truncated files) through `storage.images.probe`.
+(JPEG/PNG magic bytes; the name and the declared content type are not trusted), file name and
+metadata here; then `Store.add_capture` runs `storage.images.probe` before writing anything: the
+header's pixel count (a decompression bomb is refused before any pixel is decoded) and a full
+decode (truncated files).
 """
 from __future__ import annotations
 
@@ -15,8 +16,6 @@ from fastapi import HTTPException
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from storage.accounts import NAME_PATTERN
-from storage.errors import StoreError
-from storage.images import ImageInfo, probe
 
 MAX_UPLOAD_BYTES = 20 * 1024 * 1024   # DESIGN default: 20 MB
 MAX_METADATA_BYTES = 16 * 1024
@@ -65,15 +64,14 @@ def parse_metadata(text: str | bytes | None) -> CaptureMetadata:
         raise HTTPException(422, f"metadata field {where!r}: {first['msg']}") from None
 
 
-def check_image(data: bytes) -> ImageInfo:
-    """The image's size and kind; HTTPException with the reason when it is not acceptable."""
+def check_image(data: bytes) -> None:
+    """Size and kind by content; HTTPException with the reason when it is not acceptable.
+
+    The pixel-count and full-decode checks are `storage.images.probe`, which `Store.add_capture`
+    runs before writing anything (once: a second decode here would double the cost)."""
     if len(data) == 0:
         raise HTTPException(422, "the image is empty (0 bytes): send the JPEG or PNG file's bytes")
     if len(data) > MAX_UPLOAD_BYTES:
         raise HTTPException(413, f"the image is over {MAX_UPLOAD_BYTES // (1024 * 1024)} MB; downscale or recompress it")
     if not (data.startswith(JPEG_MAGIC) or data.startswith(PNG_MAGIC)):
         raise HTTPException(415, "the file is not a JPEG or PNG image (judged by its content, not its name)")
-    try:
-        return probe(data)
-    except StoreError as error:
-        raise HTTPException(422, f"the image {error}") from None
