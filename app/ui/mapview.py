@@ -86,7 +86,7 @@ class MapView:
                 position = MAP_ORIGIN + np.array([(col - w / 2) * scale, (row - h / 2) * scale, -0.01])
                 frustum = scene.add_camera_frustum(
                     f"/map/capture_{cap.id}", fov=math.radians(60), aspect=cap.width / cap.height,
-                    scale=0.03, color=STATE_RGB.get(cap.state, (255, 140, 0)),
+                    scale=0.012, thickness=1.5, thickness_units="screen", color=STATE_RGB.get(cap.state, (255, 140, 0)),
                     wxyz=frustum_wxyz(yaw), position=position)
                 frustum.on_click(self._opener(cap.id))
             self.canvas.fixed = False
