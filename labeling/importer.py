@@ -14,7 +14,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from storage import Box, DoorStatus, Store, StoreError
+from storage import Box, DoorStatus, NewCapture, Store, StoreError
 from storage.images import probe
 from storage.records import box_problem
 
@@ -29,6 +29,7 @@ from labeling.yolo import find_yaml, read_yolo
 
 FORMATS = ("auto", "images", "coco", "voc", "yolo")
 AUTHOR = "import"
+BATCH = 32  # images added per store transaction (their files fsynced together)
 DECIMALS = 4  # coordinates are kept to 1/10000 px: exports round-trip exactly
 
 
@@ -144,32 +145,46 @@ def import_path(
             hashed.append((item, hashlib.sha256(item.image.read_bytes()).hexdigest()))
         except OSError as error:
             summary.skipped.append({"file": _rel(item.image, read.root), "reason": f"cannot be read ({error.strerror})"})
-    for index in ingest_order(env.seed, [sha for _, sha in hashed]):
-        item = hashed[index][0]
-        try:
-            _import_one(store, env.id, item, mapping, summary, read.root, robot)
-        except (StoreError, LabelError) as error:
-            # A label problem is the label file's; an undecodable image is the image's.
-            blame = item.label_file if isinstance(error, LabelError) and item.label_file else item.image
-            summary.skipped.append({"file": _rel(blame, read.root), "reason": str(error)})
+    order = [hashed[i][0] for i in ingest_order(env.seed, [sha for _, sha in hashed])]
+    for start in range(0, len(order), BATCH):
+        _import_batch(store, env.id, order[start:start + BATCH], mapping, summary, read.root, robot)
     summary.quarters = {q: c.total for q, c in store.quarter_counts(env.id).items()}
     return summary
 
 
-def _import_one(store: Store, env_id: int, item: LabelledImage, mapping: dict,
-                summary: ImportSummary, root: Path, robot: str | None) -> None:
-    """Check one image and its labels completely, then store them (or nothing)."""
-    data = item.image.read_bytes()
-    info = probe(data)
-    if item.problem:
-        raise LabelError(f"{item.problem}; the image was not imported, fix the label file and import again")
-    boxes = None if item.boxes is None else _boxes(item, info.width, info.height, mapping, summary, root)
-    existed = store.find_capture(env_id, hashlib.sha256(data).hexdigest())
-    capture = existed or store.add_capture(env_id, data, robot=robot)
-    if existed:
-        summary.existing += 1
-    else:
-        summary.added += 1
+def _import_batch(store: Store, env_id: int, items: list[LabelledImage], mapping: dict,
+                  summary: ImportSummary, root: Path, robot: str | None) -> None:
+    """Check each image and its labels completely, then store the sound ones (the rest: nothing)."""
+    ready = []
+    for item in items:
+        try:
+            data = item.image.read_bytes()
+            info = probe(data)
+            if item.problem:
+                raise LabelError(f"{item.problem}; the image was not imported, fix the label file and import again")
+            boxes = None if item.boxes is None else _boxes(item, info.width, info.height, mapping, summary, root)
+            ready.append((item, data, boxes))
+        except (StoreError, LabelError, OSError) as error:
+            # A label problem is the label file's; an unreadable image is the image's.
+            blame = item.label_file if isinstance(error, LabelError) and item.label_file else item.image
+            summary.skipped.append({"file": _rel(blame, root), "reason": str(error)})
+    known = {c.id for c in store.captures(env_id)}
+    results = store.add_captures(env_id, [NewCapture(data, robot=robot) for _, data, _ in ready])
+    for (item, _, boxes), capture in zip(ready, results):
+        if isinstance(capture, StoreError):
+            summary.skipped.append({"file": _rel(item.image, root), "reason": str(capture)})
+            continue
+        if capture.id in known:
+            summary.existing += 1
+        else:
+            summary.added += 1
+            known.add(capture.id)
+        _store_labels(store, capture, item, boxes, summary, root)
+
+
+def _store_labels(store: Store, capture, item: LabelledImage, boxes: list[Box] | None,
+                  summary: ImportSummary, root: Path) -> None:
+    """Label an unlabelled capture; never overwrite what a technician saved."""
     if boxes is None:
         summary.unlabelled += capture.state == "unlabelled"
         return
@@ -179,7 +194,7 @@ def _import_one(store: Store, env_id: int, item: LabelledImage, mapping: dict,
                                     "reason": f"capture {capture.id} is already {capture.state} in the "
                                     "store with other boxes; kept the stored labels"})
         return
-    store.save_boxes(capture.id, boxes, author=AUTHOR, base_version=capture.version)
+    capture = store.save_boxes(capture.id, boxes, author=AUTHOR, base_version=capture.version)
     summary.labelled += 1
     for box in boxes:
         summary.boxes[box.status.name.lower()] += 1
@@ -226,19 +241,20 @@ def _bag_reader(path: Path):
 def _import_bag(store, env, path, read_bag, *, topic, fps, pose_topic, robot) -> ImportSummary:
     summary = ImportSummary(env.name, "bag", str(path))
     frames = list(read_bag(path, topic or "", fps=fps, pose_topic=pose_topic))
-    shas = [hashlib.sha256(f.image_bytes).hexdigest() for f in frames]
-    for index in ingest_order(env.seed, shas):
-        frame = frames[index]
-        try:
-            existed = store.find_capture(env.id, shas[index])
-            capture = existed or store.add_capture(
-                env.id, frame.image_bytes, robot=robot, pose=frame.pose, captured_at=frame.captured_at)
-        except StoreError as error:
-            summary.skipped.append({"file": f"{path} @ {frame.captured_at}", "reason": str(error)})
-            continue
-        summary.existing += bool(existed)
-        summary.added += not existed
-        summary.unlabelled += capture.state == "unlabelled"
+    order = ingest_order(env.seed, [hashlib.sha256(f.image_bytes).hexdigest() for f in frames])
+    known = {c.id for c in store.captures(env.id)}
+    for start in range(0, len(order), BATCH):
+        batch = [frames[i] for i in order[start:start + BATCH]]
+        results = store.add_captures(env.id, [
+            NewCapture(f.image_bytes, robot=robot, pose=f.pose, captured_at=f.captured_at) for f in batch])
+        for frame, capture in zip(batch, results):
+            if isinstance(capture, StoreError):
+                summary.skipped.append({"file": f"{path} @ {frame.captured_at}", "reason": str(capture)})
+                continue
+            summary.existing += capture.id in known
+            summary.added += capture.id not in known
+            summary.unlabelled += capture.id not in known and capture.state == "unlabelled"
+            known.add(capture.id)
     summary.notes["frames without a pose"] = sum(f.pose is None for f in frames)
     summary.quarters = {q: c.total for q, c in store.quarter_counts(env.id).items()}
     return summary

@@ -6,12 +6,13 @@ from storage.records import (
     DoorStatus,
     Environment,
     HistoryEntry,
+    NewCapture,
     QuarterCount,
     Suggestion,
 )
 from storage.store import Store
 
 __all__ = [
-    "Box", "Capture", "DoorStatus", "Environment", "HistoryEntry", "QuarterCount",
+    "Box", "Capture", "DoorStatus", "Environment", "HistoryEntry", "NewCapture", "QuarterCount",
     "StaleVersion", "Store", "StoreError", "Suggestion",
 ]

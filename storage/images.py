@@ -8,7 +8,9 @@ from __future__ import annotations
 import io
 import os
 import tempfile
+import threading
 import warnings
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -18,6 +20,7 @@ from PIL import Image, UnidentifiedImageError
 from storage.errors import StoreError
 
 MAX_PIXELS = 40_000_000
+PARALLEL_FSYNCS = 16
 FORMATS = {"JPEG": "jpg", "PNG": "png"}
 
 
@@ -52,6 +55,19 @@ def probe(data: bytes) -> ImageInfo:
     except Exception as error:  # Pillow's decoders raise OSError, SyntaxError, ValueError, ...
         raise StoreError(f"is truncated or corrupt ({error}); re-export or re-copy it") from None
     return ImageInfo(width, height, FORMATS[image.format])
+
+
+_POOL: ThreadPoolExecutor | None = None
+_POOL_LOCK = threading.Lock()
+
+
+def _fsync_pool() -> ThreadPoolExecutor:
+    """One pool per process for the writers (starting threads per batch costs more than a write)."""
+    global _POOL
+    with _POOL_LOCK:
+        if _POOL is None:
+            _POOL = ThreadPoolExecutor(max_workers=PARALLEL_FSYNCS, thread_name_prefix="doorqual-fsync")
+        return _POOL
 
 
 def _too_large(size: str) -> str:
@@ -91,6 +107,14 @@ class ImageFiles:
             Path(temp).unlink(missing_ok=True)
             raise
         return True
+
+    def put_many(self, files: list[tuple[bytes, str, str]]) -> list[str]:
+        """`put` for several (data, sha256, ext) at once, fsyncing in parallel threads (the
+        filesystem commits concurrent fsyncs together); returns the sha256s newly written."""
+        if len(files) <= 1:
+            return [sha for data, sha, ext in files if self.put(data, sha, ext)]
+        wrote = list(_fsync_pool().map(lambda f: self.put(*f), files))
+        return [sha for (_, sha, _), new in zip(files, wrote) if new]
 
     def remove(self, sha256: str, ext: str) -> None:
         self.path(sha256, ext).unlink(missing_ok=True)

@@ -57,7 +57,8 @@ def box_problem(box: Box, width: int, height: int) -> str | None:
         return f"needs x1 < x2 and y1 < y2, got {coords}"
     if box.x1 < 0 or box.y1 < 0 or box.x2 > width or box.y2 > height:
         return f"lies outside the {width}x{height} image: {coords}"
-    if box.width < MIN_BOX_SIDE or box.height < MIN_BOX_SIDE:
+    # (A hair of tolerance: 2.0003 - 0.0003 is 1.9999999999999998 in floating point.)
+    if box.width < MIN_BOX_SIDE - 1e-9 or box.height < MIN_BOX_SIDE - 1e-9:
         return f"is smaller than {MIN_BOX_SIDE:g} px each way: {box.width:g}x{box.height:g}"
     return None
 
@@ -99,6 +100,18 @@ class Capture:
     @property
     def labelled(self) -> bool:
         return self.state == "labelled"
+
+
+@dataclass(frozen=True)
+class NewCapture:
+    """An image to add (`Store.add_captures`): its bytes and what the robot knew when it took it."""
+
+    data: bytes
+    robot: str | None = None
+    pose: tuple[float, float, float] | None = None
+    camera_height: float | None = None
+    lighting: str = "unknown"
+    captured_at: str | None = None
 
 
 @dataclass(frozen=True)

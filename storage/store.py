@@ -22,7 +22,7 @@ import numpy as np
 import sqlite_utils
 
 from storage.errors import StaleVersion, StoreError
-from storage.images import ImageFiles, decode_rgb, probe
+from storage.images import ImageFiles, ImageInfo, decode_rgb, probe
 from storage.quarters import QUARTERS, pick_quarter, quarter_key
 from storage.records import (
     LABEL_STATES,
@@ -31,6 +31,7 @@ from storage.records import (
     Capture,
     Environment,
     HistoryEntry,
+    NewCapture,
     QuarterCount,
     Suggestion,
     box_problem,
@@ -92,9 +93,10 @@ class Store:
             conn.execute(f"PRAGMA busy_timeout = {int(BUSY_TIMEOUT_S * 1000)}")
             conn.execute("PRAGMA journal_mode = WAL")
             conn.execute("PRAGMA foreign_keys = ON")
-            # In WAL mode NORMAL survives a killed process (the OS holds the data); FULL also
-            # survives power loss by syncing the WAL on every commit — labels are worth it.
-            conn.execute("PRAGMA synchronous = FULL")
+            # WAL + NORMAL: a commit survives a killed process (the OS holds the WAL) and the
+            # database is never corrupted; only a power cut can drop the last commits. FULL would
+            # fsync per commit and cap label saves near the disk's fsync rate (~200/s here).
+            conn.execute("PRAGMA synchronous = NORMAL")
             migrate(conn)
         except sqlite3.DatabaseError as error:
             raise StoreError(
@@ -183,41 +185,71 @@ class Store:
     ) -> Capture:
         """Store an image (JPEG/PNG bytes) as a capture of `env_id`; the same bytes again return
         the existing capture. Raises StoreError for an undecodable or oversized image."""
+        (result,) = self.add_captures(env_id, [NewCapture(
+            data, robot=robot, pose=pose, camera_height=camera_height, lighting=lighting,
+            captured_at=captured_at)])
+        if isinstance(result, StoreError):
+            raise result
+        return result
+
+    def add_captures(self, env_id: int, batch: Iterable[NewCapture]) -> list[Capture | StoreError]:
+        """`add_capture` for several images at once, in order: the files are fsynced in parallel
+        (the disk groups them into one flush) and the rows go in one transaction. Returns, per
+        item, its Capture or the StoreError that refused it (the others are still added)."""
         env = self.environment(int(env_id))
-        if lighting not in LIGHTING:
-            raise StoreError(f"lighting must be one of {', '.join(LIGHTING)}, got {lighting!r}")
-        pose = _check_pose(pose)
-        if camera_height is not None and not math.isfinite(camera_height):
-            raise StoreError(f"camera height must be a finite number, got {camera_height!r}")
-        sha256 = hashlib.sha256(data).hexdigest()
-        existing = self.find_capture(env.id, sha256)
-        if existing is not None:
-            return existing
-        info = probe(data)  # before anything is written
-        wrote = self.images.put(data, sha256, info.ext)
+        results: list[Capture | StoreError | None] = []
+        shas: list[str] = []
+        fresh: dict[str, tuple[int, NewCapture, ImageInfo]] = {}  # sha256 -> first new item
+        for index, item in enumerate(batch):
+            try:
+                sha256 = hashlib.sha256(item.data).hexdigest()
+                shas.append(sha256)
+                existing = self.find_capture(env.id, sha256)
+                if existing is None and sha256 not in fresh:
+                    _check_metadata(item)
+                    fresh[sha256] = (index, item, probe(item.data))  # decoded before any write
+                results.append(existing)
+            except StoreError as error:
+                results.append(error)
+        written = self.images.put_many(
+            [(item.data, sha256, info.ext) for sha256, (_, item, info) in fresh.items()])
         try:
             with self.transaction() as db:
-                existing = self.find_capture(env.id, sha256)  # another process won the race
-                if existing is not None:
-                    return existing
-                key = quarter_key(env.seed, sha256)
                 counts = dict(db.execute(
                     "SELECT quarter, COUNT(*) FROM captures WHERE environment_id = ? "
                     "GROUP BY quarter", [env.id]).fetchall())
-                cursor = db.execute(
-                    "INSERT INTO captures (environment_id, sha256, ext, width, height, captured_at,"
-                    " robot, pose_x, pose_y, pose_yaw, camera_height, lighting, quarter,"
-                    " quarter_key, created) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                    [env.id, sha256, info.ext, info.width, info.height, captured_at, robot,
-                     *(pose or (None, None, None)), camera_height, lighting,
-                     pick_quarter(counts, key), key, now()],
-                )
-                capture_id = cursor.lastrowid
+                ids = {}
+                # In key order: a batch gets the same quarters whatever order it was listed in.
+                for sha256, (index, item, info) in sorted(
+                        fresh.items(), key=lambda entry: quarter_key(env.seed, entry[0])):
+                    existing = self.find_capture(env.id, sha256)  # another process won the race
+                    if existing is not None:
+                        ids[sha256] = existing.id
+                        continue
+                    key = quarter_key(env.seed, sha256)
+                    quarter = pick_quarter(counts, key)
+                    counts[quarter] = counts.get(quarter, 0) + 1
+                    pose = _check_pose(item.pose) or (None, None, None)
+                    ids[sha256] = db.execute(
+                        "INSERT INTO captures (environment_id, sha256, ext, width, height,"
+                        " captured_at, robot, pose_x, pose_y, pose_yaw, camera_height, lighting,"
+                        " quarter, quarter_key, created)"
+                        " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                        [env.id, sha256, info.ext, info.width, info.height, item.captured_at,
+                         item.robot, *pose, item.camera_height, item.lighting, quarter, key, now()],
+                    ).lastrowid
         except BaseException:
-            if wrote and not self._sha_referenced(sha256):
-                self.images.remove(sha256, info.ext)  # no orphan file for a row that never was
+            for sha256 in written:  # no orphan file for a row that never was
+                if not self._sha_referenced(sha256):
+                    self.images.remove(sha256, fresh[sha256][2].ext)
             raise
-        return self.capture(capture_id)
+        by_sha = {sha256: self.capture(capture_id) for sha256, capture_id in ids.items()}
+        for sha256, (index, _, _) in fresh.items():
+            results[index] = by_sha[sha256]
+        for index, result in enumerate(results):  # the same bytes twice in one batch
+            if result is None:
+                results[index] = by_sha[shas[index]]
+        return results  # type: ignore[return-value]
 
     def captures(
         self,
@@ -427,6 +459,14 @@ def _check_name(name: str) -> str:
     if len(name) > MAX_NAME or any(not ch.isprintable() for ch in name):
         raise StoreError(f"environment names are at most {MAX_NAME} printable characters")
     return name
+
+
+def _check_metadata(item: NewCapture) -> None:
+    if item.lighting not in LIGHTING:
+        raise StoreError(f"lighting must be one of {', '.join(LIGHTING)}, got {item.lighting!r}")
+    _check_pose(item.pose)
+    if item.camera_height is not None and not math.isfinite(item.camera_height):
+        raise StoreError(f"camera height must be a finite number, got {item.camera_height!r}")
 
 
 def _check_pose(pose: Sequence[float] | None) -> tuple[float, float, float] | None:

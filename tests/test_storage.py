@@ -226,3 +226,47 @@ def test_transaction_rolls_back_on_error(store):
                 inner.execute("INSERT INTO environments (name, seed, created) VALUES ('y', 1, 'now')")
             raise RuntimeError("boom")
     assert store.environments() == []
+
+
+def test_add_captures_batch_reports_each_item(store, env, jpeg):
+    from storage import NewCapture
+
+    existing = store.add_capture(env.id, jpeg(seed=0))
+    batch = [NewCapture(jpeg(seed=1), robot="r1", pose=(1, 2, 3)), NewCapture(b"not an image"),
+             NewCapture(jpeg(seed=0)), NewCapture(jpeg(seed=1)), NewCapture(jpeg(seed=2), lighting="dusk"),
+             NewCapture(jpeg(seed=3), lighting="day")]
+    results = store.add_captures(env.id, batch)
+    assert results[0].robot == "r1" and results[0].pose == (1.0, 2.0, 3.0)
+    assert isinstance(results[1], StoreError) and "not a JPEG" in str(results[1])
+    assert results[2] == existing and results[3] == results[0]  # already there / twice in the batch
+    assert isinstance(results[4], StoreError) and "lighting" in str(results[4])
+    assert results[5].lighting == "day"
+    assert len(store.captures(env.id)) == 3 and len(image_files(store)) == 3
+
+
+def test_a_batch_in_any_order_gets_the_same_quarters(store, jpeg):
+    from storage import NewCapture
+
+    images = [jpeg(seed=i, width=16, height=12) for i in range(11)]
+    got = []
+    for name, order in (("a", images), ("b", images[::-1])):
+        env = store.create_environment(name, seed=4)
+        store.add_captures(env.id, [NewCapture(data) for data in order])
+        got.append({c.sha256: c.quarter for c in store.captures(env.id)})
+        sizes = [c.total for c in store.quarter_counts(env.id).values()]
+        assert max(sizes) - min(sizes) <= 1
+    assert got[0] == got[1]
+
+
+def test_migrates_an_old_database_forward_keeping_its_data(tmp_path):
+    from storage.schema import SCHEMA_1, _statements
+
+    conn = sqlite3.connect(tmp_path / "doorqual.db", isolation_level=None)
+    for statement in _statements(SCHEMA_1):
+        conn.execute(statement)
+    conn.execute("PRAGMA user_version = 1")
+    conn.execute("INSERT INTO environments (name, seed, created) VALUES ('old', 5, 'then')")
+    conn.close()
+    with Store.open(tmp_path) as store:
+        assert store.db.execute("PRAGMA user_version").fetchone()[0] == len(MIGRATIONS)
+        assert store.environment("old").seed == 5
