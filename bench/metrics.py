@@ -10,7 +10,8 @@ statuses) and score it at IoU 0.5 over all detections. What is compared, honestl
 - AP: ours in `standard` mode (Pascal VOC every-point) against COCOeval's 101-point
   interpolated AP at IoU 0.5. They are not the same number: besides the interpolation, COCOeval
   lets a detection fall back to the best *unmatched* door, where VOC (and the paper) make it an
-  FP. The difference is printed, not hidden.
+  FP. The difference is printed, not hidden, with a middle column that applies COCO's 101-point
+  interpolation to our own curve: what remains between it and COCO is the fallback alone.
 """
 from __future__ import annotations
 
@@ -116,6 +117,17 @@ def run_coco(dataset, results) -> dict[str, float]:
     return out
 
 
+def coco_interpolated(curve: dict[str, list[float]]) -> float:
+    """COCOeval's 101-point AP computed on our curve: the precision envelope sampled at recall
+    0, 0.01, ..., 1 (0 where the curve never reaches that recall), averaged."""
+    recall, precision = np.asarray(curve["recall"]), np.asarray(curve["precision"])
+    if recall.size == 0:
+        return 0.0
+    envelope = np.maximum.accumulate(precision[::-1])[::-1]
+    at = np.searchsorted(recall, np.linspace(0, 1, 101), side="left")
+    return float(np.where(at < recall.size, envelope[np.minimum(at, recall.size - 1)], 0.0).mean())
+
+
 def best_time(fn, repeat: int) -> tuple[float, object]:
     best, value = float("inf"), None
     for _ in range(repeat):
@@ -133,7 +145,7 @@ def main() -> None:
     print(f"machine: {machine()}")
     print("IoU 0.5, 10 detections per image, best of", args.repeat, "runs")
     print(f"{'images':>7} {'dets':>6} {'ours std (s)':>12} {'ours paper (s)':>14} {'pycocotools (s)':>15} "
-          f"{'ratio ours/theirs':>17}   AP closed/open: VOC ours | COCO 101-pt | diff")
+          f"{'ratio ours/theirs':>17}   AP closed/open: VOC ours | ours 101-pt | COCO 101-pt | VOC - COCO")
     for images in args.images:
         predictions, ground_truth = random_case(images)
         dataset, results = coco_inputs(predictions, ground_truth)
@@ -143,10 +155,14 @@ def main() -> None:
                                args.repeat)
         coco_s, coco = best_time(lambda: run_coco(dataset, results), args.repeat)
         ap = ours["ap"]
+        # Our matching, COCO's interpolation: what is left against COCO is its fallback matching.
+        ours101 = {name: coco_interpolated(curve) for name, curve in
+                   metrics.curves(predictions, ground_truth, mode="standard").items()}
         diff = {name: ap[name] - coco[name] for name in metrics.STATUSES}
         print(
-            f"{images:>7} {len(results):>6} {ours_s:>12.4f} {paper_s:>14.4f} {coco_s:>15.4f} {ours_s / coco_s:>17.3f}   "
-            f"{ap['closed']:.4f}/{ap['open']:.4f} | {coco['closed']:.4f}/{coco['open']:.4f} | "
+            f"{images:>7} {len(results):>6} {ours_s:>12.4f} {paper_s:>14.4f} {coco_s:>15.4f} "
+            f"{ours_s / coco_s:>17.3f}   {ap['closed']:.4f}/{ap['open']:.4f} | "
+            f"{ours101['closed']:.4f}/{ours101['open']:.4f} | {coco['closed']:.4f}/{coco['open']:.4f} | "
             f"{diff['closed']:+.4f}/{diff['open']:+.4f}"
         )
 

@@ -287,6 +287,18 @@ class _Curves:
             }
         return out
 
+    def curve(self, label: int, rho_c: float | None) -> dict[str, list[float]]:
+        """Raw precision / recall after each detection of `label` in score order, and its score."""
+        cut = self.kept if rho_c is None else self.kept & (self.flat.det_score >= rho_c)
+        chosen = cut & (self.flat.det_label == label)
+        true = np.cumsum(self.tp[chosen])
+        total = self.gt[label]
+        return {
+            "score": self.flat.det_score[chosen].tolist(),
+            "precision": (true / np.arange(1, len(true) + 1)).tolist(),
+            "recall": (true / total).tolist() if total else [],
+        }
+
 
 # ---------------------------------------------------------------------------------------------
 # TP / FP / BFD
@@ -370,6 +382,23 @@ def evaluate(
         "images": int(len(flat.gt_count)),
         "negative_images": int((flat.gt_count == 0).sum()),
     }
+
+
+def curves(
+    predictions: Mapping[Any, Any],
+    ground_truth: Mapping[Any, Any],
+    mode: str = "paper",
+    iou: float = 0.5,
+    rho_c: float = 0.75,
+) -> dict[str, dict[str, list[float]]]:
+    """The precision / recall curve behind each status's AP, for plots and other interpolations.
+
+    {status: {"score", "precision", "recall"}}: one point per detection of the curve, in score
+    order, before interpolation ("recall" is [] for a status without doors).
+    """
+    _check(mode, iou, rho_c)
+    found = _Curves(_flatten(predictions, ground_truth), mode, iou)
+    return {name: found.curve(label, rho_c if mode == "paper" else None) for label, name in enumerate(STATUSES)}
 
 
 def sweep(

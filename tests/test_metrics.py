@@ -197,3 +197,14 @@ def test_bad_input_is_one_clear_model_error(pred, gt, says):
 def test_bad_settings_are_model_errors(kwargs):
     with pytest.raises(ModelError):
         metrics.evaluate({}, {"a": []}, **kwargs)
+
+
+def test_curves_are_the_points_behind_the_ap():
+    doors = [(0, 0, 9, 9), (20, 0, 29, 9)]
+    gt = {"a": [d + (CLOSED,) for d in doors]}
+    pred = {"a": [doors[0] + (CLOSED, 0.9), (60, 0, 69, 9, CLOSED, 0.8), doors[1] + (CLOSED, 0.7)]}
+    paper = metrics.curves(pred, gt)
+    assert paper["closed"] == {"score": [0.9, 0.8], "precision": [1.0, 0.5], "recall": [0.5, 0.5]}
+    standard = metrics.curves(pred, gt, mode="standard")["closed"]
+    assert standard["precision"] == [1.0, 0.5, 2 / 3] and standard["recall"] == [0.5, 0.5, 1.0]
+    assert metrics.curves(pred, gt)["open"] == {"score": [], "precision": [], "recall": []}
