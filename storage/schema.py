@@ -233,6 +233,8 @@ def migrate(conn: sqlite3.Connection) -> int:
     Runs under BEGIN IMMEDIATE so two processes opening a fresh directory don't both migrate.
     `conn` must be in autocommit mode (isolation_level None).
     """
+    if conn.execute("PRAGMA user_version").fetchone()[0] == len(MIGRATIONS):
+        return len(MIGRATIONS)  # the common case: no write lock for every new connection
     conn.execute("BEGIN IMMEDIATE")
     try:
         current = conn.execute("PRAGMA user_version").fetchone()[0]

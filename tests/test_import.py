@@ -317,3 +317,19 @@ def test_cli_import_json_and_errors(tmp_path):
     assert missing.returncode == 2 and "doorqual env create" in missing.stderr
     listed = json.loads(doorqual("env", "list", "--json", "--data", data).stdout)
     assert listed["environments"][0]["captures"] == 5
+
+
+def test_ros_bag_import_keeps_poses_and_times(store, env, tmp_path):
+    bags = pytest.importorskip("tests.test_bags")
+    path = tmp_path / "run.bag"
+    bags.write_ros1(path)
+    summary = import_path(store, path, env.name, topic="/camera/rgb/image_raw", fps=1, robot="giraff")
+    assert summary.format == "bag" and (summary.added, summary.unlabelled) == (6, 6)
+    captures = sorted(store.captures(env.id), key=lambda c: c.captured_at)
+    assert [c.captured_at[:19] for c in captures][:2] == ["2023-11-14T22:13:20", "2023-11-14T22:13:21"]
+    assert captures[1].pose == pytest.approx(bags._true_pose(1.0), abs=1e-6)
+    assert captures[0].robot == "giraff" and captures[0].ext == "png"
+    again = import_path(store, path, env.name, topic="/camera/rgb/image_raw", fps=1)
+    assert (again.added, again.existing) == (0, 6)
+    with pytest.raises(LabelError, match="image topics are /camera/rgb/image_raw"):
+        import_path(store, path, env.name, topic="/wrong")
