@@ -154,3 +154,50 @@ def test_conflict_between_two_browsers_loses_nothing(ui, labelled_store):
         last = store.history(cap.id)[-1]  # ana's set is kept, replaced by bo in the open
         assert (last.author, last.replaced_by) == ("ana", "bo") and last.boxes[0].x1 < 100
         bo.shot("13-conflict-resolved")
+
+
+def test_camera_stays_put_after_wheel_pan_and_orbit(ui, labelled_store):
+    store = labelled_store
+    cap = first_capture(store)
+    with browser_page(ui.url) as tech:
+        tech.sign_in("dee")
+        tech.wait_text(rf"id {cap.id}\b")
+        c = tech.canvas_box()
+        centre = (c["x"] + c["width"] / 2, c["y"] + c["height"] / 2)
+        tech.page.mouse.move(*centre)
+        tech.page.mouse.wheel(0, -800)  # zoom in
+        time.sleep(0.5)
+        tech.page.mouse.down(button="right")  # pan
+        tech.page.mouse.move(centre[0] + 150, centre[1] + 90, steps=8)
+        tech.page.mouse.up(button="right")
+        corner = (c["x"] + 5, c["y"] + c["height"] - 5)  # the letterbox, off the image: orbit
+        tech.page.mouse.move(*corner)
+        tech.page.mouse.down()
+        tech.page.mouse.move(corner[0] + 200, corner[1] - 150, steps=8)
+        tech.page.mouse.up()
+        tech.page.keyboard.press("ArrowLeft")
+        time.sleep(1.5)
+        tech.shot("14-camera-after-wheel-pan-orbit")
+        a = tech.pixel_of_screen(*tech.click_pixel(200, 150, W, H), W, H)
+        b = tech.pixel_of_screen(*tech.click_pixel(420, 330, W, H), W, H)
+        tech.wait_text(r"Boxes: 1 ")
+    (box,) = store.boxes(cap.id)
+    assert_box_at(box, (a, b), DoorStatus.CLOSED)  # the image is exactly where it started
+
+
+def test_dashboard_shows_job_progress_live(ui, labelled_store):
+    from storage.queue import JobQueue
+
+    queue = JobQueue(labelled_store)
+    job = queue.enqueue("qualify", {"environment": "corridor", "quarter": 1})
+    with browser_page(ui.url) as tech:
+        tech.sign_in("eve")
+        tech.wait_text(r"Capture 1 / 8")
+        tech.page.get_by_role("tab", name="Dashboard").click()
+        tech.wait_text(rf"#{job.id} qualify · queued")
+        claimed = queue.claim("test-worker")
+        queue.progress(claimed.id, "test-worker", fraction=0.4, epoch=16, epochs=40, loss=0.731, eta_s=95)
+        tech.wait_text(rf"#{job.id} qualify · running · epoch 16/40 · loss 0.731 · ETA 1 min 35 s")
+        tech.shot("15-dashboard-job-progress")
+        bar = tech.page.get_by_role("progressbar").first
+        assert float(bar.get_attribute("aria-valuenow")) == pytest.approx(40.0)
