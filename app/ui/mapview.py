@@ -16,6 +16,7 @@ import viser
 import yaml
 from PIL import Image
 
+from app.ui.geometry import ImagePlane, camera_distance
 from storage import Store
 from storage.records import Environment
 
@@ -46,7 +47,7 @@ def frustum_wxyz(yaw: float) -> np.ndarray:
 
 
 class MapView:
-    """The Map tab of one client: a button to fly over the map and back."""
+    """The map controls of one client: a button to show the map over the canvas and back."""
 
     def __init__(self, client: viser.ClientHandle, store: Store, canvas,
                  open_capture: Callable[[int], None]) -> None:
@@ -89,11 +90,13 @@ class MapView:
                     scale=0.012, thickness=1.5, thickness_units="screen", color=STATE_RGB.get(cap.state, (255, 140, 0)),
                     wxyz=frustum_wxyz(yaw), position=position)
                 frustum.on_click(self._opener(cap.id))
+            # Start looking straight down at the whole map (like the capture); it may orbit now.
             self.canvas.fixed = False
             cam = self.client.camera
+            d = camera_distance(ImagePlane.for_image(w, h), cam.fov, cam.aspect)
             cam.up_direction = (0.0, -1.0, 0.0)
             cam.look_at = MAP_ORIGIN
-            cam.position = MAP_ORIGIN + np.array([0.0, 0.6, -0.9])
+            cam.position = MAP_ORIGIN + np.array([0.0, 0.0, -d])
             cam.look_at = MAP_ORIGIN
         self.shown = True
         self.toggle.label = "Back to labelling"

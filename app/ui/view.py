@@ -129,12 +129,14 @@ class ClientView:
             more = gui.add_button_group("Boxes", ("Accept all", "Copy previous", "Hide"))
             more.on_click(self._on_more_button)
             self.quarters = gui.add_markdown("")
+            # In the labelling tab (viser cannot switch tabs from Python): a frustum click opens
+            # its capture right here.
+            with gui.add_folder("Map", expand_by_default=True):
+                self.mapview = MapView(self.client, self.store, self.canvas, self._open_from_map)
             with gui.add_folder("Keys", expand_by_default=False):
                 gui.add_markdown(HELP_MARKDOWN)
         with tabs.add_tab("Dashboard"):
             self.dashboard = Dashboard(self.client, self.store)
-        with tabs.add_tab("Map"):
-            self.mapview = MapView(self.client, self.store, self.canvas, self._open_from_map)
         for label, key, modifier, method, args in KEYMAP:
             command = gui.add_command(label, hotkey=key, modifier=modifier)
             command.on_trigger(self._key_handler(method, args))

@@ -4,6 +4,8 @@ Each step leaves a screenshot under test-artifacts/ (git-ignored) to look at.
 """
 import time
 
+import numpy as np
+
 import pytest
 
 from labeling import Box, DoorStatus
@@ -201,3 +203,35 @@ def test_dashboard_shows_job_progress_live(ui, labelled_store):
         tech.shot("15-dashboard-job-progress")
         bar = tech.page.get_by_role("progressbar").first
         assert float(bar.get_attribute("aria-valuenow")) == pytest.approx(40.0)
+
+
+def test_map_view_frustum_click_opens_that_capture(ui, labelled_store):
+    import yaml
+    from PIL import Image
+
+    from app.ui.mapview import map_dir
+
+    store = labelled_store
+    env = store.environments()[0]
+    grid = np.full((200, 300), 254, np.uint8)  # 15 m x 10 m at 5 cm, walls round the edge
+    grid[:4], grid[-4:], grid[:, :4], grid[:, -4:] = 0, 0, 0, 0
+    folder = map_dir(store, env.id)
+    folder.mkdir(parents=True)
+    Image.fromarray(grid).save(folder / "map.png")
+    (folder / "map.yaml").write_text(yaml.safe_dump(
+        {"image": "map.png", "resolution": 0.05, "origin": [0.0, 0.0, 0.0]}))
+    target = in_order(store)[5]
+    x, y, _yaw = target.pose
+    col, row = x / 0.05, 200 - y / 0.05  # where the robot stood, in map pixels
+    with browser_page(ui.url) as tech:
+        tech.sign_in("fay")
+        tech.wait_text(r"Capture 1 / 8")
+        tech.button("Show the map")
+        tech.wait_text("Back to labelling")
+        time.sleep(2.0)
+        tech.shot("16-map-view")
+        tech.click_pixel(col, row, 300, 200)
+        tech.wait_text(rf"Capture 6 / 8 · id {target.id}\b")
+        tech.wait_text("Show the map")
+        time.sleep(1.0)
+        tech.shot("17-opened-from-map")
