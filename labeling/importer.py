@@ -146,14 +146,15 @@ def import_path(
         except OSError as error:
             summary.skipped.append({"file": _rel(item.image, read.root), "reason": f"cannot be read ({error.strerror})"})
     order = [hashed[i][0] for i in ingest_order(env.seed, [sha for _, sha in hashed])]
+    known = {c.id for c in store.captures(env.id)}  # grows as the batches add captures
     for start in range(0, len(order), BATCH):
-        _import_batch(store, env.id, order[start:start + BATCH], mapping, summary, read.root, robot)
+        _import_batch(store, env.id, order[start:start + BATCH], mapping, summary, read.root, robot, known)
     summary.quarters = {q: c.total for q, c in store.quarter_counts(env.id).items()}
     return summary
 
 
 def _import_batch(store: Store, env_id: int, items: list[LabelledImage], mapping: dict,
-                  summary: ImportSummary, root: Path, robot: str | None) -> None:
+                  summary: ImportSummary, root: Path, robot: str | None, known: set[int]) -> None:
     """Check each image and its labels completely, then store the sound ones (the rest: nothing)."""
     ready = []
     for item in items:
@@ -168,7 +169,6 @@ def _import_batch(store: Store, env_id: int, items: list[LabelledImage], mapping
             # A label problem is the label file's; an unreadable image is the image's.
             blame = item.label_file if isinstance(error, LabelError) and item.label_file else item.image
             summary.skipped.append({"file": _rel(blame, root), "reason": str(error)})
-    known = {c.id for c in store.captures(env_id)}
     results = store.add_captures(env_id, [NewCapture(data, robot=robot) for _, data, _ in ready])
     for (item, _, boxes), capture in zip(ready, results):
         if isinstance(capture, StoreError):
@@ -242,7 +242,7 @@ def _import_bag(store, env, path, read_bag, *, topic, fps, pose_topic, robot) ->
     summary = ImportSummary(env.name, "bag", str(path))
     frames = list(read_bag(path, topic or "", fps=fps, pose_topic=pose_topic))
     order = ingest_order(env.seed, [hashlib.sha256(f.image_bytes).hexdigest() for f in frames])
-    known = {c.id for c in store.captures(env.id)}
+    known = {c.id for c in store.captures(env.id)}  # grows as the batches add captures
     for start in range(0, len(order), BATCH):
         batch = [frames[i] for i in order[start:start + BATCH]]
         results = store.add_captures(env.id, [

@@ -98,18 +98,16 @@ def test_export_refuses_a_used_folder_and_leaves_nothing_on_failure(store, env, 
     assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "used"]
 
 
-def test_cli_export(tmp_path):
+def test_cli_export(tmp_path, capsys):
+    from app.cli import main
+
     data = tmp_path / "data"
     with Store.open(data) as store:
         env = store.create_environment("lab")
         cap = store.add_capture(env.id, encode_image(seed=1))
         store.save_boxes(cap.id, [Box(1, 2, 30, 38, 0)], author="a", base_version=0)
-    run = subprocess.run([sys.executable, "-m", "app.cli", "export", "--env", "lab", "--format", "voc",
-                          "--out", str(tmp_path / "voc"), "--json", "--data", str(data)],
-                         cwd=REPO, capture_output=True, text=True)
-    assert run.returncode == 0, run.stderr
-    assert json.loads(run.stdout)["boxes"] == {"closed": 1, "open": 0}
-    again = subprocess.run([sys.executable, "-m", "app.cli", "export", "--env", "lab", "--format", "voc",
-                            "--out", str(tmp_path / "voc"), "--data", str(data)],
-                           cwd=REPO, capture_output=True, text=True)
+    args = ["export", "--env", "lab", "--format", "voc", "--out", str(tmp_path / "voc"), "--data", str(data)]
+    assert main([*args, "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["boxes"] == {"closed": 1, "open": 0}
+    again = subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=REPO, capture_output=True, text=True)
     assert again.returncode == 2 and "not an empty folder" in again.stderr and "Traceback" not in again.stderr

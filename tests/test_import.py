@@ -295,28 +295,42 @@ def test_errors_before_anything_is_read(store, env, tmp_path):
         import_path(store, tmp_path, env.name, fmt="voc")
 
 
-def doorqual(*args, cwd=REPO):
-    return subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=cwd, capture_output=True, text=True)
+def doorqual(capsys, *args):
+    """Run the CLI in this process: (exit status, stdout, stderr)."""
+    from app.cli import main
+
+    status = main(list(args))
+    out, err = capsys.readouterr()
+    return status, out, err
 
 
-def test_cli_import_json_and_errors(tmp_path):
+def test_cli_import_json_and_errors(tmp_path, capsys):
     data = str(tmp_path / "data")
     root = yolo_tree(tmp_path / "y", names=("closed", "open", "semi"))
     write(root / "train/images/h.jpg", encode_image(100, 80, seed=5))
     write(root / "train/labels/h.txt", "2 0.5 0.5 0.2 0.2\n")
-    assert doorqual("env", "create", "lab", "--data", data).returncode == 0
-    refused = doorqual("import", str(root), "--env", "lab", "--data", data)
-    assert refused.returncode == 2 and "Traceback" not in refused.stderr
-    assert len(refused.stderr.strip().splitlines()) == 1 and "'semi'" in refused.stderr
-    done = doorqual("import", str(root), "--env", "lab", "--classes", "semi=closed", "--json", "--data", data)
-    assert done.returncode == 0, done.stderr
-    document = json.loads(done.stdout)
+    assert doorqual(capsys, "env", "create", "lab", "--data", data)[0] == 0
+    status, _, err = doorqual(capsys, "import", str(root), "--env", "lab", "--data", data)
+    assert status == 2 and len(err.strip().splitlines()) == 1 and "'semi'" in err
+    status, out, err = doorqual(capsys, "import", str(root), "--env", "lab", "--classes", "semi=closed",
+                                "--json", "--data", data)
+    assert status == 0, err
+    document = json.loads(out)
     assert document["images"] == 5 and document["boxes"] == {"closed": 2, "open": 2}
     assert document["skipped"][0]["reason"] == "label file with no image of the same name"
-    missing = doorqual("import", str(root), "--env", "nope", "--data", data)
-    assert missing.returncode == 2 and "doorqual env create" in missing.stderr
-    listed = json.loads(doorqual("env", "list", "--json", "--data", data).stdout)
+    status, _, err = doorqual(capsys, "import", str(root), "--env", "nope", "--data", data)
+    assert status == 2 and "doorqual env create" in err
+    listed = json.loads(doorqual(capsys, "env", "list", "--json", "--data", data)[1])
     assert listed["environments"][0]["captures"] == 5
+
+
+def test_cli_bad_input_is_one_line_and_exit_2_in_a_real_process(tmp_path):
+    write(tmp_path / "in" / "a.jpg", encode_image(seed=1))
+    run = subprocess.run([sys.executable, "-m", "app.cli", "import", str(tmp_path / "in"), "--env", "x",
+                          "--data", str(tmp_path / "data")], cwd=REPO, capture_output=True, text=True)
+    assert run.returncode == 2 and run.stdout == ""
+    assert run.stderr.startswith("doorqual import: no environment 'x'") and "Traceback" not in run.stderr
+    assert len(run.stderr.strip().splitlines()) == 1
 
 
 def test_ros_bag_import_keeps_poses_and_times(store, env, tmp_path):
