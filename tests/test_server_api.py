@@ -206,3 +206,23 @@ def test_report_model_download_and_export(server):
     coco = json.loads(archive.read(next(n for n in archive.namelist() if n.endswith(".json"))))
     assert len(coco["annotations"]) == 1 and coco["annotations"][0]["bbox"] == [5.0, 5.0, 25.0, 35.0]
     assert client.get("/api/v1/environments/floor-1/export?format=tiff").status_code == 422
+
+
+def test_body_over_the_limit_without_content_length_is_cut_off(server):
+    client, store, token = server
+    before = snapshot(store)
+    boundary = "b0undary"
+    head = (f"--{boundary}\r\nContent-Disposition: form-data; name=\"image\"; filename=\"big.jpg\"\r\n"
+            "Content-Type: image/jpeg\r\n\r\n").encode() + b"\xff\xd8\xff"
+
+    def chunks():  # a generator body is sent chunked, with no Content-Length to check up front
+        yield head
+        for _ in range(22):
+            yield b"\0" * (1024 * 1024)
+        yield f"\r\n--{boundary}--\r\n".encode()
+
+    answer = client.post("/api/v1/environments/floor-1/captures", content=chunks(),
+                         headers={"Authorization": f"Bearer {token}",
+                                  "Content-Type": f"multipart/form-data; boundary={boundary}"})
+    assert answer.status_code == 413 and "over 20 MB" in answer.json()["error"]
+    assert snapshot(store) == before

@@ -3,6 +3,8 @@ and shaped as documented. Called as a technician (cookie) and as a robot (token)
 past authentication into the handlers."""
 from __future__ import annotations
 
+import atexit
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -21,6 +23,7 @@ from storage.accounts import Accounts
 from tests.server_support import jpeg
 
 _DATA = Path(tempfile.mkdtemp(prefix="doorqual-fuzz-")) / "data"
+atexit.register(shutil.rmtree, _DATA.parent, True)  # schemathesis needs the app at import time
 APP = create_app(_DATA)
 _store = APP.state.store
 _store.create_environment("floor-1")

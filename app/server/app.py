@@ -11,17 +11,13 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.server import login, routes
 from app.server.proxy import ViserProxy
-from app.server.uploads import MAX_UPLOAD_BYTES
+from app.server.uploads import MAX_UPLOAD_BYTES, BodyTooLarge
 from labeling import LabelError
 from storage import Store, StoreError
 from storage.accounts import Accounts
 
 # Bodies above this are cut off while they stream in (the upload limit plus multipart overhead).
 MAX_BODY_BYTES = MAX_UPLOAD_BYTES + 256 * 1024
-
-
-class _BodyTooLarge(Exception):
-    pass
 
 
 class BodyLimit:
@@ -42,7 +38,7 @@ class BodyLimit:
             if message["type"] == "http.request":
                 seen += len(message.get("body", b""))
                 if seen > self.limit:
-                    raise _BodyTooLarge()
+                    raise BodyTooLarge()
             return message
 
         async def tracking_send(message):
@@ -52,7 +48,7 @@ class BodyLimit:
 
         try:
             await self.app(scope, limited_receive, tracking_send)
-        except _BodyTooLarge:
+        except BodyTooLarge:
             if started:
                 raise
             mb = MAX_UPLOAD_BYTES // (1024 * 1024)

@@ -191,6 +191,8 @@ async def upload_capture(request: Request, env: str) -> Response:
         form = await request.form(max_files=1, max_fields=1, max_part_size=uploads.MAX_METADATA_BYTES)
     except HTTPException as error:
         raise HTTPException(400 if error.status_code >= 500 else error.status_code, error.detail) from None
+    except uploads.BodyTooLarge:
+        raise
     except Exception as error:  # python-multipart's parse errors: a malformed body
         raise HTTPException(400, f"the multipart body could not be read ({error})") from None
     try:

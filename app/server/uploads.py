@@ -22,6 +22,10 @@ MAX_METADATA_BYTES = 16 * 1024
 JPEG_MAGIC, PNG_MAGIC = b"\xff\xd8\xff", b"\x89PNG\r\n\x1a\n"
 
 
+class BodyTooLarge(Exception):
+    """Raised while a request body streams in, once it passes the limit (app.BodyLimit answers 413)."""
+
+
 class CaptureMetadata(BaseModel):
     """The JSON `metadata` part of an upload (every field optional, none unknown)."""
 
