@@ -164,12 +164,13 @@ def test_bad_topic_and_not_a_bag(tmp_path):
         list(read_bag(fake, "/camera/rgb/image_raw"))
 
 
-def test_doorqual_import_of_a_ros2_bag_stores_poses(tmp_path, capsys):
+@pytest.mark.parametrize("kind", ["ros1", "ros2"])
+def test_doorqual_import_of_a_bag_stores_poses(tmp_path, capsys, kind):
     from app.cli import main
     from storage import Store
 
-    bag = tmp_path / "drive_ros2"
-    write_ros2(bag)
+    bag = tmp_path / ("drive.bag" if kind == "ros1" else "drive_ros2")
+    (write_ros1 if kind == "ros1" else write_ros2)(bag)
     data = str(tmp_path / "data")
     assert main(["env", "create", "lab", "--data", data]) == 0
     assert main(["import", str(bag), "--env", "lab", "--fps", "1", "--data", data]) == 0  # the only image topic
