@@ -113,8 +113,14 @@ class ImageFiles:
         filesystem commits concurrent fsyncs together); returns the sha256s newly written."""
         if len(files) <= 1:
             return [sha for data, sha, ext in files if self.put(data, sha, ext)]
-        wrote = list(_fsync_pool().map(lambda f: self.put(*f), files))
-        return [sha for (_, sha, _), new in zip(files, wrote) if new]
+        futures = [_fsync_pool().submit(self.put, *f) for f in files]
+        errors = [future.exception() for future in futures]
+        if any(errors):  # all or nothing: take back what this call wrote (disk full, ...)
+            for (_, sha, ext), future, error in zip(files, futures, errors):
+                if error is None and future.result():
+                    self.remove(sha, ext)
+            raise next(error for error in errors if error)
+        return [sha for (_, sha, _), future in zip(files, futures) if future.result()]
 
     def remove(self, sha256: str, ext: str) -> None:
         self.path(sha256, ext).unlink(missing_ok=True)

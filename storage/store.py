@@ -211,8 +211,12 @@ class Store:
                 results.append(existing)
             except StoreError as error:
                 results.append(error)
-        written = self.images.put_many(
-            [(item.data, sha256, info.ext) for sha256, (_, item, info) in fresh.items()])
+        try:
+            written = self.images.put_many(
+                [(item.data, sha256, info.ext) for sha256, (_, item, info) in fresh.items()])
+        except OSError as error:
+            raise StoreError(f"cannot write images under {self.images.root}: {error.strerror}; "
+                             "free disk space or fix the folder's permissions") from None
         try:
             with self.transaction() as db:
                 counts = dict(db.execute(

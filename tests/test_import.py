@@ -88,6 +88,12 @@ def test_unmapped_classes_stop_the_import_and_list_them(store, env, tmp_path):
     assert summary.boxes == {"closed": 1, "open": 2} and summary.ignored_boxes == 1
 
 
+def test_class_mapping_as_a_dict(store, env, tmp_path):
+    root = yolo_tree(tmp_path / "y", names=("Door-Closed", "door-open"))
+    summary = import_path(store, root, env.name, classes={"door-closed": "closed", "DOOR-OPEN": "open"})
+    assert summary.boxes == {"closed": 1, "open": 2}
+
+
 def test_bad_class_mapping_is_refused(store, env, tmp_path):
     with pytest.raises(LabelError, match="NAME=closed"):
         import_path(store, yolo_tree(tmp_path / "y"), env.name, classes="semi=half")

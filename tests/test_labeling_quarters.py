@@ -4,7 +4,7 @@ from __future__ import annotations
 import hashlib
 import random
 
-from hypothesis import given, settings
+from hypothesis import given
 from hypothesis import strategies as st
 
 from labeling.quarters import LABEL_ORDER, ingest_order, next_quarter_to_label, split

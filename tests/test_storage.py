@@ -270,3 +270,15 @@ def test_migrates_an_old_database_forward_keeping_its_data(tmp_path):
     with Store.open(tmp_path) as store:
         assert store.db.execute("PRAGMA user_version").fetchone()[0] == len(MIGRATIONS)
         assert store.environment("old").seed == 5
+
+
+def test_a_failed_batch_write_leaves_no_file_and_no_row(store, env, jpeg):
+    from storage import NewCapture
+
+    blocker = store.images.path(__import__("hashlib").sha256(jpeg(seed=2)).hexdigest(), "jpg").parent
+    blocker.parent.mkdir(parents=True, exist_ok=True)
+    blocker.write_text("a file where the folder should be")  # the write of seed 2 must fail
+    with pytest.raises(StoreError, match="cannot write images"):
+        store.add_captures(env.id, [NewCapture(jpeg(seed=i)) for i in range(4)])
+    blocker.unlink()
+    assert store.captures(env.id) == [] and image_files(store) == []
