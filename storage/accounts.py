@@ -26,6 +26,7 @@ LOGIN_WINDOW_S = 300               # failures older than this are forgotten
 MAX_FAILURES_PER_NAME = 5
 MAX_FAILURES_PER_REMOTE = 20
 MIN_PASSWORD_LENGTH = 8
+TOUCH_INTERVAL_S = 60            # how stale a token's last_used may get
 NAME_PATTERN = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$")
 TOKEN_PATTERN = re.compile(r"^dq_([0-9]+)_([A-Za-z0-9_-]{20,})$")
 
@@ -140,7 +141,12 @@ class Accounts:
         return RobotToken(token_id, row[0], frozenset(e[0] for e in envs), tuple(e[1] for e in envs))
 
     def touch_token(self, token_id: int) -> None:
-        self._conn.execute("UPDATE tokens SET last_used = ? WHERE id = ?", (_iso(self.clock()), token_id))
+        """Record that the token was used; at most once a minute (each write is an fsync)."""
+        now = self.clock()
+        self._conn.execute(
+            "UPDATE tokens SET last_used = ? WHERE id = ? AND (last_used IS NULL OR last_used < ?)",
+            (_iso(now), token_id, _iso(now - TOUCH_INTERVAL_S)),
+        )
 
     def revoke_token(self, token_id: int) -> None:
         cursor = self._conn.execute("UPDATE tokens SET revoked = 1 WHERE id = ?", (token_id,))

@@ -69,3 +69,17 @@ def test_failed_logins_are_throttled_per_name(store):
     assert 0 < refused.value.retry_after_s <= 301
     clock[0] += 301
     assert accounts.login("ana", "correct horse", remote="10.0.0.9") is not None
+
+
+def test_last_used_is_recorded_at_most_once_a_minute(store):
+    clock = [2_000_000_000.0]
+    accounts = Accounts(store, clock=lambda: clock[0])
+    token_id, _ = accounts.create_token("giraff-x", ["floor-1"])
+    accounts.touch_token(token_id)
+    first = accounts.tokens()[0]["last_used"]
+    clock[0] += 30
+    accounts.touch_token(token_id)
+    assert accounts.tokens()[0]["last_used"] == first
+    clock[0] += 31
+    accounts.touch_token(token_id)
+    assert accounts.tokens()[0]["last_used"] > first
