@@ -20,7 +20,7 @@ from storage.records import box_problem
 
 from labeling.classes import check_mapped, parse_classes, status_of
 from labeling.coco import is_coco, read_coco
-from labeling.dataset import DatasetRead, LabelledImage, collect_images, files_under
+from labeling.dataset import IMAGE_SUFFIXES, DatasetRead, LabelledImage, collect_images, files_under
 from labeling.errors import LabelError
 from labeling.quarters import ingest_order
 from labeling.validation import clamp_to_image
@@ -79,7 +79,8 @@ class ImportSummary:
 
 
 def detect_format(path: Path) -> str:
-    """auto: data.yaml -> yolo; a COCO .json -> coco; .xml files -> voc; labels/ -> yolo; else images."""
+    """auto: data.yaml -> yolo; a COCO .json -> coco; VOC folders or .xml files -> voc; labels/ or
+    a .txt beside each image -> yolo; else a folder of images."""
     if path.is_file():
         if path.suffix.lower() == ".json":
             return "coco"
@@ -93,6 +94,9 @@ def detect_format(path: Path) -> str:
         return "voc"
     if any("labels" in p.relative_to(path).parts and p.suffix == ".txt" for p in files):
         return "yolo"
+    images = {p.with_suffix("") for p in files if p.suffix.lower() in IMAGE_SUFFIXES}
+    if any(p.suffix == ".txt" and p.with_suffix("") in images for p in files):
+        return "yolo"  # LabelImg's YOLO mode: a .txt beside each image
     return "images"
 
 

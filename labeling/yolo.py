@@ -66,8 +66,14 @@ def read_yolo(root: Path) -> DatasetRead:
         raise LabelError(f"{root}: a YOLO export is a folder (with data.yaml); pass the folder")
     read = DatasetRead(root)
     yaml_path = find_yaml(root)
-    names = read_names(yaml_path) if yaml_path else DEFAULT_NAMES
-    if yaml_path is None:
+    classes_txt = root / "classes.txt"  # LabelImg writes the names there, one a line
+    if yaml_path:
+        names = read_names(yaml_path)
+    elif classes_txt.is_file():
+        names = [line.strip() for line in classes_txt.read_text(encoding="utf-8").splitlines() if line.strip()]
+        read.notes["class names from classes.txt"] += 1
+    else:
+        names = DEFAULT_NAMES
         read.notes["no data.yaml: class ids 0=closed, 1=open"] += 1
     files = files_under(root)
     texts = {p for p in files if p.suffix.lower() == ".txt" and p.name.lower() not in NOT_LABELS}

@@ -353,3 +353,14 @@ def test_ros_bag_import_keeps_poses_and_times(store, env, tmp_path):
     assert (again.added, again.existing) == (0, 6)
     with pytest.raises(LabelError, match="image topics are /camera/rgb/image_raw"):
         import_path(store, path, env.name, topic="/wrong")
+
+
+def test_labelimg_yolo_txt_beside_images_with_classes_txt(store, env, tmp_path):
+    write(tmp_path / "classes.txt", "open\nclosed\n")
+    write(tmp_path / "a.jpg", encode_image(100, 80, seed=1))
+    write(tmp_path / "a.txt", "1 0.5 0.5 0.2 0.5\n")
+    write(tmp_path / "b.jpg", encode_image(100, 80, seed=2))
+    assert detect_format(tmp_path) == "yolo"
+    summary = import_path(store, tmp_path, env.name)
+    assert (summary.labelled, summary.unlabelled) == (1, 1) and summary.boxes == {"closed": 1, "open": 0}
+    assert summary.notes["class names from classes.txt"] == 1
