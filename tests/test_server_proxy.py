@@ -59,6 +59,9 @@ def test_http_reaches_viser_only_with_a_session(world):
     direct = httpx.get(f"http://127.0.0.1:{world['ui'].get_port()}/")
     assert page.content == direct.content
     assert httpx.get(url + "/no-such-file.js", cookies={SESSION_COOKIE: world["cookie"]}).status_code == 404
+    head = httpx.head(url + "/", cookies={SESSION_COOKIE: world["cookie"]})
+    assert head.status_code == 200 and head.content == b""
+    assert httpx.post(url + "/", cookies={SESSION_COOKIE: world["cookie"]}).status_code == 405
 
 
 async def _handshake(url, **kwargs):

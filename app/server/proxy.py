@@ -69,7 +69,8 @@ class ViserProxy:
         headers = {k: v for k, v in request.headers.items() if k.lower() in FORWARDED_REQUEST_HEADERS}
         url = f"http://127.0.0.1:{port}/{path}"
         try:
-            upstream = await self._client.request(request.method, url, params=request.url.query, headers=headers)
+            # viser's HTTP side parses GET only; a HEAD is answered from a GET (the server drops the body).
+            upstream = await self._client.get(url, params=request.url.query, headers=headers)
         except httpx.HTTPError:
             return JSONResponse({"error": "the labelling UI is not answering; restart `doorqual serve`"}, status_code=502)
         out_headers = {k: v for k, v in upstream.headers.items() if k.lower() not in HOP_BY_HOP}
