@@ -34,7 +34,7 @@ class ImageInfo:
 def probe(data: bytes) -> ImageInfo:
     """Check that `data` is a whole JPEG or PNG of at most MAX_PIXELS; raise StoreError if not."""
     if not data:
-        raise StoreError("the file is empty (0 bytes); re-export or re-copy it")
+        raise StoreError("the image is empty (0 bytes); re-export or re-copy it")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", Image.DecompressionBombWarning)
@@ -44,16 +44,16 @@ def probe(data: bytes) -> ImageInfo:
     except UnidentifiedImageError:
         raise StoreError("not a JPEG or PNG image; only JPEG and PNG files can be imported") from None
     if image.format not in FORMATS:
-        raise StoreError(f"is a {image.format} image; only JPEG and PNG can be imported, convert it")
+        raise StoreError(f"the image is a {image.format}; only JPEG and PNG can be imported, convert it")
     width, height = image.size
     if width * height > MAX_PIXELS:
         raise StoreError(_too_large(f"{width}x{height}"))
     if width < 1 or height < 1:
-        raise StoreError(f"has no pixels ({width}x{height})")
+        raise StoreError(f"the image has no pixels ({width}x{height})")
     try:
         image.load()
     except Exception as error:  # Pillow's decoders raise OSError, SyntaxError, ValueError, ...
-        raise StoreError(f"is truncated or corrupt ({error}); re-export or re-copy it") from None
+        raise StoreError(f"the image is truncated or corrupt ({error}); re-export or re-copy it") from None
     return ImageInfo(width, height, FORMATS[image.format])
 
 
@@ -71,7 +71,7 @@ def _fsync_pool() -> ThreadPoolExecutor:
 
 
 def _too_large(size: str) -> str:
-    return f"claims {size} pixels, over the {MAX_PIXELS // 1_000_000} megapixel limit; downscale it"
+    return f"the image claims {size} pixels, over the {MAX_PIXELS // 1_000_000} megapixel limit; downscale it"
 
 
 def decode_rgb(path: Path) -> np.ndarray:
