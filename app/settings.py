@@ -47,14 +47,33 @@ class WorkerSettings:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "WorkerSettings":
+        """Checked: unknown names and values of the wrong type are refused with the reason."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
             raise UsageError(f"unknown worker settings {unknown}; known: {sorted(known)}")
+        for name, value in data.items():
+            wanted = TYPES[name]
+            if isinstance(value, bool) and bool not in wanted or not isinstance(value, wanted):
+                names = " or ".join("null" if t is type(None) else t.__name__ for t in wanted)
+                raise UsageError(f"worker setting {name} must be {names}, got {value!r}")
+            if isinstance(value, (int, float)) and not isinstance(value, bool) and value < 0:
+                raise UsageError(f"worker setting {name} must be 0 or more, got {value!r}")
+            if name in POSITIVE and value <= 0:
+                raise UsageError(f"worker setting {name} must be more than 0 seconds, got {value!r}")
         return cls(**data)
 
     def with_(self, **changes: Any) -> "WorkerSettings":
         return replace(self, **changes)
+
+
+# What each setting may hold (JSON types; ints are fine where floats are asked for).
+TYPES: dict[str, tuple[type, ...]] = {
+    "general": (str, type(None)), "qualified_recipe": (dict,), "seed": (int,), "debounce_s": (int, float),
+    "poll_s": (int, float), "heartbeat_s": (int, float), "stale_after_s": (int, float),
+    "prelabel": (bool,), "prelabel_min_score": (int, float), "deploy": (bool,),
+}
+POSITIVE = ("poll_s", "heartbeat_s", "stale_after_s")
 
 
 def general_checkpoint(store, settings: WorkerSettings) -> Path:

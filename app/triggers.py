@@ -179,10 +179,26 @@ class Triggers:
 
     # --- queueing ---------------------------------------------------------------------------
 
-    def _ensure(self, want: Want) -> Job | None:
+    def request_deploy(self, env_id: int) -> Job:
+        """Queue QD100 (all four quarters) for an environment now, or return the job that
+        already covers its current labels."""
+        counts = self.store.quarter_counts(env_id)
+        missing = [q for q in TRAINING_QUARTERS[100] if not counts[q].complete]
+        if missing:
+            raise UsageError(f"QD100 trains on all four quarters; finish labelling quarter(s) "
+                             f"{', '.join(map(str, missing))} first")
+        general = self.general()
+        trained_on = training_fingerprint(self.store, env_id, general, 100)
+        want = Want("deploy", f"deploy:{env_id}:100", {
+            "environment_id": env_id, "fraction": 100, "general_id": general.id, "fingerprint": trained_on})
+        job = self._ensure(want, start=None)
+        return job if job is not None else self.queue.latest(want.key)
+
+    def _ensure(self, want: Want, start: str | None = "debounce") -> Job | None:
         """Queue `want` unless a job already covers it; postpone a queued one whose labels moved."""
         latest = self.queue.latest(want.key)
-        start = utc(self.settings.debounce_s) if self.settings.debounce_s > 0 else None
+        if start == "debounce":
+            start = utc(self.settings.debounce_s) if self.settings.debounce_s > 0 else None
         if latest is not None:
             same = latest.payload.get("fingerprint") == want.payload["fingerprint"]
             if latest.state == "running" or (latest.state == "queued" and same):

@@ -88,11 +88,15 @@ def run_worker(data_dir: str | Path, *, threads: int | None = None, stop_event: 
 
 
 def _stop_on_sigterm(stop: threading.Event) -> Callable[[], None]:
-    """SIGTERM sets `stop` (the job saves and goes back to the queue); returns the undo."""
+    """SIGTERM and Ctrl-C set `stop` (the job saves and goes back to the queue); returns the undo."""
     if threading.current_thread() is not threading.main_thread():
         return lambda: None
-    previous = signal.signal(signal.SIGTERM, lambda signum, frame: stop.set())
-    return lambda: signal.signal(signal.SIGTERM, previous)
+    previous = {sig: signal.signal(sig, lambda signum, frame: stop.set()) for sig in (signal.SIGTERM, signal.SIGINT)}
+
+    def restore() -> None:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return restore
 
 
 class Worker:

@@ -149,3 +149,16 @@ def test_unlabelled_captures_get_prelabelled_by_the_best_model(store, env, truth
                          [capture.id, gd.label, utc()])
     JobQueue(store).cancel(jobs["prelabel"].id)
     assert t.wants(env.id) and all(w.kind != "prelabel" for w in t.wants(env.id))
+
+
+def test_deploy_on_request_needs_all_four_quarters(store, env, truth, general):
+    for quarter in (4, 1, 2):
+        label_quarter(store, env.id, quarter, truth)
+    t = triggers(store)
+    with pytest.raises(UsageError, match=r"finish labelling quarter\(s\) 3 first"):
+        t.request_deploy(env.id)
+    label_quarter(store, env.id, 3, truth)
+    job = t.request_deploy(env.id)
+    assert (job.kind, job.payload["fraction"], job.run_after) == ("deploy", 100, None)
+    assert t.request_deploy(env.id).id == job.id  # asked twice: one job
+    assert all(j.kind != "deploy" for j in t.sync())  # the triggers don't add another

@@ -1,4 +1,5 @@
-"""Worker commands: `worker`, `jobs [cancel ID]`, `report --env NAME` (DESIGN.md, "Command line")."""
+"""Worker commands: `worker`, `jobs [cancel ID | deploy --env NAME | settings [--set K=V]]`,
+`report --env NAME` (DESIGN.md, "Command line")."""
 from __future__ import annotations
 
 import argparse
@@ -20,6 +21,16 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     cancel = actions.add_parser("cancel", parents=[common], help="cancel a queued or running job")
     cancel.add_argument("id", type=int, metavar="ID")
     cancel.set_defaults(func=cancel_command)
+    deploy = actions.add_parser("deploy", parents=[common],
+                                help="queue QD100: fine-tune on all four quarters (the model to deploy)")
+    deploy.add_argument("--env", required=True, metavar="NAME")
+    deploy.set_defaults(func=deploy_command)
+    settings = actions.add_parser("settings", parents=[common],
+                                  help="show or change the workers' settings (kept in the data directory)")
+    settings.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                          help='e.g. --set debounce_s=10 --set qualified_recipe=\'{"epochs": 20}\' '
+                               "(VALUE is JSON, or a plain string)")
+    settings.set_defaults(func=settings_command)
 
     report = subparsers.add_parser("report", parents=[common],
                                    help="the qualification table and plots of an environment")
@@ -88,6 +99,51 @@ def cancel_command(args) -> None:
     with _store(args) as store:
         job = JobQueue(store).cancel(args.id)
     emit(args, job.to_dict(), f"cancelled job {job.id} ({job.kind}); a running one stops at its next step")
+
+
+def deploy_command(args) -> None:
+    from app.cli import emit
+    from app.settings import WorkerSettings
+    from app.triggers import Triggers
+    from storage.queue import JobQueue
+
+    with _store(args) as store:
+        env = store.environment(args.env)
+        job = Triggers(store, JobQueue(store), WorkerSettings.load(store)).request_deploy(env.id)
+    emit(args, job.to_dict(), f"job {job.id} ({job.kind}, {job.state}): QD100 for {env.name} on all four "
+                              "quarters; it has no honest test set of its own")
+
+
+def settings_command(args) -> None:
+    import json
+
+    from app.cli import emit
+    from app.errors import UsageError
+    from app.settings import WorkerSettings
+
+    with _store(args) as store:
+        current = WorkerSettings.load(store).to_dict()
+        for item in args.set:
+            key, sep, text = item.partition("=")
+            if not sep or not key:
+                raise UsageError(f"--set takes KEY=VALUE, got {item!r}")
+            try:
+                current[key.strip()] = json.loads(text)
+            except json.JSONDecodeError:
+                current[key.strip()] = text
+        settings = WorkerSettings.from_dict(current)
+        if args.set:
+            _check_recipe(settings)
+            settings.save(store)
+    document = settings.to_dict()
+    emit(args, document, "\n".join(f"{k} = {json.dumps(v)}" for k, v in document.items()))
+
+
+def _check_recipe(settings) -> None:
+    """Refuse recipe overrides the qualified recipe does not have (before any job trips on them)."""
+    from models.recipes import Recipe, qualified_recipe
+
+    Recipe.from_dict({**qualified_recipe("small").to_dict(), **settings.qualified_recipe})
 
 
 def report_command(args) -> None:
