@@ -20,6 +20,8 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
+import numpy as np
+
 from models import metrics
 from models.config import ModelError
 from models.data import Sample
@@ -235,6 +237,81 @@ def qualify(general: Detector, quarters: Mapping[int, Sequence[Sample]], *, reci
 
 
 # ---------------------------------------------------------------------------------------------
+# Several environments: the paper's Table I (mean and sigma over environments)
+
+
+def _spread(values: Sequence[float | None]) -> tuple[float | None, float | None, int]:
+    """Mean and population standard deviation of the defined values, and how many there were."""
+    defined = np.array([v for v in values if v is not None], dtype=np.float64)
+    if defined.size == 0:
+        return None, None, 0
+    return float(defined.mean()), float(defined.std()), int(defined.size)
+
+
+def aggregate(documents: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
+    """Table I of the paper from one qualify document per environment (leave-building-out).
+
+    Per row and status: the mean AP and its sigma over environments, the mean of the
+    per-environment relative increments and its sigma (the paper averages increments, so the
+    mean increment is not the increment of the mean AP), and mean TP% / FP% / BFD%.
+    Sigma is the population standard deviation; values that are None (no door of a status,
+    increment over 0) are left out of that mean, and "n" counts what went in.
+    Returns {"rows": [{"name", "environments", "ap", "ap_std", "ap_n", "increment",
+    "increment_std", "increment_n", "increment_points" (+ _std, _n), "tp_pct", "fp_pct",
+    "bfd_pct", "tp_pct_std", ...}], "mode", "environments"}.
+    """
+    if not documents:
+        raise ModelError("no qualification results to aggregate; qualify at least one environment")
+    modes = {document["mode"] for document in documents}
+    if len(modes) != 1:
+        raise ModelError(f"the results mix evaluation modes {sorted(modes)}; aggregate one mode at a time")
+    rows = []
+    for name in ROW_ORDER:
+        found = [r for document in documents for r in document["rows"] if r["name"] == name]
+        if not found:
+            continue
+        out: dict[str, Any] = {"name": name, "environments": len(found)}
+        for key in ("ap", "increment", "increment_points"):
+            out[key], out[f"{key}_std"], out[f"{key}_n"] = {}, {}, {}
+            for status in metrics.STATUSES:
+                mean, std, n = _spread([r[key][status] for r in found])
+                out[key][status], out[f"{key}_std"][status], out[f"{key}_n"][status] = mean, std, n
+        for key in ("tp_pct", "fp_pct", "bfd_pct"):
+            out[key], out[f"{key}_std"], _ = _spread([r[key] for r in found])
+        if name == "QD100":
+            out["note"] = NOT_TESTED
+        rows.append(out)
+    return {"rows": rows, "mode": modes.pop(), "environments": len(documents)}
+
+
+def format_aggregate(document: Mapping[str, Any]) -> str:
+    """The paper's Table I: Exp., Label, AP, sigma, Increment, sigma (plus the mean gain in AP
+    points and its sigma); then mean TP% / FP% / BFD%."""
+    rows = document["rows"]
+    w = max([6] + [len(r["name"]) + 1 for r in rows])
+    lines = [f"mean over {document['environments']} environments ({document['mode']} mode)",
+             f"{'Exp.':<{w}} {'Label':<7} {'AP':>4} {'sigma':>6} {'Increment':>10} {'sigma':>6} "
+             f"{'+AP':>5} {'sigma':>6}"]
+    for row in rows:
+        for k, status in enumerate(metrics.STATUSES):
+            lines.append(
+                f"{row['name'] if k == 0 else '':<{w}} {status.capitalize():<7} {_pct(row['ap'][status]):>4} "
+                f"{_pct(row['ap_std'][status]):>6} {_increment_text(row['increment'][status]):>10} "
+                f"{_pct(row['increment_std'][status]):>6} {_points(row['increment_points'][status]):>5} "
+                f"{_pct(row['increment_points_std'][status]):>6}")
+    lines.append("")
+    lines.append(f"{'Exp.':<{w}} {'TP%':>9} {'FP%':>9} {'BFD%':>9}")
+
+    def share(row: Mapping[str, Any], kind: str) -> str:
+        mean, std = row[f"{kind}_pct"], row[f"{kind}_pct_std"]
+        return "--" if mean is None else f"{mean:.0f}+-{std:.0f}"
+
+    for row in rows:
+        lines.append(f"{row['name']:<{w}} {share(row, 'tp'):>9} {share(row, 'fp'):>9} {share(row, 'bfd'):>9}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------------------------------------
 # The paper's layout, as text
 
 
@@ -242,25 +319,30 @@ def _pct(value: float | None) -> str:
     return "--" if value is None else f"{100 * value:.0f}"
 
 
+def _points(value: float | None) -> str:
+    return "--" if value is None else f"{100 * value:+.0f}"
+
+
 def _increment_text(value: float | None) -> str:
     return "--" if value is None else f"{100 * value:+.0f}%"
 
 
 def format_table(document: Mapping[str, Any]) -> str:
-    """Two blocks in the paper's layout: AP per status with increments (Table I), then GT, TP
-    (TP%), FP (FP%), BFD (BFD%) (Table III)."""
+    """Two blocks in the paper's layout: AP per status with the increment over the row above
+    (relative, as the paper, and in AP points), then GT, TP (TP%), FP (FP%), BFD (BFD%)."""
     mode, rows = document["mode"], document["rows"]
     w = max([6] + [len(r["name"]) + 1 for r in rows])
     lines = [
         f"AP ({mode} mode, IoU {document['iou']}, rho_c {document['rho_c']}) on the test quarter: "
         f"{document['test_images']} images, {document['gt']} doors",
-        f"{'Exp.':<{w}} {'Label':<7} {'AP':>4} {'Increment':>10}",
+        f"{'Exp.':<{w}} {'Label':<7} {'AP':>4} {'Increment':>10} {'+AP':>5}",
     ]
     for row in rows:
         for k, status in enumerate(metrics.STATUSES):
             name = row["name"] if k == 0 else ""
             lines.append(f"{name:<{w}} {status.capitalize():<7} {_pct(row['ap'][status]):>4} "
-                         f"{_increment_text(row['increment'][status]):>10}")
+                         f"{_increment_text(row['increment'][status]):>10} "
+                         f"{_points(row['increment_points'][status]):>5}")
     lines.append("")
     lines.append(f"{'Exp.':<{w}} {'GT':>5} {'TP (TP%)':>12} {'FP (FP%)':>12} {'BFD (BFD%)':>12}")
 

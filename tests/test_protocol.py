@@ -75,7 +75,7 @@ def test_table_rows_give_ap_increments_and_label_hours_as_the_paper():
     assert document["mode"] == "paper" and document["test_images"] == 1 and document["gt"] == 4
     json.dumps(document)
     text = protocol.format_table(document)
-    assert "QD25   Closed    50      +100%" in text
+    assert "QD25   Closed    50      +100%   +25" in text
     assert "GD         4      1 (25%)       0 (0%)       0 (0%)" in text
 
 
@@ -212,3 +212,27 @@ def test_qualification_raises_ap_when_the_building_is_the_training_data(tmp_path
     assert gd["ap"] == {"closed": 0.0, "open": 0.0}
     assert qd25["ap"]["closed"] + qd25["ap"]["open"] > 0.3, qd25["ap"]
     assert qd25["increment_points"]["closed"] > 0
+
+
+def test_aggregate_is_the_papers_table_one():
+    # Two environments: closed AP 0.25 -> 0.5 and 0.5 -> 1.0 (relative increments 1.0 and 1.0),
+    # so GD 0.375 +- 0.125, QD25 0.75 +- 0.25, mean increment +100 % +- 0.
+    one = protocol.table({"GD": found([0]), "QD25": found([0, 1])})
+    two = protocol.table({"GD": found([0, 1]), "QD25": found([0, 1, 2, 3])})
+    summary = protocol.aggregate([one, two])
+    gd, qd25 = summary["rows"]
+    assert summary["environments"] == 2 and summary["mode"] == "paper"
+    assert gd["ap"]["closed"] == 0.375 and gd["ap_std"]["closed"] == 0.125
+    assert qd25["ap"]["closed"] == 0.75 and qd25["ap_std"]["closed"] == 0.25
+    assert qd25["increment"]["closed"] == 1.0 and qd25["increment_std"]["closed"] == 0.0
+    assert gd["increment"]["closed"] is None and gd["ap"]["open"] is None and gd["ap_n"]["open"] == 0
+    assert qd25["tp_pct"] == 75.0 and qd25["tp_pct_std"] == 25.0
+    text = protocol.format_aggregate(summary)
+    assert qd25["increment_points"]["closed"] == 0.375 and qd25["increment_points_std"]["closed"] == 0.125
+    assert "QD25   Closed    75     25      +100%      0   +38     12" in text
+    assert "mean over 2 environments" in text
+    json.dumps(summary)
+    with pytest.raises(ModelError, match="mix evaluation modes"):
+        protocol.aggregate([one, protocol.table({"GD": found([0])}, mode="standard")])
+    with pytest.raises(ModelError, match="no qualification results"):
+        protocol.aggregate([])

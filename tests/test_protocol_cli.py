@@ -16,10 +16,10 @@ from models import Detector
 torch.set_num_threads(1)
 
 
-def write_building(folder: Path, n: int = 8) -> Path:
+def write_building(folder: Path, n: int = 8, seed: int = 3) -> Path:
     """A COCO folder (what `doorqual simulate` writes): n wall images with one or two doors."""
     (folder / "images").mkdir(parents=True)
-    rng = np.random.default_rng(3)
+    rng = np.random.default_rng(seed)
     images, annotations = [], []
     for i in range(n):
         image = np.full((96, 128, 3), rng.integers(110, 210), np.uint8)
@@ -96,14 +96,32 @@ def test_qualify_a_coco_folder_prints_the_papers_table(setup, capsys):
     assert "epoch 1/1" not in err  # nothing trained again
 
 
+def test_qualify_several_buildings_adds_the_mean_and_sigma_table(setup, tmp_path, capsys):
+    _, _, model = setup
+    for k in range(2):
+        write_building(tmp_path / "held-out" / f"building_0{k}", n=4, seed=20 + k)
+    status, out, err = run(capsys, "qualify", "--dataset", tmp_path / "held-out", "--model", model,
+                           "--epochs", "1", "--json", "--data", tmp_path / "data")
+    assert status == 0, err
+    summary = json.loads(out)
+    assert summary["environments"] == 2 and [b["name"] for b in summary["buildings"]] == ["building_00", "building_01"]
+    assert [r["name"] for r in summary["rows"]] == ["GD", "QD25", "QD50", "QD75"]
+    closed = [b["rows"][1]["ap"]["closed"] for b in summary["buildings"]]
+    if None not in closed:
+        assert summary["rows"][1]["ap"]["closed"] == pytest.approx(sum(closed) / 2)
+    assert "== building_01" in err
+    status, out, _ = run(capsys, "qualify", "--dataset", tmp_path / "held-out", "--model", model,
+                         "--epochs", "1", "--data", tmp_path / "data")
+    assert "mean over 2 environments (paper mode)" in out and "== building_00" in out
+
+
 def test_dataset_quarters_are_the_quarters_an_import_gives(setup, tmp_path):
     from app.commands.qualify import dataset_quarters
     from labeling.importer import import_path
     from storage import Store
 
     _, building, _ = setup
-    quarters, name = dataset_quarters(str(building), seed=11)
-    assert name == "building_07"
+    quarters = dataset_quarters(building, seed=11)
     store = Store.open(tmp_path / "data")
     env = store.create_environment("b7", seed=11)
     import_path(store, building, "b7")
@@ -112,7 +130,7 @@ def test_dataset_quarters_are_the_quarters_an_import_gives(setup, tmp_path):
         assert {hashlib.sha256(Path(s.image).read_bytes()).hexdigest() for s in samples} == imported
     store.close()
     # Another seed, another split.
-    other, _ = dataset_quarters(str(building), seed=12)
+    other = dataset_quarters(building, seed=12)
     assert [[s.image_id for s in other[q]] for q in other] != [[s.image_id for s in quarters[q]] for q in quarters]
 
 
@@ -150,6 +168,8 @@ def test_qualify_an_environment_uses_its_labelled_quarters_and_label_time(setup,
     (["qualify", "--env", "nowhere", "--model", "{model}"], "no environment 'nowhere'"),
     (["evaluate", "--model", "{model}", "--dataset", "{building}", "--rho-c", "1.5"], "--rho-c must be"),
     (["evaluate", "--model", "{model}", "--dataset", "{root}/nowhere"], "no annotations.json"),
+    (["qualify", "--dataset", "{building}", "{small}", "--model", "{model}", "--workdir", "{root}/w"],
+     "--workdir takes one building"),
 ])
 def test_bad_input_is_one_line_and_status_2(setup, tmp_path, capsys, argv, says):
     root, building, model = setup

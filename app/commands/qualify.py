@@ -1,7 +1,7 @@
 """Evaluation commands: `evaluate` (one model on labelled images) and `qualify` (the protocol now).
 
     doorqual evaluate --model CKPT --dataset DIR [--mode paper|standard] [--json]
-    doorqual qualify --dataset DIR [--model CKPT] [--json]     # a COCO folder, split in quarters
+    doorqual qualify --dataset DIR... [--model CKPT] [--json]  # COCO folders, each split in quarters
     doorqual qualify --env NAME [--model CKPT] [--json]        # an environment's labelled quarters
 
 Registered from `app/commands/models.py` (`register_evaluation`). `qualify` runs every step in
@@ -34,7 +34,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     qualify = subparsers.add_parser("qualify", parents=[common],
                                     help="run the qualification protocol now and print the table (GD, QD25, QD50, QD75)")
     source = qualify.add_mutually_exclusive_group(required=True)
-    source.add_argument("--dataset", metavar="DIR", help="one building's COCO folder, split into seeded quarters")
+    source.add_argument("--dataset", nargs="+", metavar="DIR",
+                        help="buildings' COCO folders (or a folder of them), each split into seeded quarters; "
+                             "with several, also the mean and sigma table (the paper's Table I)")
     source.add_argument("--env", metavar="NAME", help="an environment of --data: its labelled quarters")
     qualify.add_argument("--model", metavar="CKPT",
                          help="general detector (default: the worker's, else the shipped one)")
@@ -131,32 +133,27 @@ def format_sweep(sweep: list[dict[str, Any]]) -> str:
 
 # --- qualify ----------------------------------------------------------------------------------
 
-def dataset_quarters(folder: str, seed: int) -> tuple[dict[int, list], str]:
+def dataset_quarters(folder: Path, seed: int) -> dict[int, list]:
     """A COCO folder's images in quarters 1..4 by the environments' seeded split (the quarters
-    `doorqual import` would give them in an environment with this seed) -> (quarters, name)."""
-    from app.commands.models import coco_folders
+    `doorqual import` would give them in an environment with this seed)."""
     from labeling.quarters import QUARTERS, split
     from models.data import load_coco_folder
 
-    folders = coco_folders([folder])
-    if len(folders) != 1:
-        raise UsageError(f"{folder} holds {len(folders)} COCO folders; qualify takes one building's folder "
-                         f"(e.g. {folders[0]})")
-    samples = load_coco_folder(folders[0])
+    samples = load_coco_folder(folder)
     missing = [s.image for s in samples if not Path(s.image).is_file()]
     if missing:
-        raise UsageError(f"{folders[0]}: image {missing[0]} is missing ({len(missing)} in all); "
+        raise UsageError(f"{folder}: image {missing[0]} is missing ({len(missing)} in all); "
                          "fix annotations.json or copy the images next to it")
     if len(samples) < len(QUARTERS):
-        raise UsageError(f"{folders[0]} has {len(samples)} images; the protocol needs at least 4 (one per quarter)")
+        raise UsageError(f"{folder} has {len(samples)} images; the protocol needs at least 4 (one per quarter)")
     shas = [hashlib.sha256(Path(s.image).read_bytes()).hexdigest() for s in samples]
     quarters: dict[int, list] = {q: [] for q in QUARTERS}
     for sample, quarter in zip(samples, split(seed, shas)):
         quarters[quarter].append(sample)
-    return quarters, folders[0].name
+    return quarters
 
 
-def env_quarters(store, name: str) -> tuple[dict[int, list], dict[int, float], Any]:
+def env_quarters(store, name: str) -> tuple[dict[int, list], dict[int, float]]:
     """An environment's labelled captures by quarter, and the hours spent labelling each."""
     from app.worker import samples
     from labeling.quarters import QUARTERS
@@ -164,38 +161,66 @@ def env_quarters(store, name: str) -> tuple[dict[int, list], dict[int, float], A
     env = store.environment(name)
     quarters = {q: samples(store, env.id, (q,)) for q in QUARTERS}
     hours = {q: store.label_hours(env.id, (q,)) for q in QUARTERS}
-    return quarters, hours, env
+    return quarters, hours
 
 
 def qualify_command(args) -> int:
     from app.cli import emit
-    from models.protocol import TEST_QUARTER, format_table, qualify, ready_rows
-    from models.recipes import qualified_recipe
+    from app.commands.models import coco_folders
+    from models.protocol import TEST_QUARTER, aggregate, format_aggregate, format_table
 
     _check_scoring(args)
     if args.epochs is not None and args.epochs < 1:
         raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
-    label_hours = None
-    if args.dataset:
-        quarters, name = dataset_quarters(args.dataset, args.seed)
-        model, general = _detector(args.model)
-        data_dir = Path(args.data)
-    else:
+    if args.env:
         from app.settings import WorkerSettings, general_checkpoint
         from storage import Store
 
         store = Store.open(args.data)
         try:
-            quarters, label_hours, env = env_quarters(store, args.env)
+            quarters, hours = env_quarters(store, args.env)
             path = args.model or str(general_checkpoint(store, WorkerSettings.load(store)))
             data_dir = store.data_dir
         finally:
             store.close()
-        name = env.name
-        model, general = _detector(path)
         if not quarters[TEST_QUARTER]:
-            raise UsageError(f"environment {name!r} has no labelled image in the test quarter (4); "
+            raise UsageError(f"environment {args.env!r} has no labelled image in the test quarter (4); "
                              "label quarter 4 first (the UI shows it first)")
+        model, general = _detector(path)
+        document = _qualify_one(args, general, quarters, args.env, data_dir, hours)
+        document.update({"model": str(model), "source": {"env": args.env}})
+        emit(args, document, format_table(document))
+        return 0
+
+    # One or more buildings' COCO folders, each qualified on its own seeded quarters.
+    folders = coco_folders(args.dataset)
+    if args.workdir and len(folders) > 1:
+        raise UsageError("--workdir takes one building; leave it out to give each building its own")
+    splits = {folder: dataset_quarters(folder, args.seed) for folder in folders}  # all checked first
+    model, general = _detector(args.model)
+    documents = []
+    for folder, quarters in splits.items():
+        if len(folders) > 1:
+            sys.stderr.write(f"== {folder.name}\n")
+        document = _qualify_one(args, general, quarters, folder.name, Path(args.data), None)
+        document.update({"model": str(model), "source": {"dataset": str(folder)}})
+        documents.append(document)
+    if len(documents) == 1:
+        emit(args, documents[0], format_table(documents[0]))
+        return 0
+    summary = {**aggregate(documents), "model": str(model), "seed": args.seed, "buildings": documents}
+    text = "\n\n".join([f"== {Path(d['source']['dataset']).name}\n{format_table(d)}" for d in documents]
+                       + [format_aggregate(summary)])
+    emit(args, summary, text)
+    return 0
+
+
+def _qualify_one(args, general, quarters: dict[int, list], name: str, data_dir: Path,
+                 label_hours: dict[int, float] | None) -> dict[str, Any]:
+    """models.protocol.qualify on one environment's quarters, with progress on stderr."""
+    from models.protocol import qualify, ready_rows
+    from models.recipes import qualified_recipe
+
     rows = ROWS if args.full else ROWS[:4]
     # Leave out rows whose training quarters have no labelled image yet (an environment being
     # labelled); say so on stderr.
@@ -221,12 +246,10 @@ def qualify_command(args) -> int:
                        label_hours=label_hours)
     evaluations = document.pop("evaluations")
     document.update({
-        "model": str(model),
-        "source": {"dataset": args.dataset} if args.dataset else {"env": name},
+        "name": name,
         "seed": args.seed,
         "quarters": {str(q): len(samples) for q, samples in quarters.items()},
         "workdir": str(workdir),
         "sweeps": {row: evaluation["sweep"] for row, evaluation in evaluations.items()},
     })
-    emit(args, document, format_table(document))
-    return 0
+    return document
