@@ -165,8 +165,7 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
                 if renderer.forward_clearance(pose) < config.min_forward:
                     continue
                 rgb, views = renderer.render(pose)
-                kept = [v for v in views if _box_area(v) >= min_px
-                        and _opening_distance(building, v.door_id, pose.x, pose.y) >= config.min_distance]
+                kept = labelled_views(building, views, pose, config)
                 if not kept and not keep_if_empty:
                     continue
                 image_id = len(images)
@@ -210,6 +209,14 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
             "images_by_door_count": [int(c) for c in counts[:3]] + [int(counts[3:].sum())],
             "positions": int(len(positions)), "poses": len(poses),
             "seconds": round(time.time() - started, 1)}
+
+
+def labelled_views(building: Building, views: list[DoorView], pose: Pose,
+                   config: CaptureConfig) -> list[DoorView]:
+    """The views an annotator would box: at least `min_area` of the image, not too near."""
+    min_px = config.min_area * config.camera.width * config.camera.height
+    return [v for v in views if _box_area(v) >= min_px
+            and _opening_distance(building, v.door_id, pose.x, pose.y) >= config.min_distance]
 
 
 def _box_area(v: DoorView) -> int:

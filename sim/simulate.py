@@ -81,8 +81,6 @@ def simulate(out_dir, *, buildings: int = 10, seed: int = 0, spacing: float = 1.
               "images": sum(s["images"] for s in summaries),
               "boxes": sum(s["boxes"] for s in summaries), "workers": workers}
     (out / "simulate.json").write_text(json.dumps(report, indent=1))
-    if preview:
-        for folder in folders:
-            write_sheet([folder], folder / "preview.png", count=12, columns=4, seed=seed)
+    if preview:  # beside the building folders, so that importing one finds only captures
         write_sheet(folders, out / "preview.png", count=24, columns=6, seed=seed)
     return folders
