@@ -226,7 +226,7 @@ def _store_capture(store: Store, environment: Environment, principal: Principal,
             captured_at=meta.captured_at.isoformat() if meta.captured_at is not None else None,
         )
     except StoreError as error:
-        raise HTTPException(422, f"the image {error}") from None
+        raise HTTPException(422, str(error).splitlines()[0]) from None
     body = _capture_out(store, capture, environment.name).model_dump(mode="json")
     return JSONResponse(body, status_code=200 if existed else 201)
 
