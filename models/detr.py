@@ -43,6 +43,10 @@ class DETR(nn.Module):
         if config.anchor_queries:
             self.transformer.decoder.box_refine = self.bbox_embed  # shared: refinement = prediction
             reset_anchors(self.query_embed)
+            # Refinement starts as the identity, so the first predictions are the anchors
+            # themselves (DAB / Deformable DETR do the same).
+            nn.init.zeros_(self.bbox_embed.layers[-1].weight)
+            nn.init.zeros_(self.bbox_embed.layers[-1].bias)
 
     def forward(self, x: Tensor, mask: Tensor | None = None) -> dict:
         """x: [B, 3, H, W] normalised; mask: [B, H, W] True on padding (None = no padding)."""
