@@ -111,10 +111,10 @@ class Worker:
         while not stop.is_set():
             settings = WorkerSettings.load(self.store)  # read each poll: settings may change
             queue = JobQueue(self.store, stale_after_s=settings.stale_after_s)
-            for job in queue.requeue_stale():
-                log.warning("job %s (%s) %s: %s", job.id, job.kind, job.state, job.error)
-            self.triggers(queue, settings).sync()
-            self._clean_work_dirs(queue)
+            try:
+                self.housekeeping(queue, settings)
+            except Exception:  # one environment's trouble must not stop the others' jobs
+                log.exception("worker %s: looking for work failed; trying again", self.name)
             job = queue.claim(self.name)
             if job is None:
                 if exit_when_idle and not queue.jobs(states=["queued", "running"]):
@@ -126,6 +126,13 @@ class Worker:
             if max_jobs is not None and handled >= max_jobs:
                 break
         return handled
+
+    def housekeeping(self, queue: JobQueue, settings: WorkerSettings) -> None:
+        """Re-queue dead workers' jobs, queue what the labels call for, drop old checkpoints."""
+        for job in queue.requeue_stale():
+            log.warning("job %s (%s) %s: %s", job.id, job.kind, job.state, job.error)
+        self.triggers(queue, settings).sync()
+        self._clean_work_dirs(queue)
 
     def triggers(self, queue: JobQueue, settings: WorkerSettings) -> Triggers:
         if self._triggers is None or self._triggers.settings != settings:

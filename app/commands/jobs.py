@@ -78,6 +78,9 @@ def jobs_command(args) -> None:
 def format_jobs(jobs) -> str:
     if not jobs:
         return "no jobs yet (label the test quarter of an environment; a worker queues them)"
+    from storage.queue import utc
+
+    now = utc()
     lines = [f"{'id':>4}  {'kind':<8}  {'state':<9}  {'progress':>8}  {'epoch':>7}  {'loss':>7}  "
              f"{'eta':>6}  {'try':>3}  what"]
     for job in jobs:
@@ -85,6 +88,8 @@ def format_jobs(jobs) -> str:
         loss = f"{job.loss:.3f}" if job.loss is not None else ""
         eta = f"{job.eta_s:.0f}s" if job.eta_s and job.state == "running" else ""
         what = (job.key or "") + (" (stale)" if job.stale else "")
+        if job.state == "queued" and job.run_after and job.run_after > now:
+            what += f"  starts after {job.run_after[11:19]} UTC (waiting for label edits to settle)"
         if job.error:
             what += f"  error: {job.error[:100]}"
         lines.append(f"{job.id:>4}  {job.kind:<8}  {job.state:<9}  {100 * job.progress:>7.0f}%  {epoch:>7}  "
