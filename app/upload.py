@@ -11,6 +11,7 @@ from __future__ import annotations
 import hashlib
 import json
 import random
+import ssl
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -85,7 +86,7 @@ def folder_items(folder: Path) -> list[Item]:
     return [Item(p.name, p.read_bytes, {**_sidecar(p), "filename": p.name}) for p in paths]
 
 
-def bag_items(path: Path, topic: str, fps: float, pose_topic: str | None) -> Iterator[Item]:
+def bag_items(path: Path, topic: str | None, fps: float, pose_topic: str | None) -> Iterator[Item]:
     from labeling.bags import read_bag
 
     for frame in read_bag(path, topic, fps=fps, pose_topic=pose_topic):
@@ -101,11 +102,13 @@ class Uploader:
     """Sends items to one environment of one server, with retries."""
 
     def __init__(self, server: str, token: str, env: str, *, retries: int = 5, backoff_s: float = 0.5,
-                 max_backoff_s: float = 30.0, timeout_s: float = 60.0) -> None:
+                 max_backoff_s: float = 30.0, timeout_s: float = 60.0, ca_cert: str | None = None) -> None:
         self.base = server.rstrip("/") + "/api/v1/environments/" + quote(env, safe="")
         self.env = env
         self.retries, self.backoff_s, self.max_backoff_s = retries, backoff_s, max_backoff_s
-        self.client = httpx.Client(headers={"Authorization": f"Bearer {token}"}, timeout=timeout_s)
+        # A site server often has its own CA: trust it explicitly rather than turning checks off.
+        verify = ssl.create_default_context(cafile=ca_cert) if ca_cert else True
+        self.client = httpx.Client(headers={"Authorization": f"Bearer {token}"}, timeout=timeout_s, verify=verify)
         self.lock = threading.Lock()
         self.summary = UploadSummary()
 
@@ -177,9 +180,10 @@ class Uploader:
 
 
 def upload(
-    source: str | Path, server: str, token: str, env: str, *, topic: str = "/camera/rgb/image_raw",
+    source: str | Path, server: str, token: str, env: str, *, topic: str | None = None,
     fps: float = 1.0, pose_topic: str | None = None, workers: int = 4, retries: int = 5,
     backoff_s: float = 0.5, progress: bool | None = None, on_sent: Callable[[Item], None] | None = None,
+    ca_cert: str | None = None,
 ) -> UploadSummary:
     """Send the images of `source` (a folder or a bag) that the server lacks; see the module doc."""
     from labeling.bags import is_bag
@@ -198,7 +202,7 @@ def upload(
     else:
         raise UsageError(f"{source} is neither a folder of images nor a ROS bag; pass a folder or a .bag")
     hashes = [hashlib.sha256(item.read()).hexdigest() for item in items()]
-    uploader = Uploader(server, token, env, retries=retries, backoff_s=backoff_s)
+    uploader = Uploader(server, token, env, retries=retries, backoff_s=backoff_s, ca_cert=ca_cert)
     try:
         summary = uploader.summary
         summary.found = len(hashes)

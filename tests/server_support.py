@@ -58,14 +58,15 @@ def upload(client, env: str, data: bytes, *, token: str | None = None, metadata=
 class LiveServer:
     """uvicorn in a thread on a fixed loopback port, stoppable and restartable (a lost network)."""
 
-    def __init__(self, app, port: int = 0) -> None:
+    def __init__(self, app, port: int = 0, **config) -> None:
         self.app = app
         self.sock = socket.socket()
         self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
         self.sock.bind(("127.0.0.1", port))
         self.port = self.sock.getsockname()[1]
-        self.url = f"http://127.0.0.1:{self.port}"
-        self.server = uvicorn.Server(uvicorn.Config(app, log_level="error", lifespan="off"))
+        scheme = "https" if config.get("ssl_certfile") else "http"
+        self.url = f"{scheme}://127.0.0.1:{self.port}"
+        self.server = uvicorn.Server(uvicorn.Config(app, log_level="error", lifespan="off", **config))
         self.thread: threading.Thread | None = None
 
     def start(self, delay_s: float = 0.0) -> LiveServer:

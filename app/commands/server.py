@@ -55,7 +55,10 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     send.add_argument("--token", default=os.environ.get("DOORQUAL_TOKEN"),
                       help="robot token (default $DOORQUAL_TOKEN)")
     send.add_argument("--env", required=True, metavar="NAME")
-    send.add_argument("--topic", default="/camera/rgb/image_raw", help="bag image topic")
+    send.add_argument("--topic", default=None,
+                      help="bag image topic, e.g. /camera/rgb/image_raw (default: the bag's only one)")
+    send.add_argument("--ca-cert", default=None, metavar="PEM",
+                      help="trust this CA for an https --server with its own certificate authority")
     send.add_argument("--fps", type=float, default=1.0, help="bag frames per second to take (default 1)")
     send.add_argument("--pose-topic", default=None, help="bag odometry/localisation topic (default: found)")
     send.add_argument("--workers", type=int, default=4, help="parallel uploads (default 4)")
@@ -134,11 +137,13 @@ def upload_command(args) -> int:
         raise UsageError("no token: pass --token T or set $DOORQUAL_TOKEN (`doorqual token create` on the server)")
     if not args.server.startswith(("http://", "https://")):
         raise UsageError(f"--server {args.server!r} must be a URL such as http://127.0.0.1:8080")
+    if args.ca_cert is not None and not Path(args.ca_cert).is_file():
+        raise UsageError(f"--ca-cert {args.ca_cert} is not a file; give the site CA's PEM certificate")
     if args.workers < 1 or args.retries < 0:
         raise UsageError("--workers must be at least 1 and --retries at least 0")
     summary = upload(args.source, args.server, args.token, args.env, topic=args.topic, fps=args.fps,
                      pose_topic=args.pose_topic, workers=args.workers, retries=args.retries,
-                     progress=False if args.no_progress or args.json else None)
+                     progress=False if args.no_progress or args.json else None, ca_cert=args.ca_cert)
     emit(args, summary.to_dict(), summary.text())
     return 1 if summary.failed else 0
 
