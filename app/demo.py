@@ -24,8 +24,10 @@ DEMO_BUILDING = 100  # held out: the general detector trains on buildings 0.. (f
 DEMO_SEED = 100
 
 
-def ensure_demo(store: Store, *, spacing: float = 1.0, heights=(0.1, 0.7)) -> Environment:
-    """The demo environment, simulating and importing it the first time only."""
+def ensure_demo(store: Store, *, spacing: float = 1.0, heights=(0.1, 0.7),
+                sim_dir: str | Path | None = None) -> Environment:
+    """The demo environment, simulating and importing it the first time only. The simulator's
+    output (with its ground truth) is kept in `sim_dir` when given, else thrown away."""
     existing = {e.name: e for e in store.environments()}
     if DEMO_ENV in existing and store.captures(existing[DEMO_ENV].id):
         return existing[DEMO_ENV]
@@ -33,7 +35,7 @@ def ensure_demo(store: Store, *, spacing: float = 1.0, heights=(0.1, 0.7)) -> En
 
     env = existing.get(DEMO_ENV) or store.create_environment(DEMO_ENV, seed=DEMO_SEED)
     with tempfile.TemporaryDirectory(prefix="doorqual-demo-") as tmp:
-        (folder,) = simulate(Path(tmp) / "sim", buildings=1, seed=DEMO_SEED, spacing=spacing,
+        (folder,) = simulate(Path(sim_dir or Path(tmp) / "sim"), buildings=1, seed=DEMO_SEED, spacing=spacing,
                              heights=tuple(heights), first_building=DEMO_BUILDING)
         _add_posed(store, env, folder)
         import_path(store, folder / "images", DEMO_ENV, fmt="images", robot="sim")

@@ -170,3 +170,14 @@ def test_click_outside_the_image_does_nothing(store):
     s.click(-5, 10, TOL)
     s.click(W + 10, 10, TOL)
     assert s.first_corner is None and s.boxes == []
+
+
+def test_shift_click_draws_even_on_an_adjacent_box_outline(store):
+    s = session(store)
+    s.click(10, 10, TOL)
+    s.click(100, 200, TOL)
+    s.click(101, 10, TOL)  # on the first box's right edge: selects it
+    assert s.selected == 0 and s.first_corner is None
+    s.click(101, 10, TOL, draw_only=True)
+    s.click(180, 200, TOL, draw_only=True)
+    assert store.boxes(s.capture.id)[1] == Box(101, 10, 180, 200, DoorStatus.CLOSED)

@@ -42,7 +42,7 @@ KEYMAP: list[tuple[str, str, str | None, str, tuple]] = [
 ]
 
 HELP_MARKDOWN = """
-**Draw**: click two corners (or drag) · **1/C** closed · **2/O** open · click an outline to
+**Draw**: click two corners (or drag; Shift+click on another box's outline) · **1/C** closed · **2/O** open · click an outline to
 select, drag it to move, drag a corner to resize · **Del/X** delete · **Ctrl+Z / Ctrl+Shift+Z**
 undo / redo · **Enter** accept suggestions (or click one) · **V** copy previous boxes ·
 **H** hide boxes · **0** no doors here · **N/Space** next · **P/Backspace** previous ·

@@ -174,8 +174,10 @@ class LabelSession:
             self._saved_edit(select=self.history.add(_as_prelabel(s.box)))
 
     # ------------------------------------------------------------------ pointer
-    def click(self, u: float, v: float, tolerance: float) -> None:
-        """A click at pixel (u, v); `tolerance` is how many image pixels a few screen pixels are."""
+    def click(self, u: float, v: float, tolerance: float, *, draw_only: bool = False) -> None:
+        """A click at pixel (u, v); `tolerance` is how many image pixels a few screen pixels are.
+        With `draw_only` (Shift+click) it is always a corner, even on another box's outline
+        (adjacent doors share edges)."""
         with self.lock:
             self.counters.clicks += 1
             self.timer.tick()
@@ -187,11 +189,11 @@ class LabelSession:
                 if box is not None:
                     self._saved_edit(select=self.history.add(box))
                 return
-            hit = geometry.box_at(self.boxes, u, v, tolerance)
+            hit = None if draw_only else geometry.box_at(self.boxes, u, v, tolerance)
             if hit is not None:
                 self.selected = hit
                 return
-            for i, s in enumerate(self.suggestions):
+            for i, s in enumerate([] if draw_only else self.suggestions):
                 if s.box.x1 <= u <= s.box.x2 and s.box.y1 <= v <= s.box.y2:
                     self.accept(i)
                     return

@@ -40,9 +40,11 @@ class Suggester:
     """Suggestions for captures of one store, computed at most once per capture."""
 
     def __init__(self, store: Store, model_path: str | Path | None = None, *,
-                 min_score: float = MIN_SCORE, threads: int = 1) -> None:
+                 min_score: float = MIN_SCORE, threads: int = 1, enabled: bool = True) -> None:
         self.store = store
-        self.model_path = Path(model_path) if model_path else shipped_model_path()
+        self.enabled = enabled  # off: the technician labels from scratch (a measured baseline)
+        self.model_path = None if not enabled else (Path(model_path) if model_path
+                                                     else shipped_model_path())
         self.min_score = min_score
         self.threads = threads
         self._detector = None
@@ -63,6 +65,8 @@ class Suggester:
 
     def compute(self, capture: Capture) -> tuple[str | None, list[Suggestion]]:
         """Stored pre-labels, else the model's detections on the image (slow: call off-thread)."""
+        if not self.enabled:
+            return None, []
         if capture.id in self._cache:
             return self._cache[capture.id]
         result = self.stored(capture)

@@ -161,14 +161,14 @@ class ClientView:
                    "Hide": "toggle_hidden"}[event.target.value])
 
     # ---------------------------------------------------------------- events
-    def _act(self, method: str, *args) -> None:
+    def _act(self, method: str, *args, **kwargs) -> None:
         """Run one session action and redraw; a bad action becomes a notice, never a crash."""
         session = self.session
         if session is None or session.capture is None:
             return
         before = session.capture.id
         try:
-            getattr(session, method)(*args)
+            getattr(session, method)(*args, **kwargs)
         except Exception as error:  # shown to the technician; the store refused nothing silently
             log.exception("action %s failed", method)
             self.client.add_notification("Not done", str(error).splitlines()[0][:200],
@@ -182,6 +182,15 @@ class ClientView:
         pixel = session.plane.ray_to_pixel(event.ray_origin, event.ray_direction)
         if pixel is not None:
             self._act("click", pixel[0], pixel[1], self.canvas.tolerance())
+
+    async def _on_shift_click(self, event) -> None:
+        """Shift+click: always a box corner (never selects or accepts)."""
+        session = self.session
+        if session is None or session.plane is None:
+            return
+        pixel = session.plane.ray_to_pixel(event.ray_origin, event.ray_direction)
+        if pixel is not None:
+            self._act("click", pixel[0], pixel[1], self.canvas.tolerance(), draw_only=True)
 
     async def _on_drag(self, event) -> None:
         session = self.session
@@ -225,6 +234,7 @@ class ClientView:
         image = self.canvas.show_image(self.store.image(cap.id))
         if image is not self._clickable:  # a new node: viser forgets the old node's callbacks
             image.on_click(self._on_click)
+            image.on_click(modifier="shift")(self._on_shift_click)
             image.on_drag(self._on_drag)
             self._clickable = image
         self._image_for = cap.id

@@ -113,14 +113,28 @@ class Technician:
         return ((x - c["x"] - c["width"] / 2) / scale + width / 2,
                 (y - c["y"] - c["height"] / 2) / scale + height / 2)
 
-    def click_pixel(self, u: float, v: float, width: int, height: int) -> tuple[float, float]:
-        """Click pixel (u, v) of the capture; returns the screen point clicked."""
+    def close_toasts(self) -> None:
+        """Close the notifications (the software-WebGL one covers the canvas's top-left)."""
+        for button in self.page.locator(".mantine-Notification-root button").all():
+            try:
+                button.click(timeout=2000)
+            except Exception:  # already closing: nothing to do
+                pass
+
+    def click_pixel(self, u: float, v: float, width: int, height: int, *,
+                    shift: bool = False) -> tuple[float, float]:
+        """Click pixel (u, v) of the capture (Shift held: always a box corner); returns the
+        screen point clicked."""
         x, y = self.screen_of_pixel(u, v, width, height)
         x, y = round(x), round(y)  # the mouse lands on whole CSS pixels
         self.page.mouse.move(x, y)
         time.sleep(SETTLE_S)
+        if shift:
+            self.page.keyboard.down("Shift")
         self.page.mouse.down()
         self.page.mouse.up()
+        if shift:
+            self.page.keyboard.up("Shift")
         self.clicks += 1
         return x, y
 

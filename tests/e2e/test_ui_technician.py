@@ -1,0 +1,224 @@
+"""A scripted technician labels demo captures in the browser: from scratch, then with suggestions.
+
+The technician's "eyes" are the simulator's ground truth for each capture (the demo building,
+simulated by `app.demo.ensure_demo` with its output kept). Every click and key is counted; the
+figures go to test-artifacts/technician.json and are printed. From scratch, every saved box
+must sit at the clicked pixels (±2 px) with the right status.
+"""
+import json
+import os
+from pathlib import Path
+
+import pytest
+
+from labeling import Box, DoorStatus
+from tests.e2e.browser import ARTIFACTS, browser_page
+
+pytestmark = [pytest.mark.e2e, pytest.mark.slow]
+N = int(os.environ.get("DOORQUAL_TECHNICIAN_CAPTURES", 20))
+MIN_SIDE = 4.0  # slivers a technician would not label (and storage refuses under 2 px)
+KEEP_IOU = 0.75  # a suggestion this close to a door is kept as it is
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory):
+    from app.demo import ensure_demo
+    from storage import Store
+
+    os.environ.setdefault("MUJOCO_GL", "osmesa")
+    root = tmp_path_factory.mktemp("technician")
+    store = Store.open(root / "data")
+    env = ensure_demo(store, spacing=2.0, heights=(0.7,), sim_dir=root / "sim")
+    (building,) = (root / "sim").glob("building_*")
+    return store, env, truth_by_capture(store, env, building)
+
+
+def truth_by_capture(store, env, sim_dir: Path) -> dict[int, list[Box]]:
+    """Ground-truth boxes of each capture, by the image's sha256."""
+    import hashlib
+
+    coco = json.loads((sim_dir / "annotations.json").read_text())
+    images = {i["id"]: i for i in coco["images"]}
+    boxes: dict[str, list[Box]] = {}
+    sha = {}
+    for i in coco["images"]:
+        data = (sim_dir / "images" / Path(i["file_name"]).name).read_bytes()
+        sha[i["id"]] = hashlib.sha256(data).hexdigest()
+        boxes[sha[i["id"]]] = []
+    for a in coco["annotations"]:
+        x, y, w, h = a["bbox"]
+        if w >= MIN_SIDE and h >= MIN_SIDE:
+            boxes[sha[a["image_id"]]].append(Box(x, y, x + w, y + h, DoorStatus(a["category_id"])))
+    assert len(images) == len(sha)
+    return {c.id: boxes[c.sha256] for c in store.captures(env.id)}
+
+
+def iou(a: Box, b: Box) -> float:
+    ix = max(0.0, min(a.x2, b.x2) - max(a.x1, b.x1))
+    iy = max(0.0, min(a.y2, b.y2) - max(a.y1, b.y1))
+    inter = ix * iy
+    return inter / (a.width * a.height + b.width * b.height - inter)
+
+
+def inset(box: Box, w: int, h: int) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Corner targets half a pixel inside the image (a click off the picture hits nothing)."""
+    def clamp(u, v):
+        return min(max(u, 0.5), w - 0.5), min(max(v, 0.5), h - 0.5)
+    return clamp(box.x1, box.y1), clamp(box.x2, box.y2)
+
+
+def draw(tech, box: Box, w: int, h: int, n_after: int) -> tuple:
+    """Two Shift+clicks (corners; adjacent doors share edges) and the status key."""
+    a, b = inset(box, w, h)
+    pa = tech.pixel_of_screen(*tech.click_pixel(*a, w, h, shift=True), w, h)
+    tech.wait_text("click the opposite corner")
+    pb = tech.pixel_of_screen(*tech.click_pixel(*b, w, h, shift=True), w, h)
+    tech.wait_text(rf"Boxes: {n_after} .*selected #{n_after}")
+    name = "open" if box.status == DoorStatus.OPEN else "closed"
+    tech.press("2" if box.status == DoorStatus.OPEN else "1")
+    tech.wait_text(rf"selected #{n_after} {name}")
+    return pa, pb
+
+
+def select(tech, boxes: list[Box], index: int, w: int, h: int) -> None:
+    """Click an outline point of boxes[index] that no other box's outline is near."""
+    from app.ui import geometry
+
+    b = boxes[index]
+    for u, v in [(b.x1, (b.y1 + b.y2) / 2), ((b.x1 + b.x2) / 2, b.y2), (b.x2, (b.y1 + b.y2) / 2),
+                 ((b.x1 + b.x2) / 2, b.y1)]:
+        u, v = min(max(u, 0.5), w - 0.5), min(max(v, 0.5), h - 0.5)
+        if geometry.box_at(boxes, u, v, tolerance=4.0) == index:
+            tech.click_pixel(u, v, w, h)
+            tech.wait_text(rf"selected #{index + 1}\b")
+            return
+    raise AssertionError(f"no free outline point to select box {index} of {boxes}")
+
+
+def next_capture(tech, position: int, total: int, had_boxes: bool) -> None:
+    tech.press("n" if had_boxes else "0")  # "0": no doors here (saved, and on to the next)
+    tech.wait_text(rf"Capture {position + 1} / {total}")
+
+
+REPORT: dict = {"captures_each": N}
+
+
+def test_scripted_technician_from_scratch(demo):
+    from app.ui import start_ui
+    from app.ui.session import protocol_order
+
+    store, env, truth = demo
+    order = protocol_order(store.captures(env.id))
+    assert len(order) >= 2 * N
+    ui = start_ui(store.data_dir, suggestions=False)
+    try:
+        with browser_page(ui.url) as tech:
+            tech.sign_in("script")
+            tech.wait_text(rf"Capture 1 / {len(order)}")
+            tech.close_toasts()
+            clicked = {}
+            for k, cap in enumerate(order[:N]):
+                tech.wait_text(rf"Capture {k + 1} / {len(order)} · id {cap.id}\b")
+                clicked[cap.id] = [draw(tech, box, cap.width, cap.height, i + 1)
+                                   for i, box in enumerate(truth[cap.id])]
+                next_capture(tech, k + 1, len(order), bool(truth[cap.id]))
+            tech.shot("30-technician-from-scratch")
+            REPORT["from_scratch"] = {"clicks": tech.clicks, "keys": tech.keys,
+                                      "actions_per_capture": (tech.clicks + tech.keys) / N}
+    finally:
+        ui.stop()
+    _write(REPORT)
+    for cap in order[:N]:
+        saved = store.boxes(cap.id)
+        assert store.capture(cap.id).state == "labelled"
+        assert len(saved) == len(truth[cap.id])
+        for box, want, ((u1, v1), (u2, v2)) in zip(saved, truth[cap.id], clicked[cap.id]):
+            got = (box.x1, box.y1, box.x2, box.y2)
+            at = (min(u1, u2), min(v1, v2), max(u1, u2), max(v1, v2))
+            assert all(abs(g - c) <= 2.0 for g, c in zip(got, at)), (cap.id, got, at)
+            assert box.status == want.status
+    # label time was measured for every capture, by the technician's name
+    timed = dict(store.db.execute("SELECT capture_id, SUM(seconds) FROM label_time"
+                                  " WHERE author = 'script' GROUP BY capture_id").fetchall())
+    assert all(timed.get(cap.id, 0) > 0 for cap in order[:N])
+
+
+def test_scripted_technician_with_suggestions(demo):
+    from app.ui import start_ui
+    from app.ui.session import protocol_order
+    from app.ui.suggestions import shipped_model_path
+
+    store, env, truth = demo
+    model = shipped_model_path()
+    if model is None:
+        pytest.skip("no shipped general detector (models/weights/general-small.pt) to suggest boxes")
+    order = protocol_order(store.captures(env.id))
+    ui = start_ui(store.data_dir, model_path=model)
+    try:
+        with browser_page(ui.url) as tech:
+            tech.sign_in("script")
+            first = order[N]
+            tech.wait_text(r"Capture \d+ / ")
+            tech.close_toasts()
+            while f"id {first.id} " not in tech.page.inner_text("body"):  # skip to capture N + 1
+                tech.press("n")
+                tech.wait_text(r"Capture \d+ / ")
+            tech.clicks = tech.keys = 0
+            for k, cap in enumerate(order[N:2 * N], start=N):
+                tech.wait_text(rf"Capture {k + 1} / {len(order)} · id {cap.id}\b")
+                tech.wait_text(rf"Suggestions: \d+ from model {model.name}", timeout_s=60)
+                session = next(iter(ui.views.values())).session
+                proposals = [s.box for s in session.suggestions]
+                boxes = correct(tech, proposals, truth[cap.id], cap.width, cap.height)
+                next_capture(tech, k + 1, len(order), bool(boxes))
+            tech.shot("31-technician-with-suggestions")
+            REPORT["with_suggestions"] = {"clicks": tech.clicks, "keys": tech.keys,
+                                          "actions_per_capture": (tech.clicks + tech.keys) / N,
+                                          "model": model.name}
+    finally:
+        ui.stop()
+    if "from_scratch" in REPORT:
+        REPORT["ratio"] = (REPORT["with_suggestions"]["actions_per_capture"]
+                           / REPORT["from_scratch"]["actions_per_capture"])
+    _write(REPORT)
+    for cap in order[N:2 * N]:
+        saved = store.boxes(cap.id)
+        assert len(saved) == len(truth[cap.id]), (cap.id, saved, truth[cap.id])
+        for want in truth[cap.id]:
+            assert any(iou(want, got) >= KEEP_IOU and got.status == want.status for got in saved)
+
+
+def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int) -> list[Box]:
+    """Accept every suggestion (Enter), fix statuses, delete what is not a door, draw what is
+    missing; returns the boxes left on the capture."""
+    boxes = list(proposals)
+    if boxes:
+        tech.press("Enter")
+        tech.wait_text(rf"Boxes: {len(boxes)} ")
+    unmatched = list(truth)
+    wrong = []
+    for i, box in enumerate(boxes):
+        best = max(unmatched, key=lambda t: iou(t, box), default=None)
+        if best is not None and iou(best, box) >= KEEP_IOU:
+            unmatched.remove(best)
+            if best.status != box.status:
+                select(tech, boxes, i, w, h)
+                tech.press("2" if best.status == DoorStatus.OPEN else "1")
+                boxes[i] = Box(box.x1, box.y1, box.x2, box.y2, best.status)
+        else:
+            wrong.append(i)
+    for i in reversed(wrong):
+        select(tech, boxes, i, w, h)
+        tech.press("x")
+        del boxes[i]
+        tech.wait_text(rf"Boxes: {len(boxes)} ")
+    for want in unmatched:
+        draw(tech, want, w, h, len(boxes) + 1)
+        boxes.append(want)
+    return boxes
+
+
+def _write(report: dict) -> None:
+    ARTIFACTS.mkdir(exist_ok=True)
+    (ARTIFACTS / "technician.json").write_text(json.dumps(report, indent=2))
+    print("scripted technician:", json.dumps(report))
