@@ -56,6 +56,9 @@ def test_upload_is_stored_once_and_idempotent(server):
     assert check.json() == {"present": [body["sha256"]], "missing": ["0" * 64]}
     listing = client.get("/api/v1/environments/floor-1/captures", headers={"Authorization": f"Bearer {token}"})
     assert listing.json()["count"] == 2 and {c["state"] for c in listing.json()["captures"]} == {"unlabelled"}
+    page = client.get("/api/v1/environments/floor-1/captures?offset=1&limit=1",
+                      headers={"Authorization": f"Bearer {token}"}).json()
+    assert page["count"] == 2 and [c["id"] for c in page["captures"]] == [listing.json()["captures"][1]["id"]]
     client.post("/api/v1/login", json={"name": "ana", "password": "correct horse"})
     envs = client.get("/api/v1/environments").json()
     assert [(e["name"], e["captures"]) for e in envs] == [("floor-1", 2), ("floor-2", 0)]

@@ -142,16 +142,20 @@ def list_captures(
     env: str,
     quarter: int | None = Query(None, ge=1, le=4),
     state: Literal["unlabelled", "labelled", "skipped"] | None = None,
+    offset: int = Query(0, ge=0, description="skip this many (in arrival order)"),
+    limit: int = Query(1000, ge=1, le=10_000, description="at most this many"),
     principal: Principal = Depends(current),
 ) -> CaptureList:
+    """Captures and their label state, in arrival order; `count` is the total before paging."""
     store = _store(request)
     environment = _environment(store, principal, env)
-    captures = store.captures(environment.id, quarter=quarter, state=state)
+    every = store.captures(environment.id, quarter=quarter, state=state)
+    captures = every[offset:offset + limit]
     counts = dict(store.db.execute(
         "SELECT b.capture_id, COUNT(*) FROM boxes b JOIN captures c ON c.id = b.capture_id "
         "WHERE c.environment_id = ? GROUP BY b.capture_id", [environment.id]).fetchall())
     items = [CaptureOut.of(c, environment.name, counts.get(c.id, 0)) for c in captures]
-    return CaptureList(environment=environment.name, count=len(items), captures=items)
+    return CaptureList(environment=environment.name, count=len(every), offset=offset, captures=items)
 
 
 @router.post("/environments/{env}/captures/check", response_model=HashAnswer)

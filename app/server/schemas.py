@@ -75,7 +75,8 @@ class CaptureOut(BaseModel):
 
 class CaptureList(BaseModel):
     environment: str
-    count: int
+    count: int = Field(description="captures matching the filters, all pages together")
+    offset: int
     captures: list[CaptureOut]
 
 
