@@ -1,0 +1,55 @@
+"""Where suggestions come from (app/ui/suggestions.py): stored pre-labels first, else a real
+detector run on the capture, off the UI thread."""
+import threading
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from app.ui.suggestions import Suggester
+from labeling import Box, DoorStatus
+from storage import Store, Suggestion
+
+
+@pytest.fixture
+def store(tmp_path):
+    s = Store.open(tmp_path / "data")
+    env = s.create_environment("f", seed=1)
+    img = np.full((120, 160, 3), 90, np.uint8)
+    cv2.rectangle(img, (30, 10), (80, 110), (20, 30, 40), -1)
+    s.add_capture(env.id, cv2.imencode(".png", img)[1].tobytes())
+    return s
+
+
+@pytest.fixture
+def checkpoint(tmp_path):
+    from models import Detector
+
+    torch.set_num_threads(1)
+    return Detector.build("small", seed=0).save(tmp_path / "small.pt")
+
+
+def test_detector_runs_on_the_fly_when_nothing_is_stored(store, checkpoint):
+    cap = store.captures(store.environments()[0].id)[0]
+    suggester = Suggester(store, checkpoint, min_score=0.0)
+    model, suggestions = suggester.compute(cap)
+    assert model == checkpoint.name and suggestions  # an untrained DETR still proposes boxes
+    for s in suggestions:
+        assert 0 <= s.box.x1 < s.box.x2 <= cap.width and 0 <= s.box.y1 < s.box.y2 <= cap.height
+        assert 0.0 <= s.score <= 1.0 and s.box.source == "prelabel"
+    assert [s.score for s in suggestions] == sorted((s.score for s in suggestions), reverse=True)
+    assert suggester.compute(cap)[1] is suggestions  # cached: one run per capture
+    done = threading.Event()
+    got = []
+    suggester.submit(cap, lambda cid, m, sug: (got.append((cid, m, len(sug))), done.set()))
+    assert done.wait(30) and got == [(cap.id, checkpoint.name, len(suggestions))]
+    suggester.close()
+
+
+def test_stored_prelabels_win_and_disabled_shows_none(store, checkpoint):
+    cap = store.captures(store.environments()[0].id)[0]
+    stored = [Suggestion(Box(30, 10, 80, 110, DoorStatus.CLOSED, "prelabel"), 0.9, "qd50")]
+    store.save_suggestions(cap.id, stored, model="qd50")
+    assert Suggester(store, checkpoint).compute(cap) == ("qd50", stored)
+    assert Suggester(store, checkpoint, enabled=False).compute(cap) == (None, [])
