@@ -220,8 +220,7 @@ async def upload_capture(request: Request, env: str) -> Response:
 def _store_capture(store: Store, environment: Environment, principal: Principal, meta, data: bytes) -> Response:
     uploads.check_image(data)
     sha256 = hashlib.sha256(data).hexdigest()
-    existed = store.db.execute(
-        "SELECT 1 FROM captures WHERE environment_id = ? AND sha256 = ?", [environment.id, sha256]).fetchone()
+    existed = store.find_capture(environment.id, sha256) is not None
     robot = principal.name if principal.token is not None else meta.robot
     try:
         capture = store.add_capture(
