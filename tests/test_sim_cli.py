@@ -1,23 +1,36 @@
 """`doorqual simulate` and `doorqual plan-poses` end to end: files, determinism, import, bad input."""
+import contextlib
+import io
 import json
 import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 from PIL import Image
 
-ENV = {**os.environ, "MUJOCO_GL": "osmesa", "LP_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("LP_NUM_THREADS", "1")
 SMALL = ["--buildings", "1", "--seed", "5", "--spacing", "3.0", "--heights", "0.7", "--workers", "1"]
 
 
+class Run:
+    def __init__(self, returncode, stdout, stderr):
+        self.returncode, self.stdout, self.stderr = returncode, stdout, stderr
+
+
 def doorqual(*args, data=None):
-    cmd = [sys.executable, "-m", "app.cli", *args]
-    if data is not None:
-        cmd += ["--data", str(data)]
-    return subprocess.run(cmd, capture_output=True, text=True, env=ENV, timeout=600)
+    """Run the real command line in this process (no interpreter start-up per case)."""
+    from app.cli import main
+
+    argv = [*args] + (["--data", str(data)] if data is not None else [])
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exit_:
+            code = exit_.code
+    return Run(code, out.getvalue(), err.getvalue())
 
 
 @pytest.fixture(scope="module")
