@@ -4,7 +4,8 @@ Boxes are `bbox: [x, y, width, height]` in pixels; a `segmentation` polygon stan
 missing bbox. Category names closed/open are matched whatever their ids; a file without
 categories uses the paper's ids (0 closed, 1 open). An image listed with no annotations is
 labelled "no doors"; our own export marks unlabelled captures with `"doorqual_state":
-"unlabelled"` so they come back unlabelled.
+"unlabelled"` so they come back unlabelled. Per-image `robot`, `pose` [x, y, yaw],
+`camera_height`, `lighting` and `captured_at` (as `doorqual simulate` writes them) are kept.
 """
 from __future__ import annotations
 
@@ -13,7 +14,10 @@ import math
 from datetime import datetime, timezone
 from pathlib import Path
 
-from labeling.dataset import DatasetRead, ExportItem, LabelledImage, RawBox, collect_images, files_under
+from labeling.dataset import (
+    METADATA_KEYS, DatasetRead, ExportItem, LabelledImage, RawBox, add_unlabelled, collect_images,
+    files_under,
+)
 from labeling.errors import LabelError
 
 CATEGORIES = [{"id": 0, "name": "closed", "supercategory": "door"},
@@ -45,10 +49,7 @@ def read_coco(path: Path) -> DatasetRead:
     listed: set[Path] = set()
     for document in documents:
         listed |= _read_document(document, read)
-    for image in collect_images(read, files):  # images no JSON lists: imported unlabelled
-        if image.resolve() not in listed:
-            read.items.append(LabelledImage(image, None))
-            read.notes["images without labels"] += 1
+    add_unlabelled(read, [image for image in collect_images(read, files) if image.resolve() not in listed])
     return read
 
 
@@ -78,7 +79,8 @@ def _read_document(json_path: Path, read: DatasetRead) -> set[Path]:
                       "listed images missing")
             continue
         listed.add(image.resolve())
-        item = LabelledImage(image, [], label_file=json_path, declared_size=_size(entry))
+        item = LabelledImage(image, [], label_file=json_path, declared_size=_size(entry),
+                             metadata={k: entry[k] for k in METADATA_KEYS if entry.get(k) is not None})
         if entry.get("doorqual_state") == UNLABELLED:
             item.boxes = None
         else:
@@ -137,6 +139,7 @@ def write_coco(out: Path, items: list[ExportItem]) -> None:
     images, annotations = [], []
     for image_id, item in enumerate(items, start=1):
         entry = {"id": image_id, "file_name": item.file_name, "width": item.width, "height": item.height}
+        entry.update({k: v for k, v in item.metadata.items() if v is not None})
         if item.boxes is None:
             entry["doorqual_state"] = UNLABELLED
         images.append(entry)

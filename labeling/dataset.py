@@ -41,6 +41,9 @@ class LabelledImage:
     label_file: Path | None = None
     declared_size: tuple[int, int] | None = None  # (width, height) the label file claims
     problem: str | None = None  # the label file is unusable for this image: refuse the image
+    # What the label file says about the capture: robot, pose (x, y, yaw), camera_height,
+    # lighting, captured_at (COCO files from `doorqual simulate` and our export carry them).
+    metadata: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -58,6 +61,9 @@ class DatasetRead:
             self.notes[note] += 1
 
 
+METADATA_KEYS = ("robot", "pose", "camera_height", "lighting", "captured_at")
+
+
 @dataclass(frozen=True)
 class ExportItem:
     """One capture for a writer: `boxes` None = unlabelled; `split` "train" or "test"."""
@@ -68,6 +74,7 @@ class ExportItem:
     height: int
     boxes: list[Box] | None
     split: str = "train"
+    metadata: dict = field(default_factory=dict)  # robot, pose, camera_height, lighting, captured_at
 
 
 def is_hidden(path: Path, root: Path) -> bool:
@@ -92,6 +99,22 @@ def collect_images(read: DatasetRead, files: list[Path]) -> list[Path]:
         if path.suffix.lower() in FOREIGN_IMAGE_SUFFIXES:
             read.skip(path, f"{path.suffix} images are not supported; convert to JPEG or PNG")
     return image_files(files)
+
+
+IMAGE_FOLDERS = ("images", "JPEGImages")
+
+
+def add_unlabelled(read: DatasetRead, images: list[Path]) -> None:
+    """Images no label file names: stored unlabelled when they sit among the dataset's images
+    (beside labelled ones, or in `images/` / `JPEGImages/`); others (a map, a preview) are left
+    out and counted in the notes."""
+    folders = {item.image.parent for item in read.items}
+    for image in images:
+        if image.parent in folders or image.parent.name in IMAGE_FOLDERS:
+            read.items.append(LabelledImage(image, None))
+            read.notes["images without labels"] += 1
+        else:
+            read.notes["images outside the dataset's image folders (left out)"] += 1
 
 
 def number(value: float) -> str:

@@ -46,6 +46,9 @@ def export_env(store: Store, env_name: str, fmt: str, out_dir: str | Path) -> di
             source=store.image_path(capture.id), width=capture.width, height=capture.height,
             boxes=store.boxes(capture.id) if capture.labelled else None,
             split="test" if capture.quarter == TEST_QUARTER else "train",
+            metadata={"robot": capture.robot, "pose": list(capture.pose) if capture.pose else None,
+                      "camera_height": capture.camera_height, "lighting": capture.lighting,
+                      "captured_at": capture.captured_at},
         ))
     out.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from storage import Box, DoorStatus, NewCapture, Store, StoreError
 from storage.images import probe
-from storage.records import box_problem
+from storage.records import LIGHTING, box_problem
 
 from labeling.classes import check_mapped, parse_classes, status_of
 from labeling.coco import is_coco, read_coco
@@ -173,7 +173,7 @@ def _import_batch(store: Store, env_id: int, items: list[LabelledImage], mapping
             # A label problem is the label file's; an unreadable image is the image's.
             blame = item.label_file if isinstance(error, LabelError) and item.label_file else item.image
             summary.skipped.append({"file": _rel(blame, root), "reason": str(error)})
-    results = store.add_captures(env_id, [NewCapture(data, robot=robot) for _, data, _ in ready])
+    results = store.add_captures(env_id, [_new_capture(data, item.metadata, robot) for item, data, _ in ready])
     for (item, _, boxes), capture in zip(ready, results):
         if isinstance(capture, StoreError):
             summary.skipped.append({"file": _rel(item.image, root), "reason": str(capture)})
@@ -184,6 +184,22 @@ def _import_batch(store: Store, env_id: int, items: list[LabelledImage], mapping
             summary.added += 1
             known.add(capture.id)
         _store_labels(store, capture, item, boxes, summary, root)
+
+
+def _new_capture(data: bytes, metadata: dict, robot: str | None) -> NewCapture:
+    """The capture with what its label file says about it (`--robot` wins)."""
+    pose = metadata.get("pose")
+    return NewCapture(
+        data, robot=robot or _text(metadata.get("robot")),
+        pose=tuple(pose) if isinstance(pose, (list, tuple)) else pose,
+        camera_height=metadata.get("camera_height"),
+        lighting=metadata.get("lighting") if metadata.get("lighting") in LIGHTING else "unknown",
+        captured_at=_text(metadata.get("captured_at")),
+    )
+
+
+def _text(value) -> str | None:
+    return None if value is None else str(value)
 
 
 def _store_labels(store: Store, capture, item: LabelledImage, boxes: list[Box] | None,

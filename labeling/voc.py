@@ -12,7 +12,8 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 from labeling.dataset import (
-    DatasetRead, ExportItem, LabelledImage, RawBox, collect_images, files_under, number,
+    DatasetRead, ExportItem, LabelledImage, RawBox, add_unlabelled, collect_images, files_under,
+    number,
 )
 from labeling.errors import LabelError
 
@@ -51,10 +52,7 @@ def read_voc(root: Path) -> DatasetRead:
                 item.problem = f"object {index} {error}"
                 break
         read.items.append(item)
-    for image in images:
-        if image not in paired:
-            read.items.append(LabelledImage(image, None))
-            read.notes["images without labels"] += 1
+    add_unlabelled(read, [image for image in images if image not in paired])
     return read
 
 

@@ -14,7 +14,7 @@ from pathlib import Path
 import yaml
 
 from labeling.dataset import (
-    DatasetRead, ExportItem, LabelledImage, RawBox, collect_images, files_under,
+    DatasetRead, ExportItem, LabelledImage, RawBox, add_unlabelled, collect_images, files_under,
 )
 from labeling.errors import LabelError
 
@@ -78,11 +78,11 @@ def read_yolo(root: Path) -> DatasetRead:
     files = files_under(root)
     texts = {p for p in files if p.suffix.lower() == ".txt" and p.name.lower() not in NOT_LABELS}
     used: set[Path] = set()
+    unlabelled = []
     for image in collect_images(read, files):
         label = next((p for p in label_path_for(image, root) if p in texts), None)
         if label is None:
-            read.items.append(LabelledImage(image, None))
-            read.notes["images without labels"] += 1
+            unlabelled.append(image)
             continue
         used.add(label)
         item = LabelledImage(image, [], label_file=label)
@@ -93,6 +93,7 @@ def read_yolo(root: Path) -> DatasetRead:
         if item.boxes == [] and item.problem is None:
             read.notes["empty label files (no doors)"] += 1
         read.items.append(item)
+    add_unlabelled(read, unlabelled)
     for label in sorted(texts - used):
         if "labels" in label.relative_to(root).parts:
             read.skip(label, "label file with no image of the same name", "labels without images")

@@ -111,3 +111,15 @@ def test_cli_export(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["boxes"] == {"closed": 1, "open": 0}
     again = subprocess.run([sys.executable, "-m", "app.cli", *args], cwd=REPO, capture_output=True, text=True)
     assert again.returncode == 2 and "not an empty folder" in again.stderr and "Traceback" not in again.stderr
+
+
+def test_coco_export_carries_capture_metadata_back(store, env, tmp_path):
+    cap = store.add_capture(env.id, encode_image(seed=1), robot="giraff", pose=(1.5, -2, 3.1),
+                            camera_height=0.7, lighting="night", captured_at="2026-12-12T08:00:00+00:00")
+    store.save_boxes(cap.id, [Box(1, 2, 30, 38, 0)], author="a", base_version=0)
+    export_env(store, env.name, "coco", tmp_path / "c")
+    copy = store.create_environment("copy")
+    import_path(store, tmp_path / "c", "copy")
+    (back,) = store.captures(copy.id)
+    assert (back.robot, back.pose, back.camera_height, back.lighting, back.captured_at) == (
+        cap.robot, cap.pose, cap.camera_height, cap.lighting, cap.captured_at)

@@ -364,3 +364,21 @@ def test_labelimg_yolo_txt_beside_images_with_classes_txt(store, env, tmp_path):
     summary = import_path(store, tmp_path, env.name)
     assert (summary.labelled, summary.unlabelled) == (1, 1) and summary.boxes == {"closed": 1, "open": 0}
     assert summary.notes["class names from classes.txt"] == 1
+
+
+def test_coco_from_simulate_keeps_capture_metadata_and_leaves_the_map_out(store, env, tmp_path):
+    root = tmp_path / "building_00"
+    write(root / "images/day0_00000.jpg", encode_image(100, 80, seed=1))
+    write(root / "images/day0_00001.jpg", encode_image(100, 80, seed=2))
+    write(root / "map.png", encode_image(50, 50, seed=3, fmt="PNG"))
+    write(root / "annotations.json", coco_document(
+        [{"id": 0, "file_name": "day0_00000.jpg", "width": 100, "height": 80, "pose": [12.35, 1.5, 0.25],
+          "camera_height": 0.1, "lighting": "night", "robot": "sim"},
+         {"id": 1, "file_name": "day0_00001.jpg", "width": 100, "height": 80, "pose": [1, 2]}],
+        [{"id": 0, "image_id": 0, "category_id": 0, "bbox": [65, 0, 30, 70]}]))
+    summary = import_path(store, root, env.name)
+    assert (summary.added, summary.labelled) == (1, 1)
+    assert summary.notes["images outside the dataset's image folders (left out)"] == 1
+    assert "pose must be three finite numbers" in by_file(summary)["day0_00001.jpg"]
+    (cap,) = store.captures(env.id)
+    assert (cap.pose, cap.camera_height, cap.lighting, cap.robot) == ((12.35, 1.5, 0.25), 0.1, "night", "sim")
