@@ -242,12 +242,12 @@ class Store:
                         [env.id, sha256, info.ext, info.width, info.height, item.captured_at,
                          item.robot, *pose, item.camera_height, item.lighting, quarter, key, now()],
                     ).lastrowid
+                by_sha = {sha256: self.capture(capture_id) for sha256, capture_id in ids.items()}
         except BaseException:
             for sha256 in written:  # no orphan file for a row that never was
                 if not self._sha_referenced(sha256):
                     self.images.remove(sha256, fresh[sha256][2].ext)
             raise
-        by_sha = {sha256: self.capture(capture_id) for sha256, capture_id in ids.items()}
         for sha256, (index, _, _) in fresh.items():
             results[index] = by_sha[sha256]
         for index, result in enumerate(results):  # the same bytes twice in one batch
@@ -320,7 +320,9 @@ class Store:
             for index, box in enumerate(boxes):
                 _check_box(box, index, capture)
             self._replace_labels(capture, boxes, "labelled", author)
-        return self.capture(capture_id)
+            # Read back inside the transaction: after COMMIT another save could already have
+            # bumped the version, and handing that out as "yours" would hide their edit.
+            return self.capture(capture_id)
 
     def skip(
         self, capture_id: int, *, author: str | None = None, base_version: int | None = None
@@ -331,7 +333,7 @@ class Store:
             capture = self.capture(capture_id) if base_version is None else self._check_version(
                 capture_id, base_version)
             self._replace_labels(capture, [], "skipped", author)
-        return self.capture(capture_id)
+            return self.capture(capture_id)
 
     def boxes(self, capture_id: int) -> list[Box]:
         rows = self.db["boxes"].rows_where("capture_id = ?", [int(capture_id)], order_by="id")
