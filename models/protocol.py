@@ -327,13 +327,13 @@ def _increment_text(value: float | None) -> str:
     return "--" if value is None else f"{100 * value:+.0f}%"
 
 
-def format_table(document: Mapping[str, Any]) -> str:
+def format_table(document: Mapping[str, Any], where: str = "the test quarter") -> str:
     """Two blocks in the paper's layout: AP per status with the increment over the row above
     (relative, as the paper, and in AP points), then GT, TP (TP%), FP (FP%), BFD (BFD%)."""
     mode, rows = document["mode"], document["rows"]
     w = max([6] + [len(r["name"]) + 1 for r in rows])
     lines = [
-        f"AP ({mode} mode, IoU {document['iou']}, rho_c {document['rho_c']}) on the test quarter: "
+        f"AP ({mode} mode, IoU {document['iou']}, rho_c {document['rho_c']}) on {where}: "
         f"{document['test_images']} images, {document['gt']} doors",
         f"{'Exp.':<{w}} {'Label':<7} {'AP':>4} {'Increment':>10} {'+AP':>5}",
     ]
@@ -362,4 +362,4 @@ def format_row(name: str, evaluation: Mapping[str, Any], *, mode: str = "paper")
     """One evaluation in the table's layout (what `doorqual evaluate` prints)."""
     return format_table({"rows": [row(name, evaluation, mode=mode)], "mode": mode, "iou": evaluation["iou"],
                          "rho_c": evaluation["rho_c"], "test_images": evaluation["images"],
-                         "gt": evaluation["robot"]["gt"]})
+                         "gt": evaluation["robot"]["gt"]}, where="the given images")

@@ -65,7 +65,7 @@ def test_evaluate_prints_one_row_in_both_layouts(setup, capsys):
     status, out, _ = run(capsys, "evaluate", "--model", model, "--dataset", root, "--mode", "standard",
                          "--sweep", "--data", root / "d")
     assert status == 0
-    assert "AP (standard mode, IoU 0.5, rho_c 0.75) on the test quarter: 8 images, 12 doors" in out
+    assert "AP (standard mode, IoU 0.5, rho_c 0.75) on the given images: 8 images, 12 doors" in out
     assert "gd     Closed" in out and "rho_c    TP%" in out and "0.95" in out
 
 
