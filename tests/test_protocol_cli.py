@@ -106,9 +106,10 @@ def test_qualify_several_buildings_adds_the_mean_and_sigma_table(setup, tmp_path
     summary = json.loads(out)
     assert summary["environments"] == 2 and [b["name"] for b in summary["buildings"]] == ["building_00", "building_01"]
     assert [r["name"] for r in summary["rows"]] == ["GD", "QD25", "QD50", "QD75"]
-    closed = [b["rows"][1]["ap"]["closed"] for b in summary["buildings"]]
-    if None not in closed:
-        assert summary["rows"][1]["ap"]["closed"] == pytest.approx(sum(closed) / 2)
+    # The summary is the aggregate of the buildings' own tables.
+    from models.protocol import aggregate
+    assert summary["rows"] == json.loads(json.dumps(aggregate(summary["buildings"])["rows"]))
+    assert all(len(b["rows"]) == 4 and b["test_images"] == 1 for b in summary["buildings"])
     assert "== building_01" in err
     status, out, _ = run(capsys, "qualify", "--dataset", tmp_path / "held-out", "--model", model,
                          "--epochs", "1", "--data", tmp_path / "data")
