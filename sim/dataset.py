@@ -102,10 +102,15 @@ def doorway_corners(building: Building) -> np.ndarray:
 
 def _maybe_visible(corners: np.ndarray, panels: np.ndarray, pose: Pose, camera: PinholeCamera,
                    min_px: float) -> bool:
-    """Cheap test before rendering: could any door reach `min_px` box area from `pose`?"""
+    """Cheap test before rendering: could any door reach `min_px` box area from `pose`?
+
+    Conservative: the box of a door's frame corners and panel edges, unoccluded, bounds the box
+    the renderer can measure, so a False here is never a door the renderer would have kept.
+    """
     for k in range(len(corners)):
+        top = corners[k, 2, 2]
         pts = np.concatenate([corners[k], np.c_[panels[k], np.zeros(2)],
-                              np.c_[panels[k], np.full(2, 2.0)]])
+                              np.c_[panels[k], np.full(2, top)]])
         uv, depth = camera.project(pts, pose)
         if (depth <= 0.05).any():
             if (depth > 0.05).any():
@@ -113,7 +118,7 @@ def _maybe_visible(corners: np.ndarray, panels: np.ndarray, pose: Pose, camera: 
             continue
         x1, y1 = np.clip(uv.min(axis=0), 0, (camera.width, camera.height))
         x2, y2 = np.clip(uv.max(axis=0), 0, (camera.width, camera.height))
-        if (x2 - x1) * (y2 - y1) >= min_px:
+        if (x2 - x1) * (y2 - y1) >= 0.8 * min_px:   # margin: casing faces stand off the plane
             return True
     return False
 
@@ -160,11 +165,12 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
                 pose = dataclasses.replace(base, pitch=pitch)
                 if len(panels) and _segment_distance(np.array([pose.x, pose.y]), panels).min() < config.panel_clearance:
                     continue
-                if not keep_if_empty and not _maybe_visible(corners, panels[:, :, :2], pose, camera, min_px):
+                maybe = _maybe_visible(corners, panels, pose, camera, min_px)
+                if not (maybe or keep_if_empty):
                     continue
                 if renderer.forward_clearance(pose) < config.min_forward:
                     continue
-                rgb, views = renderer.render(pose)
+                rgb, views = renderer.render(pose, doors=maybe)
                 kept = labelled_views(building, views, pose, config)
                 if not kept and not keep_if_empty:
                     continue

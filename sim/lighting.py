@@ -28,6 +28,6 @@ def draw_lighting(name: str, space_names: list[str], rng: np.random.Generator) -
                         frozenset(), float(rng.uniform(0.7, 1.0)))
     if name == "night":
         dark = frozenset(s for s in space_names if rng.random() < 0.4)
-        return Lighting("night", float(rng.uniform(0.04, 0.08)), float(rng.uniform(0.03, 0.07)),
-                        dark, float(rng.uniform(0.35, 0.55)))
+        return Lighting("night", float(rng.uniform(0.07, 0.12)), float(rng.uniform(0.05, 0.09)),
+                        dark, float(rng.uniform(0.45, 0.7)))
     raise SimError(f"unknown lighting {name!r}: use day or night")

@@ -82,13 +82,18 @@ class SceneRenderer:
         mujoco.mj_kinematics(m, self.data)
         mujoco.mj_camlight(m, self.data)
 
-    def render(self, pose: Pose) -> tuple[np.ndarray, list[DoorView]]:
-        """RGB [H, W, 3] uint8 and the doors visible from `pose` (any size; filter afterwards)."""
+    def render(self, pose: Pose, doors: bool = True) -> tuple[np.ndarray, list[DoorView]]:
+        """RGB [H, W, 3] uint8 and the doors visible from `pose` (any size; filter afterwards).
+
+        `doors=False` skips the two segmentation passes (for views known to show no door).
+        """
         self._place_camera(pose)
         r = self.renderer
         r.disable_segmentation_rendering()
         r.update_scene(self.data, camera=self.cam_id, scene_option=self.opt_scene)
         rgb = r.render().copy()
+        if not doors:
+            return rgb, []
         r.enable_segmentation_rendering()
         r.update_scene(self.data, camera=self.cam_id, scene_option=self.opt_scene)
         seen = self._lookup(r.render(), self.scene.geom_door)

@@ -147,3 +147,34 @@ def test_near_doors_and_slivers_are_left_out(camera):
             assert len(kept) == expect  # ... boxed only when big enough
     finally:
         renderer.close()
+
+
+def test_cheap_visibility_check_never_drops_a_door_the_renderer_keeps(camera):
+    # The capture loop skips rendering views the projection check calls empty; on real poses of a
+    # generated building, every view with a kept box must pass that check.
+    from sim.building import generate_building
+    from sim.dataset import _maybe_visible, door_states, panel_segments
+    from sim.navgraph import build_navgraph
+    from sim.occupancy import occupancy_from_scene
+    from sim.poses import poses_at, sample_positions
+
+    b = generate_building(np.random.default_rng([3, 1]), "b")
+    scene = build_scene(b)
+    positions = sample_positions(build_navgraph(occupancy_from_scene(scene)), 2.5)
+    poses = poses_at(positions, 4, (0.7,))
+    config = CaptureConfig(camera=camera)
+    angles = door_states(b, config, np.random.default_rng(0))
+    corners, panels = doorway_corners(b), panel_segments(b, angles)
+    min_px = config.min_area * camera.width * camera.height
+    renderer = SceneRenderer(scene, camera)
+    boxed = 0
+    try:
+        renderer.set_doors(angles)
+        for pose in poses[:48]:
+            _, views = renderer.render(pose)
+            if labelled_views(b, views, pose, config):
+                boxed += 1
+                assert _maybe_visible(corners, panels, pose, camera, min_px), pose
+    finally:
+        renderer.close()
+    assert boxed >= 5
