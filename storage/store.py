@@ -471,8 +471,13 @@ def _check_metadata(item: NewCapture) -> None:
     if item.lighting not in LIGHTING:
         raise StoreError(f"lighting must be one of {', '.join(LIGHTING)}, got {item.lighting!r}")
     _check_pose(item.pose)
-    if item.camera_height is not None and not math.isfinite(item.camera_height):
-        raise StoreError(f"camera height must be a finite number, got {item.camera_height!r}")
+    height = item.camera_height
+    if height is not None and (isinstance(height, bool) or not isinstance(height, (int, float))
+                               or not math.isfinite(height)):
+        raise StoreError(f"camera height must be a finite number of metres, got {height!r}")
+    for name in ("robot", "captured_at"):
+        if not isinstance(getattr(item, name), (str, type(None))):
+            raise StoreError(f"{name} must be text, got {getattr(item, name)!r}")
 
 
 def _check_pose(pose: Sequence[float] | None) -> tuple[float, float, float] | None:
