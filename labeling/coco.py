@@ -108,7 +108,7 @@ def _find_image(json_dir: Path, file_name: str) -> Path | None:
 
 def _size(entry: dict) -> tuple[int, int] | None:
     width, height = entry.get("width"), entry.get("height")
-    if isinstance(width, (int, float)) and isinstance(height, (int, float)):
+    if all(isinstance(v, (int, float)) and math.isfinite(v) for v in (width, height)):
         return int(width), int(height)
     return None
 

@@ -75,7 +75,7 @@ def _find_image(xml_path: Path, filename: str, by_name: dict[str, list[Path]]) -
 def _size(tree: ET.Element) -> tuple[int, int] | None:
     try:
         return int(float(tree.findtext("size/width"))), int(float(tree.findtext("size/height")))
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):  # absent, not a number, infinite
         return None
 
 

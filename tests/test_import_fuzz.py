@@ -75,3 +75,33 @@ def test_any_coco_annotations(annotations, images_extra):
             except LabelError:
                 return
             check_store(store)
+
+
+xml_text = st.one_of(numbers.map(str), st.text(alphabet="0123456789.-eE xyz", max_size=6))
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(objects=st.lists(st.tuples(st.sampled_from(["open", "closed", ""]), xml_text, xml_text, xml_text,
+                                  xml_text), max_size=4),
+       size=st.tuples(xml_text, xml_text))
+def test_any_voc_objects(objects, size):
+    from xml.sax.saxutils import escape
+
+    body = "".join(f"<object><name>{n}</name><bndbox><xmin>{escape(a)}</xmin><ymin>{escape(b)}</ymin>"
+                   f"<xmax>{escape(c)}</xmax><ymax>{escape(d)}</ymax></bndbox></object>"
+                   for n, a, b, c, d in objects)
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "v"
+        (root / "JPEGImages").mkdir(parents=True)
+        (root / "Annotations").mkdir()
+        (root / "JPEGImages/a.jpg").write_bytes(IMAGE)
+        (root / "Annotations/a.xml").write_text(
+            f"<annotation><filename>a.jpg</filename><size><width>{escape(size[0])}</width>"
+            f"<height>{escape(size[1])}</height></size>{body}</annotation>")
+        with Store.open(Path(tmp) / "data") as store:
+            store.create_environment("e")
+            try:
+                import_path(store, root, "e")
+            except LabelError:
+                return
+            check_store(store)
