@@ -67,22 +67,30 @@ def default_name() -> str:
     return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:6]}"
 
 
+def default_threads() -> int:
+    """All cores but one, which stays with the UI and the server. (On a busy 2-core machine one
+    thread also trains faster than two: measured 1.1 vs 6.6 s per image, see README.)"""
+    return max(1, (os.cpu_count() or 2) - 1)
+
+
 def run_worker(data_dir: str | Path, *, threads: int | None = None, stop_event: threading.Event | None = None,
                name: str | None = None, exit_when_idle: bool = False, max_jobs: int | None = None) -> int:
     """Run jobs from the data directory's queue until SIGTERM / `stop_event` (or, with
     `exit_when_idle`, until no job is queued or running; with `max_jobs`, after that many).
-    `threads` caps torch's threads so a UI on the same machine stays responsive. Returns the
+    `threads` caps torch's threads so a UI on the same machine stays responsive (default: all
+    cores but one). Returns the
     number of jobs this worker finished, failed or handed back."""
     if threads is not None and threads < 1:
         raise UsageError(f"--threads must be at least 1, got {threads}")
+    threads = threads or default_threads()
     stop = stop_event or threading.Event()
     store = Store.open(data_dir)
-    restore = _stop_on_sigterm(stop)
-    if threads:
-        torch.set_num_threads(threads)
+    restore, previous_threads = _stop_on_sigterm(stop), torch.get_num_threads()
+    torch.set_num_threads(threads)
     try:
         return Worker(store, name or default_name(), threads).loop(stop, exit_when_idle, max_jobs)
     finally:
+        torch.set_num_threads(previous_threads)
         restore()
         store.close()
 

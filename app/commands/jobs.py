@@ -9,7 +9,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     worker = subparsers.add_parser("worker", parents=[common],
                                    help="run a background worker (training, evaluation, pre-labels)")
     worker.add_argument("--threads", type=int, default=None, metavar="N",
-                        help="torch threads for training (default: torch's choice); keep the UI responsive")
+                        help="torch threads for training (default: all cores but one, for the UI)")
     worker.add_argument("--until-idle", action="store_true",
                         help="exit once no job is queued or running (for scripts)")
     worker.set_defaults(func=worker_command)
