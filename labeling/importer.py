@@ -109,6 +109,8 @@ def read_dataset(path: Path, fmt: str) -> DatasetRead:
         return read_yolo(path)
     read = DatasetRead(path if path.is_dir() else path.parent)
     read.items = [LabelledImage(image, None) for image in collect_images(read, files_under(path))]
+    if not read.items and not read.skipped:
+        raise LabelError(f"{path}: no JPEG or PNG images here (nor in its subfolders); check the path")
     return read
 
 

@@ -382,3 +382,9 @@ def test_coco_from_simulate_keeps_capture_metadata_and_leaves_the_map_out(store,
     assert "pose must be three finite numbers" in by_file(summary)["day0_00001.jpg"]
     (cap,) = store.captures(env.id)
     assert (cap.pose, cap.camera_height, cap.lighting, cap.robot) == ((12.35, 1.5, 0.25), 0.1, "night", "sim")
+
+
+def test_a_folder_without_images_is_refused(store, env, tmp_path):
+    write(tmp_path / "notes.md", "nothing to see")
+    with pytest.raises(LabelError, match="no JPEG or PNG images"):
+        import_path(store, tmp_path, env.name)
