@@ -130,6 +130,8 @@ class Building:
     doors: list[Door]
     passages: list[Opening]
     furniture: list[Furniture] = field(default_factory=list)
+    # Paint of each space's walls (spaces not listed use the style's main wall colour).
+    space_rgb: dict[str, tuple[float, float, float]] = field(default_factory=dict)
 
     @property
     def bounds(self) -> tuple[float, float, float, float]:
@@ -431,8 +433,11 @@ def generate_building(rng: np.random.Generator, name: str, layout: str | None = 
             if connect(*pairs[int(k)], passage=True):
                 break
 
+    paints = (style.wall_rgb, *style.wall_accents)
+    space_rgb = {s.name: paints[0] if s.kind == "corridor" or rng.random() < 0.55
+                 else paints[int(rng.integers(len(paints)))] for s in spaces}
     keepouts = [opening_keepout(o) for o in taken]
     furniture: list[Furniture] = []
     for space in spaces:
         _furnish(rng, space, style, keepouts, furniture)
-    return Building(name, layout, style, spaces, walls, doors, passages, furniture)
+    return Building(name, layout, style, spaces, walls, doors, passages, furniture, space_rgb)

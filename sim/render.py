@@ -44,6 +44,9 @@ class SceneRenderer:
         self.opt_scene.geomgroup[FILL_GROUP] = 0
         self.opt_fill = mujoco.MjvOption()
         self.opt_fill.geomgroup[FILL_GROUP] = 1
+        # Rays see what the camera sees: the doorway fills are not there.
+        self.ray_groups = np.ones(6, dtype=np.uint8)
+        self.ray_groups[FILL_GROUP] = 0
         self.base_diffuse = self.model.light_diffuse.copy()
         self.light_pos = np.array([li.pos for li in scene.lights]).reshape(-1, 3)
         self.lit = np.ones(len(scene.lights), dtype=bool)
@@ -133,7 +136,7 @@ class SceneRenderer:
         for tilt in (-0.35, 0.0, 0.35):  # centre and both sides of the view
             direction = -rot[:, 2] + tilt * rot[:, 0]
             direction /= np.linalg.norm(direction)
-            d = mujoco.mj_ray(self.model, self.data, start, direction, None, 1, -1, hit)
+            d = mujoco.mj_ray(self.model, self.data, start, direction, self.ray_groups, 1, -1, hit)
             if d >= 0:
                 best = min(best, d)
         return best

@@ -91,8 +91,13 @@ class _Writer:
         ET.SubElement(a, "material", name="floor", texture="floor", texuniform="true",
                       texrepeat=_fmt(repeat), reflectance="0.05")
         # Plain walls: cube textures streak on long boxes, and the sensor adds the grain.
-        ET.SubElement(a, "material", name="wall", rgba=_rgba(s.wall_rgb), specular="0.15",
-                      shininess="0.3")
+        self.paints = [s.wall_rgb, *s.wall_accents]
+        for rgb in self.b.space_rgb.values():
+            if rgb not in self.paints:
+                self.paints.append(rgb)
+        for k, rgb in enumerate(self.paints):
+            ET.SubElement(a, "material", name=f"wall{k}", rgba=_rgba(rgb), specular="0.15",
+                          shininess="0.3")
 
     def box(self, parent, name: str, pos, half, *, rgb=None, material=None, group: int = 0,
             euler=None, specular: float = 0.2) -> None:
@@ -137,17 +142,31 @@ class _Writer:
             for o in cuts:
                 pieces.append((start, o.lo))
                 if o.height < h - 1e-6:
-                    self.wall_box(f"wall{i}_lintel{len(pieces)}", line.axis, line.coord, o.lo,
-                                  o.hi, o.height, h, line.thickness, material="wall")
+                    self.painted(f"wall{i}_lintel{len(pieces)}", line, o.lo, o.hi, o.height, h)
                 start = o.hi
             pieces.append((start, line.hi + ext))
             for k, (a, b) in enumerate(pieces):
                 if b - a < 1e-3:
                     continue
-                self.wall_box(f"wall{i}_{k}", line.axis, line.coord, a, b, 0.0, h,
-                              line.thickness, material="wall")
+                self.painted(f"wall{i}_{k}", line, a, b, 0.0, h)
                 self.wall_box(f"wall{i}_skirt{k}", line.axis, line.coord, a, b, 0.0, SKIRTING,
                               line.thickness + 0.02, rgb=self.style.skirting_rgb)
+
+    def painted(self, name: str, line: WallLine, a: float, b: float, z0: float, z1: float) -> None:
+        """A wall piece as two half-thickness boxes, each in the paint of the space it faces;
+        split where the spaces along either face change."""
+        cuts = sorted({a, b, *(v for s in self.b.spaces for v in ((s.x0, s.x1) if line.axis == "x"
+                                                               else (s.y0, s.y1)) if a < v < b)})
+        half = line.thickness / 2
+        for k, (lo, hi) in enumerate(zip(cuts, cuts[1:])):
+            mid = (lo + hi) / 2
+            for side, tag in ((-1, "m"), (1, "p")):
+                x, y = (mid, line.coord + side * (half + 0.05)) if line.axis == "x" else (
+                    line.coord + side * (half + 0.05), mid)
+                space = self.b.space_at(x, y)
+                rgb = self.b.space_rgb.get(space.name, self.style.wall_rgb) if space else self.style.wall_rgb
+                self.wall_box(f"{name}_{k}{tag}", line.axis, line.coord + side * half / 2, lo, hi,
+                              z0, z1, half, material=f"wall{self.paints.index(rgb)}")
 
     # -- doors
     def door(self, door: Door) -> tuple[str, int]:

@@ -47,6 +47,7 @@ class DoorModel:
 @dataclass(frozen=True)
 class BuildingStyle:
     wall_rgb: RGB
+    wall_accents: tuple[RGB, ...]   # other paints some rooms have
     skirting_rgb: RGB
     ceiling_rgb: RGB
     floor_rgb: tuple[RGB, RGB]
@@ -96,6 +97,7 @@ def random_style(rng: np.random.Generator) -> BuildingStyle:
     widths = sorted({round(float(w), 2) for w in rng.uniform(0.7, 1.0, int(rng.integers(1, 3)))})
     return BuildingStyle(
         wall_rgb=_pick(rng, WALL_COLOURS, 0.04),
+        wall_accents=tuple(_pick(rng, WALL_COLOURS, 0.06) for _ in range(int(rng.integers(1, 3)))),
         skirting_rgb=_pick(rng, FRAME_COLOURS, 0.05),
         ceiling_rgb=_jitter(rng, (0.93, 0.93, 0.92), 0.03),
         floor_rgb=(floor, floor2),
