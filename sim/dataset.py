@@ -17,8 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
+from labeling import DoorStatus
 from sim.building import Building
 from sim.camera import PinholeCamera, Pose
+from sim.errors import SimError
 from sim.lighting import draw_lighting
 from sim.navgraph import build_navgraph
 from sim.occupancy import occupancy_from_scene
@@ -27,8 +29,8 @@ from sim.render import DoorView, SceneRenderer
 from sim.scene import LINING, build_scene
 from sim.sensor import SensorModel
 
-CATEGORIES = [{"id": 0, "name": "closed", "supercategory": "door"},
-              {"id": 1, "name": "open", "supercategory": "door"}]
+CATEGORIES = [{"id": int(DoorStatus.CLOSED), "name": "closed", "supercategory": "door"},
+              {"id": int(DoorStatus.OPEN), "name": "open", "supercategory": "door"}]
 
 
 @dataclass(frozen=True)
@@ -51,6 +53,9 @@ class CaptureConfig:
     open_share: float = 0.5              # share of doors open in a session
     open_angles: tuple[float, float] = (60.0, 110.0)
     pitch_jitter: float = 3.0            # degrees, the robot's camera is never quite level
+    # Fixed opening angles (degrees, 0 closed) per session and door, instead of drawn ones:
+    # to replay a building's known states.
+    door_angles: tuple[tuple[float, ...], ...] | None = None
 
 
 def door_states(building: Building, config: CaptureConfig, rng: np.random.Generator) -> np.ndarray:
@@ -59,6 +64,11 @@ def door_states(building: Building, config: CaptureConfig, rng: np.random.Genera
     is_open = rng.random(n) < config.open_share
     angles = rng.uniform(*config.open_angles, n)
     return np.where(is_open, np.round(angles, 1), 0.0)
+
+
+def door_status(angle_deg: float) -> DoorStatus:
+    """A door's label from its state: any opening angle is open (sessions use 0 or 60..110)."""
+    return DoorStatus.OPEN if angle_deg > 0 else DoorStatus.CLOSED
 
 
 def panel_segments(building: Building, angles_deg: np.ndarray) -> np.ndarray:
@@ -133,6 +143,11 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
                      seed: tuple[int, ...]) -> dict:
     """Render `building` into `folder` (see the module docstring); returns a summary dict."""
     started = time.time()
+    if config.door_angles is not None and (
+            len(config.door_angles) != len(config.lightings)
+            or any(len(a) != len(building.doors) for a in config.door_angles)):
+        raise SimError(f"door_angles needs one angle per door ({len(building.doors)}) for each "
+                       f"session ({len(config.lightings)})")
     folder = Path(folder)
     (folder / "images").mkdir(parents=True, exist_ok=True)
     scene = build_scene(building)
@@ -153,6 +168,8 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
         for session, lighting_name in enumerate(config.lightings):
             rng = np.random.default_rng([*seed, session])
             angles = door_states(building, config, rng)
+            if config.door_angles is not None:
+                angles = np.asarray(config.door_angles[session], dtype=np.float64)
             lighting = draw_lighting(lighting_name, [s.name for s in building.spaces], rng)
             renderer.set_doors(angles)
             renderer.set_lighting(lighting)
@@ -190,7 +207,7 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
                     x1, y1, x2, y2 = v.box
                     annotations.append({
                         "id": len(annotations), "image_id": image_id,
-                        "category_id": 1 if angles[v.door_id] > 0 else 0,
+                        "category_id": int(door_status(angles[v.door_id])),
                         "bbox": [x1, y1, x2 - x1, y2 - y1], "area": (x2 - x1) * (y2 - y1),
                         "iscrowd": 0, "door_id": v.door_id, "visible_pixels": v.pixels,
                         "distance": round(_opening_distance(building, v.door_id, pose.x, pose.y), 3),

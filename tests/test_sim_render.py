@@ -1,4 +1,5 @@
 """Rendering ground truth on hand-built buildings: exact boxes, occlusion, status, non-doors."""
+import json
 import math
 import os
 
@@ -9,7 +10,7 @@ import pytest
 
 from sim.building import Building, Door, Furniture, Opening, Space, wall_lines
 from sim.camera import PinholeCamera, Pose
-from sim.dataset import CaptureConfig, doorway_corners, labelled_views
+from sim.dataset import CaptureConfig, capture_building, doorway_corners, labelled_views
 from sim.render import SceneRenderer
 from sim.scene import build_scene
 from sim.style import random_style
@@ -74,21 +75,25 @@ def test_door_behind_a_wall_gets_no_box(camera):
     assert views == []                                                  # ...but hidden
 
 
-def test_open_and_closed_doors_get_their_status(camera):
-    # Two doors side by side in the same wall, the left one open, the right one closed.
+def test_open_and_closed_doors_get_their_status(camera, tmp_path):
+    # Two doors side by side in one wall, the first open, the second closed, captured end to end.
     b = row_of_rooms(2, doors=[(1, 0.6, 1.5, 1), (1, 2.5, 3.4, 1)], depth=4.0)
+    config = CaptureConfig(camera=camera, spacing=1.5, heights=(0.7,), yaws=8, keep_empty=0.0,
+                           door_angles=((95.0, 0.0),))
+    summary = capture_building(b, tmp_path, config, (0,))
+    coco = json.loads((tmp_path / "annotations.json").read_text())
+    status = {a["door_id"]: set() for a in coco["annotations"]}
+    for a in coco["annotations"]:
+        status[a["door_id"]].add(a["category_id"])
+    assert status == {0: {1}, 1: {0}}
+    assert summary["open"] > 0 and summary["closed"] > 0
+    # In one view of both: facing +x, smaller y lies to the camera's right.
     pose = Pose(1.0, 2.0, 0.0, 0.7)
-    rgb, views = render(b, pose, [95.0, 0.0], camera)
+    _, views = render(b, pose, [95.0, 0.0], camera)
     by_door = {v.door_id: v for v in views}
-    assert set(by_door) == {0, 1}
-    angles = [95.0, 0.0]
-    statuses = {d: (1 if angles[d] > 0 else 0) for d in by_door}
-    assert statuses == {0: 1, 1: 0}
-    # Facing +x, smaller y lies to the camera's right: door 0 (y 0.6..1.5) is right of door 1.
     assert by_door[0].box[0] > by_door[1].box[0]
-    # An open door shows the room beyond: its box holds far more than its panel's edge.
-    open_box = by_door[0].box
-    assert (open_box[2] - open_box[0]) > 40
+    # The open door shows the room beyond: its box is the doorway, not just a panel's edge.
+    assert by_door[0].box[2] - by_door[0].box[0] > 40
 
 
 def test_opening_a_door_changes_its_pixels_not_its_doorway(camera):
