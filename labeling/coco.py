@@ -60,19 +60,19 @@ def _read_document(json_path: Path, read: DatasetRead) -> set[Path]:
         raise LabelError(f"{json_path}: not valid JSON ({error}); re-export it") from None
     if not (isinstance(document, dict) and isinstance(document.get("images"), list)):
         raise LabelError(f"{json_path}: not a COCO file (no `images` list); pick another --format")
-    categories = {c.get("id"): str(c.get("name", c.get("id"))) for c in document.get("categories") or []
-                  if isinstance(c, dict)} or {0: "closed", 1: "open"}
+    categories = {_id(c.get("id")): str(c.get("name", c.get("id"))) for c in document.get("categories") or []
+                  if isinstance(c, dict) and _id(c.get("id")) is not None} or {0: "closed", 1: "open"}
     by_image: dict[object, list[dict]] = {}
     for annotation in document.get("annotations") or []:
         if isinstance(annotation, dict):
-            by_image.setdefault(annotation.get("image_id"), []).append(annotation)
+            by_image.setdefault(_id(annotation.get("image_id")), []).append(annotation)
     listed: set[Path] = set()
     image_ids = set()
     for entry in document["images"]:
         if not isinstance(entry, dict) or not isinstance(entry.get("file_name"), str):
             read.skip(json_path, f"an `images` entry without a file_name: {str(entry)[:80]}")
             continue
-        image_ids.add(entry.get("id"))
+        image_ids.add(_id(entry.get("id")))
         image = _find_image(json_path.parent, entry["file_name"])
         if image is None:
             read.skip(json_path, f"lists {entry['file_name']} but that file is not there",
@@ -84,7 +84,7 @@ def _read_document(json_path: Path, read: DatasetRead) -> set[Path]:
         if entry.get("doorqual_state") == UNLABELLED:
             item.boxes = None
         else:
-            for annotation in by_image.get(entry.get("id"), []):
+            for annotation in by_image.get(_id(entry.get("id")), []):
                 try:
                     item.boxes.append(_box(annotation, categories, read))
                 except ValueError as error:
@@ -98,12 +98,21 @@ def _read_document(json_path: Path, read: DatasetRead) -> set[Path]:
 
 
 def _find_image(json_dir: Path, file_name: str) -> Path | None:
+    """The file a `file_name` means: tools write it relative to the JSON, to `images/` or to the
+    folder above. Absolute names and `..` are refused: a label file names files of its dataset."""
     name = Path(file_name)
+    if name.is_absolute() or ".." in name.parts:
+        return None
     for candidate in (json_dir / name, json_dir / "images" / name, json_dir.parent / name,
                       json_dir.parent / "images" / name, json_dir / "images" / name.name):
         if candidate.is_file():
             return candidate
     return None
+
+
+def _id(value: object) -> int | str | None:
+    """An id as a dictionary key: ints and strings only (a list there is a broken file)."""
+    return value if isinstance(value, (int, str)) and not isinstance(value, bool) else None
 
 
 def _size(entry: dict) -> tuple[int, int] | None:
@@ -115,9 +124,9 @@ def _size(entry: dict) -> tuple[int, int] | None:
 
 def _box(annotation: dict, categories: dict, read: DatasetRead) -> RawBox:
     where = f"annotation {annotation.get('id', '?')}"
-    if annotation.get("category_id") not in categories:
+    if _id(annotation.get("category_id")) not in categories:
         raise ValueError(f"has category_id {annotation.get('category_id')!r}, not in `categories`")
-    label = categories[annotation["category_id"]]
+    label = categories[_id(annotation["category_id"])]
     bbox = annotation.get("bbox")
     if not bbox and annotation.get("segmentation"):
         points = [v for polygon in annotation["segmentation"] if isinstance(polygon, list) for v in polygon]

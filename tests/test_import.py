@@ -388,3 +388,11 @@ def test_a_folder_without_images_is_refused(store, env, tmp_path):
     write(tmp_path / "notes.md", "nothing to see")
     with pytest.raises(LabelError, match="no JPEG or PNG images"):
         import_path(store, tmp_path, env.name)
+
+
+def test_coco_file_names_cannot_leave_the_dataset(store, env, tmp_path):
+    write(tmp_path / "outside.jpg", encode_image(seed=1))
+    write(tmp_path / "d" / "sub" / "annotations.json", coco_document(
+        [{"id": 1, "file_name": "../../outside.jpg"}, {"id": 2, "file_name": str(tmp_path / "outside.jpg")}], []))
+    summary = import_path(store, tmp_path / "d", env.name)
+    assert summary.added == 0 and len(summary.skipped) == 2
