@@ -56,7 +56,9 @@ def test_any_yolo_label_file(lines):
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(annotations=st.lists(st.one_of(json_values, st.fixed_dictionaries(
     {"id": st.integers(0, 3), "image_id": st.integers(0, 2), "category_id": st.integers(-1, 2),
-     "bbox": st.lists(numbers, max_size=5)})), max_size=5),
+     "bbox": st.lists(numbers, max_size=5)}), st.fixed_dictionaries(
+        {"image_id": st.one_of(st.just(1), json_values), "category_id": json_values, "bbox": json_values})),
+    max_size=5),
     images_extra=st.dictionaries(st.sampled_from(["width", "height", "pose", "lighting", "robot", "camera_height", "captured_at"]),
                                  json_values, max_size=3))
 def test_any_coco_annotations(annotations, images_extra):
