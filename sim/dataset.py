@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,6 +30,7 @@ from sim.render import DoorView, SceneRenderer
 from sim.scene import LINING, build_scene
 from sim.sensor import SensorModel
 
+IMAGE_NAME = re.compile(r"(day|night)\d+_\d{5}\.jpg")
 CATEGORIES = [{"id": int(DoorStatus.CLOSED), "name": "closed", "supercategory": "door"},
               {"id": int(DoorStatus.OPEN), "name": "open", "supercategory": "door"}]
 
@@ -150,6 +152,12 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
                        f"session ({len(config.lightings)})")
     folder = Path(folder)
     (folder / "images").mkdir(parents=True, exist_ok=True)
+    # A re-run into the same folder replaces an earlier capture: drop its images (only files
+    # named as this writer names them), so none lingers unlisted beside the new annotations.
+    (folder / "annotations.json").unlink(missing_ok=True)
+    for old in (folder / "images").glob("*.jpg"):
+        if IMAGE_NAME.fullmatch(old.name):
+            old.unlink()
     scene = build_scene(building)
     grid = occupancy_from_scene(scene)
     grid.save(folder)

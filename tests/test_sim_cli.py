@@ -1,5 +1,6 @@
 """`doorqual simulate` and `doorqual plan-poses` end to end: files, determinism, import, bad input."""
 import contextlib
+import dataclasses
 import io
 import json
 import os
@@ -98,6 +99,12 @@ def test_same_seed_same_buildings_poses_and_annotations(tmp_path):
     for image in first["images"]:
         name = image["file_name"]
         assert (tmp_path / "a" / "images" / name).read_bytes() == (tmp_path / "b" / "images" / name).read_bytes()
+    # Capturing again into the same folder leaves exactly the new capture's images there.
+    (tmp_path / "a" / "images" / "mine.jpg").write_bytes(b"a user's file")
+    capture_building(b1, tmp_path / "a", dataclasses.replace(config, yaws=1), (5, 0))
+    listed = {i["file_name"] for i in json.loads((tmp_path / "a" / "annotations.json").read_text())["images"]}
+    assert len(listed) < len(first["images"])
+    assert {p.name for p in (tmp_path / "a" / "images").iterdir()} == listed | {"mine.jpg"}
 
 
 def test_simulated_folder_imports_as_coco(simulated, tmp_path):
