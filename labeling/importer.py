@@ -3,9 +3,10 @@ an environment, reporting every messy case instead of failing on it.
 
 Two passes. The first reads all label files and checks the class mapping, so an unmapped class
 stops the import before anything is stored. The second adds the images in the environment's
-quarter order (the same quarters whatever order the files are listed in); for each, the image
-is decoded and its boxes checked against it before anything is written, so a refused file leaves
-nothing behind while the rest of the import goes on.
+quarter order (the same quarters whatever order the files are listed in), in batches: each
+image's boxes are checked against its size (from the header) before anything is written, and
+the store decodes every image fully before writing it, so a refused file leaves nothing behind
+while the rest of the import goes on.
 """
 from __future__ import annotations
 
@@ -166,7 +167,7 @@ def _import_batch(store: Store, env_id: int, items: list[LabelledImage], mapping
     for item in items:
         try:
             data = item.image.read_bytes()
-            info = probe(data)
+            info = probe(data, decode=False)  # the size, for the boxes; add_captures decodes
             if item.problem:
                 raise LabelError(f"{item.problem}; the image was not imported, fix the label file and import again")
             boxes = None if item.boxes is None else _boxes(item, info.width, info.height, mapping, summary, root)

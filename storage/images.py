@@ -31,8 +31,10 @@ class ImageInfo:
     ext: str  # "jpg" or "png"
 
 
-def probe(data: bytes) -> ImageInfo:
-    """Check that `data` is a whole JPEG or PNG of at most MAX_PIXELS; raise StoreError if not."""
+def probe(data: bytes, *, decode: bool = True) -> ImageInfo:
+    """Check that `data` is a whole JPEG or PNG of at most MAX_PIXELS; raise StoreError if not.
+    `decode=False` stops after the header (format, size, pixel limit): for callers that only
+    need the size and leave the full check to `Store.add_captures`."""
     if not data:
         raise StoreError("the image is empty (0 bytes); re-export or re-copy it")
     try:
@@ -50,6 +52,8 @@ def probe(data: bytes) -> ImageInfo:
         raise StoreError(_too_large(f"{width}x{height}"))
     if width < 1 or height < 1:
         raise StoreError(f"the image has no pixels ({width}x{height})")
+    if not decode:
+        return ImageInfo(width, height, FORMATS[image.format])
     try:
         image.load()
     except Exception as error:  # Pillow's decoders raise OSError, SyntaxError, ValueError, ...
