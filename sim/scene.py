@@ -100,7 +100,7 @@ class _Writer:
                           shininess="0.3")
 
     def box(self, parent, name: str, pos, half, *, rgb=None, material=None, group: int = 0,
-            euler=None, specular: float = 0.2) -> None:
+            euler=None) -> None:
         attrs = dict(name=name, type="box", pos=_fmt(pos), size=_fmt(half), group=str(group),
                      contype="0", conaffinity="0")
         if material:
@@ -129,7 +129,7 @@ class _Writer:
                       size=_fmt((hx, hy, 0.1)), material="floor", contype="0", conaffinity="0")
         h = self.style.ceiling_height
         self.box(self.world, "ceiling", (cx, cy, h + 0.05), (hx, hy, 0.05),
-                 rgb=self.style.ceiling_rgb, specular=0.0)
+                 rgb=self.style.ceiling_rgb)
 
     def walls(self) -> None:
         h = self.style.ceiling_height
@@ -176,7 +176,7 @@ class _Writer:
         t = _thickness_at(self.b, o)
         h, cw = o.height, model.casing_width
         name = f"door{door.id}"
-        frame = dict(rgb=model.frame_rgb, specular=0.3)
+        frame = dict(rgb=model.frame_rgb)
         # Casing on both faces (one box through the wall, a little proud of each face).
         ct = t + 0.03
         self.wall_box(f"{name}_frame0", o.axis, o.coord, o.lo - cw, o.lo, 0.0, h + cw, ct, **frame)
@@ -235,7 +235,7 @@ class _Writer:
             else:
                 parts.append(((ux, fy, 1.05), (0.012, 0.012, 0.2), model.handle_rgb))
         for k, (pos, half, colour) in enumerate(parts):
-            self.box(body, f"{name}_panel{k}", pos, half, rgb=colour, specular=0.3)
+            self.box(body, f"{name}_panel{k}", pos, half, rgb=colour)
 
     # -- furniture
     def furniture(self, i: int, f: Furniture) -> None:
@@ -312,7 +312,7 @@ class _Writer:
                               specular="0.1 0.1 0.1", attenuation="1 0.06 0.06",
                               castshadow="false")
                 self.box(self.world, f"lamp_{s.name}_{k}", (x, y, h - 0.01), (0.25, 0.25, 0.01),
-                         rgb=(1.0, 1.0, 0.97), specular=0.0)
+                         rgb=(1.0, 1.0, 0.97))
                 out.append((name, (x, y, h - 0.05), s.name))
         ET.SubElement(self.world, "camera", name="robot", pos="0 0 0.7", fovy="46")
         return out

@@ -5,7 +5,7 @@ the way real ones do while every door of one building shares one of a few door m
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -63,7 +63,6 @@ class BuildingStyle:
     lights_per_room: int      # 1 or 2 ceiling lights per room
     light_rgb: RGB            # warm or cool light colour
     furniture_density: float  # 0..1, how full rooms are
-    extras: dict = field(default_factory=dict)
 
 
 def _jitter(rng: np.random.Generator, rgb: RGB, amount: float = 0.05) -> RGB:

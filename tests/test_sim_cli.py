@@ -4,7 +4,6 @@ import dataclasses
 import io
 import json
 import os
-from pathlib import Path
 
 import numpy as np
 import pytest
