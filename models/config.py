@@ -65,12 +65,14 @@ class DetrConfig:
 
 CONFIGS: dict[str, DetrConfig] = {
     "r50": DetrConfig(),
-    # Chosen by measurement (bench/detr.py, models/weights/ABLATION.md): ~2.5 M parameters,
-    # 320x240 inputs, tens of training images/s on 2 CPU cores.
+    # Chosen by measurement (bench/detr.py, models/weights/ABLATION.md): ~2.5 M parameters at
+    # the robot camera's 320x240. From random weights: trainable BatchNorm (frozen BN would
+    # normalise nothing) and 4 query groups during training; anchor queries measured slower
+    # here, so they stay a switch, off.
     "small": DetrConfig(
         name="small", block="basic", depths=(1, 1, 2, 1), widths=(32, 64, 128, 256), norm="bn",
         hidden_dim=128, nheads=4, enc_layers=2, dec_layers=2, dim_feedforward=512, dropout=0.0,
-        num_queries=10, num_groups=4, anchor_queries=True, input_short=240, input_max=320,
+        num_queries=10, num_groups=4, anchor_queries=False, input_short=240, input_max=320,
     ),
 }
 
