@@ -195,10 +195,11 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
                     continue
                 if renderer.forward_clearance(pose) < config.min_forward:
                     continue
-                rgb, views = renderer.render(pose, doors=maybe)
+                views = renderer.door_views(pose) if maybe else []
                 kept = labelled_views(building, views, pose, config)
                 if not kept and not keep_if_empty:
                     continue
+                rgb = renderer.image(pose)   # drawn only for views that are kept
                 image_id = len(images)
                 file_name = f"{lighting_name}{session}_{index:05d}.jpg"
                 (folder / "images" / file_name).write_bytes(

@@ -1,10 +1,10 @@
 """Render a building from a pose: the RGB image and every door's visible pixels.
 
-Three passes share one MuJoCo renderer: RGB; segmentation of the scene as drawn (door panels and
-frames, exactly as visible); segmentation with the doorway fills shown (the visible part of each
-doorway itself, which for an open door is the room beyond). A door's visible extent is the union
-of its panel/frame pixels in the first pass and its fill pixels in the second, so a door seen
-through another doorway keeps its own frame and panel pixels.
+Up to three passes share one MuJoCo renderer: RGB; segmentation with the doorway fills shown
+(the visible part of each doorway itself, which for an open door is the room beyond, plus every
+panel and frame in front of them); and, only when an open doorway is in view, segmentation of
+the scene as drawn (door panels and frames exactly as visible, also those seen through another
+doorway). A door's visible extent is the union of its pixels in the two segmentation passes.
 """
 from __future__ import annotations
 
@@ -50,11 +50,15 @@ class SceneRenderer:
         self.base_diffuse = self.model.light_diffuse.copy()
         self.light_pos = np.array([li.pos for li in scene.lights]).reshape(-1, 3)
         self.lit = np.ones(len(scene.lights), dtype=bool)
+        self.open = np.zeros(len(scene.building.doors), dtype=bool)
+        # Door id of every panel, frame and fill geom (-1 for the rest).
+        self.geom_any = np.maximum(scene.geom_door, scene.geom_fill)
         self.set_lighting(None)
 
     def set_doors(self, angles_deg: np.ndarray) -> None:
         """Each door's opening angle in degrees (0 = closed), [ndoors]."""
         angles = np.radians(np.asarray(angles_deg, dtype=np.float64))
+        self.open = angles > 0
         self.data.qpos[self.scene.door_qpos] = self.scene.door_sign * angles
         mujoco.mj_kinematics(self.model, self.data)
 
@@ -85,25 +89,37 @@ class SceneRenderer:
         mujoco.mj_kinematics(m, self.data)
         mujoco.mj_camlight(m, self.data)
 
-    def render(self, pose: Pose, doors: bool = True) -> tuple[np.ndarray, list[DoorView]]:
-        """RGB [H, W, 3] uint8 and the doors visible from `pose` (any size; filter afterwards).
+    def render(self, pose: Pose) -> tuple[np.ndarray, list[DoorView]]:
+        """RGB [H, W, 3] uint8 and the doors visible from `pose` (any size; filter afterwards)."""
+        return self.image(pose), self.door_views(pose)
 
-        `doors=False` skips the two segmentation passes (for views known to show no door).
-        """
+    def image(self, pose: Pose) -> np.ndarray:
+        """The RGB view [H, W, 3] uint8 from `pose`."""
         self._place_camera(pose)
         r = self.renderer
-        r.disable_segmentation_rendering()
         r.update_scene(self.data, camera=self.cam_id, scene_option=self.opt_scene)
-        rgb = r.render().copy()
-        if not doors:
-            return rgb, []
+        return r.render().copy()
+
+    def door_views(self, pose: Pose) -> list[DoorView]:
+        """Every door visible from `pose`: one segmentation pass, two when an open doorway shows."""
+        self._place_camera(pose)
+        r = self.renderer
         r.enable_segmentation_rendering()
-        r.update_scene(self.data, camera=self.cam_id, scene_option=self.opt_scene)
-        seen = self._lookup(r.render(), self.scene.geom_door)
-        r.update_scene(self.data, camera=self.cam_id, scene_option=self.opt_fill)
-        through = self._lookup(r.render(), self.scene.geom_fill)
-        r.disable_segmentation_rendering()
-        return rgb, self._door_views(seen, through)
+        try:
+            r.update_scene(self.data, camera=self.cam_id, scene_option=self.opt_fill)
+            seg = r.render()
+            through = self._lookup(seg, self.geom_any)
+            fills = self._lookup(seg, self.scene.geom_fill)
+            # An open doorway's fill hides what lies beyond it, other doors' frames and panels
+            # too: look again without fills. Behind a closed door's fill is its own panel.
+            if self.open[np.unique(fills[fills >= 0])].any():
+                r.update_scene(self.data, camera=self.cam_id, scene_option=self.opt_scene)
+                seen = self._lookup(r.render(), self.scene.geom_door)
+            else:
+                seen = through
+        finally:
+            r.disable_segmentation_rendering()
+        return self._door_views(seen, through)
 
     @staticmethod
     def _lookup(seg: np.ndarray, table: np.ndarray) -> np.ndarray:

@@ -183,3 +183,22 @@ def test_cheap_visibility_check_never_drops_a_door_the_renderer_keeps(camera):
     finally:
         renderer.close()
     assert boxed >= 5
+
+
+def test_closed_door_seen_through_an_open_one_gets_its_own_box(camera):
+    # Nested doors: an open door at x = 3 and, behind it in line, a closed one at x = 6.
+    b = row_of_rooms(3, doors=[(1, 1.5, 2.4, 1), (2, 1.5, 2.4, 1)], length=3.0)
+    pose = Pose(0.8, 1.95, 0.0, 0.7)
+    _, views = render(b, pose, [90.0, 0.0], camera)
+    by_door = {v.door_id: v for v in views}
+    assert set(by_door) == {0, 1}
+    near, far = by_door[0].box, by_door[1].box
+    assert near[0] <= far[0] and far[2] <= near[2] and near[1] <= far[1] and far[3] <= near[3]
+    # The far box is the camera model's box of the far frame (its near face), to within 2 px.
+    corners = doorway_corners(b)[1].copy()
+    corners[:, 0] = 6.0 - (b.style.wall_thickness + 0.03) / 2
+    uv, _ = camera.project(corners, pose)
+    assert np.allclose(far, (*uv.min(axis=0), *uv.max(axis=0)), atol=2.0), (far, uv)
+    # With the near door closed, the far one is hidden.
+    _, hidden = render(b, pose, [0.0, 0.0], camera)
+    assert {v.door_id for v in hidden} == {0}
