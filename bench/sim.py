@@ -9,7 +9,8 @@ What is measured, honestly:
 - the peer: one `mujoco.Renderer` drawing only RGB images of the first building's scene from
   the very poses ours kept, in one process: the floor under any MuJoCo-based dataset builder;
 - the ratio ours (per process) / peer, and the projected time for the default set
-  (10 buildings, about 5,500 images) at the measured parallel rate.
+  (10 buildings, about 5,500 images) at the measured parallel rate, and from the CPU time each
+  building took (what two cores of its own would need, whatever else runs on the machine).
 Other processes on the machine slow both alike; the load average is printed with the machine.
 """
 from __future__ import annotations
@@ -96,6 +97,10 @@ def main() -> None:
           f"{peer_images} images")
     print(f"ratio ours per process / peer: {ours_single / peer:.3f}  "
           f"(the peer draws 1 pass per kept image; ours draws 3 and drops views without doors)")
+    cpu_per_image = sum(b["cpu_seconds"] for b in report["buildings"]) / images
+    print(f"CPU time per kept image: {cpu_per_image * 1000:.0f} ms (all stages, this process's "
+          f"threads); on {args.workers} cores of its own the default set would take "
+          f"{DEFAULT_SET_IMAGES * cpu_per_image / args.workers / 60:.1f} min")
     projected = DEFAULT_SET_IMAGES / ours
     print(f"projected default set ({DEFAULT_SET_IMAGES} images, {args.workers} processes): "
           f"{projected / 60:.1f} min (target < 10 min: {'met' if projected < 600 else 'NOT met'} "

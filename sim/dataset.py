@@ -144,7 +144,7 @@ def _opening_distance(building: Building, door_id: int, x: float, y: float) -> f
 def capture_building(building: Building, folder: Path, config: CaptureConfig,
                      seed: tuple[int, ...]) -> dict:
     """Render `building` into `folder` (see the module docstring); returns a summary dict."""
-    started = time.time()
+    started, cpu_started = time.time(), time.process_time()
     if config.door_angles is not None and (
             len(config.door_angles) != len(config.lightings)
             or any(len(a) != len(building.doors) for a in config.door_angles)):
@@ -240,7 +240,8 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
             "closed": sum(a["category_id"] == 0 for a in annotations),
             "images_by_door_count": [int(c) for c in counts[:3]] + [int(counts[3:].sum())],
             "positions": int(len(positions)), "poses": len(poses),
-            "seconds": round(time.time() - started, 1)}
+            "seconds": round(time.time() - started, 1),
+            "cpu_seconds": round(time.process_time() - cpu_started, 1)}
 
 
 def labelled_views(building: Building, views: list[DoorView], pose: Pose,
