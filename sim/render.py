@@ -133,9 +133,10 @@ class SceneRenderer:
     @staticmethod
     def _door_views(seen: np.ndarray, through: np.ndarray) -> list[DoorView]:
         views = []
-        for door_id in np.union1d(np.unique(seen), np.unique(through)):
-            if door_id < 0:
-                continue
+        present = np.bincount(seen.ravel() + 1)[1:].nonzero()[0]
+        if seen is not through:
+            present = np.union1d(present, np.bincount(through.ravel() + 1)[1:].nonzero()[0])
+        for door_id in present:
             mask = (seen == door_id) | (through == door_id)
             rows = np.flatnonzero(mask.any(axis=1))
             cols = np.flatnonzero(mask.any(axis=0))

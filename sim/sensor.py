@@ -24,7 +24,7 @@ class SensorModel:
         if sigma > 0.3:
             img = cv2.GaussianBlur(img, (0, 0), sigma)
         noise = rng.uniform(*self.noise) * (2.0 if night else 1.0)
-        img += rng.normal(0.0, noise, img.shape).astype(np.float32)
+        img += rng.standard_normal(img.shape, dtype=np.float32) * np.float32(noise)
         out = np.clip(img, 0, 255).astype(np.uint8)
         quality = int(rng.integers(self.jpeg_quality[0], self.jpeg_quality[1] + 1))
         ok, buf = cv2.imencode(".jpg", cv2.cvtColor(out, cv2.COLOR_RGB2BGR),
