@@ -3,8 +3,9 @@
     .venv/bin/python bench/detr.py [--repeats N] [--threads T] [--qd-epochs E]
 
 1. `r50` (the paper's configuration) vs `DetrForObjectDetection` built with the same numbers
-   (ResNet-50 bottleneck backbone with frozen BN, d 256, 6+6 layers, 8 heads, FFN 2048,
-   10 queries, 2 classes + no-object, no auxiliary loss; random weights, nothing downloaded):
+   (ResNet-50 bottleneck backbone with frozen BN, layer2-4 trained, d 256, 6+6 layers, 8 heads,
+   FFN 2048, dropout 0.1 everywhere as in the official DETR, 10 queries, 2 classes + no-object,
+   no auxiliary loss; random weights, nothing downloaded):
    a training step (forward, Hungarian-matched loss, backward, AdamW step) and an inference,
    batch 1, 320x240, CPU. Measurements alternate ours/theirs so host noise hits both alike;
    medians are reported and the ratio ours/theirs (target <= 1.0).
@@ -56,9 +57,17 @@ def hf_detr():
                             out_features=["stage4"], downsample_in_bottleneck=False)
     config = DetrConfig(backbone_config=backbone, num_labels=2, num_queries=10, d_model=256, encoder_layers=6,
                         decoder_layers=6, encoder_attention_heads=8, decoder_attention_heads=8,
-                        encoder_ffn_dim=2048, decoder_ffn_dim=2048, dropout=0.1, auxiliary_loss=False,
-                        eos_coefficient=0.1, class_cost=1, bbox_cost=5, giou_cost=2)
-    return DetrForObjectDetection(config)
+                        encoder_ffn_dim=2048, decoder_ffn_dim=2048, dropout=0.1, attention_dropout=0.1,
+                        activation_dropout=0.1, auxiliary_loss=False, eos_coefficient=0.1, class_cost=1,
+                        bbox_cost=5, giou_cost=2)
+    model = DetrForObjectDetection(config)
+    # transformers means to train stages 1-3 (layer2-4) as DETR does, but its name test
+    # ("stage.1" in "...stages.1...") never matches its own ResNet, so the whole backbone stays
+    # frozen; train those stages, so both sides do the paper's work (conv1 + layer1 frozen).
+    for name, parameter in model.model.backbone.named_parameters():
+        if any(f"stages.{i}." in name for i in (1, 2, 3)):
+            parameter.requires_grad_(True)
+    return model
 
 
 def count(model: torch.nn.Module) -> int:
