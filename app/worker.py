@@ -110,7 +110,6 @@ def _stop_on_sigterm(stop: threading.Event) -> Callable[[], None]:
 class Worker:
     def __init__(self, store: Store, name: str, threads: int | None = None):
         self.store, self.name, self.threads = store, name, threads
-        self.results = Results(store)
         self._triggers: Triggers | None = None
 
     def loop(self, stop: threading.Event, exit_when_idle: bool = False, max_jobs: int | None = None) -> int:

@@ -152,12 +152,15 @@ def test_bad_input_is_refused_with_a_reason(store):
 
 
 CLAIMER = textwrap.dedent("""
-    import sys
+    import os, sys, time
     from storage import Store
     from storage.queue import JobQueue
     store = Store.open(sys.argv[1])
     queue = JobQueue(store)
     name = sys.argv[2]
+    print("ready", flush=True)
+    while not os.path.exists(sys.argv[3]):  # both start claiming together
+        time.sleep(0.01)
     while True:
         job = queue.claim(name)
         if job is None:
@@ -170,8 +173,12 @@ CLAIMER = textwrap.dedent("""
 def test_two_processes_never_claim_the_same_job(store, tmp_path):
     queue = JobQueue(store)
     ids = [queue.enqueue("evaluate", {"n": n}).id for n in range(150)]
-    workers = [subprocess.Popen([sys.executable, "-c", CLAIMER, str(store.data_dir), name],
+    go = tmp_path / "go"
+    workers = [subprocess.Popen([sys.executable, "-c", CLAIMER, str(store.data_dir), name, str(go)],
                                 stdout=subprocess.PIPE, text=True) for name in ("a", "b")]
+    for process in workers:
+        assert process.stdout.readline() == "ready\n"
+    go.write_text("")
     claimed = {}
     for process, name in zip(workers, ("a", "b")):
         out, _ = process.communicate(timeout=120)
