@@ -106,13 +106,18 @@ class Detector:
         self.model.eval()
         tensors = [self.preprocess(rgb) for rgb in images]
         x, mask = collate(tensors)
-        # Boxes come out relative to each unpadded image (as the targets were), so scaling by
-        # the original size undoes the resize too.
-        outputs = self.model(x, mask)
-        sizes = torch.tensor([np.asarray(rgb).shape[:2] for rgb in images])
+        sizes = [np.asarray(rgb).shape[:2] for rgb in images]
+        return self.detections(self.model(x, mask), sizes, min_score)
+
+    @staticmethod
+    def detections(outputs: dict, sizes: list[tuple[int, int]], min_score: float = 0.0) -> list[list[Detection]]:
+        """DETR outputs of a batch -> per image its detections in pixels of (height, width).
+
+        Boxes come out relative to each unpadded image (as the targets were), so scaling by the
+        original size undoes the resize too.
+        """
         results = []
-        for found, rgb in zip(postprocess(outputs, sizes), images):
-            h, w = np.asarray(rgb).shape[:2]
+        for found, (h, w) in zip(postprocess(outputs, torch.tensor(sizes)), sizes):
             boxes = found["boxes"].clone()
             boxes[:, 0::2] = boxes[:, 0::2].clamp(0, w)
             boxes[:, 1::2] = boxes[:, 1::2].clamp(0, h)

@@ -80,9 +80,13 @@ def validate(detector: Detector, samples: list[Sample], criterion, batch_size: i
     losses, predictions, truth = [], {}, {}
     for i in range(0, len(samples), batch_size):
         chunk = samples[i:i + batch_size]
-        x, mask, targets = make_batch(chunk, None, None, cfg.input_short, cfg.input_max)
-        losses.append(float(criterion(model(x, mask), targets)["loss"]) * len(chunk))
-        for sample, found in zip(chunk, detector.predict_batch([s.rgb() for s in chunk])):
+        images = [s.rgb() for s in chunk]
+        x, mask, targets = make_batch([Sample(im, s.boxes, s.labels) for im, s in zip(images, chunk)],
+                                      None, None, cfg.input_short, cfg.input_max)
+        outputs = model(x, mask)
+        losses.append(float(criterion(outputs, targets)["loss"]) * len(chunk))
+        sizes = [im.shape[:2] for im in images]
+        for sample, found in zip(chunk, detector.detections(outputs, sizes)):
             predictions[sample.image_id] = [(d.x1, d.y1, d.x2, d.y2, d.status, d.score) for d in found]
             truth[sample.image_id] = [(*map(float, b), int(l)) for b, l in zip(sample.boxes, sample.labels)]
     result = {"loss": sum(losses) / max(1, len(samples))}
