@@ -79,6 +79,9 @@ def load_coco_folder(folder: "str | Path") -> list[Sample]:
         file = folder / img["file_name"]
         if not file.is_file() and (folder / "images" / img["file_name"]).is_file():
             file = folder / "images" / img["file_name"]
+        if not file.is_file():
+            raise ModelError(f"{path} lists {img['file_name']}, which is neither in {folder} nor in its images/; "
+                             "restore the image or drop it from annotations.json")
         anns = [a for a in per_image[img["id"]] if not a.get("iscrowd", 0)]
         boxes = [[a["bbox"][0], a["bbox"][1], a["bbox"][0] + a["bbox"][2], a["bbox"][1] + a["bbox"][3]] for a in anns]
         labels = [label_of.get(a["category_id"], a["category_id"]) for a in anns]

@@ -66,6 +66,14 @@ def test_bad_input_is_one_line_and_status_2(tmp_path, capsys, argv, message):
     assert not (tmp_path / "x.pt").exists()
 
 
+def test_missing_image_is_named_before_training(tmp_path, capsys):
+    data = write_coco(tmp_path / "b", n=2)
+    (data / "images" / "1.png").unlink()
+    argv = ["train-general", "--dataset", str(data), "--out", str(tmp_path / "x.pt"), "--data", str(tmp_path / "d")]
+    assert main(argv) == 2
+    assert "images/1.png" in capsys.readouterr().err and not (tmp_path / "x.pt").exists()
+
+
 def test_predict_unreadable_image(tmp_path, capsys):
     path = Detector.build("small").save(tmp_path / "m.pt")
     (tmp_path / "bad.jpg").write_bytes(b"nope")
