@@ -46,7 +46,9 @@ class CaptureConfig:
     camera: PinholeCamera = field(default_factory=PinholeCamera)
     sensor: SensorModel = field(default_factory=SensorModel)
     min_area: float = 0.03               # a box must cover this share of the image ...
-    min_distance: float = 0.3            # ... and its doorway be at least this far (m)
+    min_distance: float = 0.3            # ... and its doorway be at least this far (m);
+    min_edge_width: int = 24             # px: a box cut by the left/right border and narrower
+                                         # than this shows too little of its door to label
     clearance: float = 0.3               # m from obstacles for graph edges and poses
     prune: float = 1.0                   # m, dead-end branches shorter than this are cut
     min_forward: float = 0.9             # m of free view straight ahead (no face-in-the-wall)
@@ -246,9 +248,16 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
 
 def labelled_views(building: Building, views: list[DoorView], pose: Pose,
                    config: CaptureConfig) -> list[DoorView]:
-    """The views an annotator would box: at least `min_area` of the image, not too near."""
-    min_px = config.min_area * config.camera.width * config.camera.height
-    return [v for v in views if _box_area(v) >= min_px
+    """The views an annotator would box: at least `min_area` of the image, not too near, not a
+    sliver at the image's side."""
+    width = config.camera.width
+    min_px = config.min_area * width * config.camera.height
+
+    def sliver(v: DoorView) -> bool:
+        x1, _, x2, _ = v.box
+        return (x1 == 0 or x2 == width) and x2 - x1 < config.min_edge_width
+
+    return [v for v in views if _box_area(v) >= min_px and not sliver(v)
             and _opening_distance(building, v.door_id, pose.x, pose.y) >= config.min_distance]
 
 

@@ -202,3 +202,15 @@ def test_closed_door_seen_through_an_open_one_gets_its_own_box(camera):
     # With the near door closed, the far one is hidden.
     _, hidden = render(b, pose, [0.0, 0.0], camera)
     assert {v.door_id for v in hidden} == {0}
+
+
+def test_sliver_at_the_image_side_is_left_out(camera):
+    from sim.render import DoorView
+
+    b = row_of_rooms(2, doors=[(1, 1.5, 2.4, 1)])
+    pose = Pose(3.0, 1.95, 0.0, 0.7)
+    config = CaptureConfig(camera=camera)
+    side = DoorView(0, (0, 0, 20, 240), 4800)         # 6 % of the image, but 20 px at the border
+    inner = DoorView(0, (100, 0, 120, 240), 4800)     # the same size inside the image: kept
+    wide = DoorView(0, (0, 0, 30, 240), 7200)
+    assert [v.box for v in labelled_views(b, [side, inner, wide], pose, config)] == [inner.box, wide.box]
