@@ -214,3 +214,24 @@ def test_sliver_at_the_image_side_is_left_out(camera):
     inner = DoorView(0, (100, 0, 120, 240), 4800)     # the same size inside the image: kept
     wide = DoorView(0, (0, 0, 30, 240), 7200)
     assert [v.box for v in labelled_views(b, [side, inner, wide], pose, config)] == [inner.box, wide.box]
+
+
+def test_night_is_dimmer_than_day_and_leaves_some_rooms_dark(camera):
+    from sim.lighting import draw_lighting
+
+    b = row_of_rooms(2, doors=[(1, 1.5, 2.4, 1)])
+    names = [s.name for s in b.spaces]
+    renderer = SceneRenderer(build_scene(b), camera)
+    try:
+        pose = Pose(2.0, 1.95, 0.0, 0.7)
+        renderer.set_lighting(draw_lighting("day", names, np.random.default_rng(0)))
+        day = renderer.image(pose).mean()
+        renderer.set_lighting(draw_lighting("night", names, np.random.default_rng(0)))
+        night = renderer.image(pose).mean()
+    finally:
+        renderer.close()
+    assert night < 0.6 * day
+    darks = [draw_lighting("night", [f"r{i}" for i in range(20)], np.random.default_rng(s)).dark_spaces
+             for s in range(3)]
+    assert all(0 < len(d) < 20 for d in darks)
+    assert draw_lighting("day", names, np.random.default_rng(0)).dark_spaces == frozenset()
