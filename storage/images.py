@@ -74,6 +74,15 @@ def _fsync_pool() -> ThreadPoolExecutor:
         return _POOL
 
 
+def _forget_pool_after_fork() -> None:
+    """A forked child has none of the parent's threads: a copied pool would queue work forever."""
+    global _POOL, _POOL_LOCK
+    _POOL, _POOL_LOCK = None, threading.Lock()
+
+
+os.register_at_fork(after_in_child=_forget_pool_after_fork)
+
+
 def _too_large(size: str) -> str:
     return f"the image claims {size} pixels, over the {MAX_PIXELS // 1_000_000} megapixel limit; downscale it"
 

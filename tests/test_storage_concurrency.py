@@ -133,3 +133,29 @@ def test_threads_share_a_store(store, env):
     assert len(store.history(shared.id)) == 59
     sizes = [c.total for c in store.quarter_counts(env.id).values()]
     assert max(sizes) - min(sizes) <= 1
+
+
+def _add_in_child(data_dir: str, results) -> None:
+    from storage import NewCapture
+
+    store = Store.open(data_dir)
+    env = store.environment("fork")
+    added = store.add_captures(env.id, [NewCapture(encode_image(20, 10, seed=100 + i)) for i in range(4)])
+    results.put(len(added))
+
+
+def test_a_forked_child_can_add_captures_after_the_parent_did(tmp_path):
+    from storage import NewCapture
+
+    with Store.open(tmp_path) as store:
+        env = store.create_environment("fork")
+        store.add_captures(env.id, [NewCapture(encode_image(20, 10, seed=i)) for i in range(4)])  # pool started
+    context = multiprocessing.get_context("fork")
+    results = context.Queue()
+    child = context.Process(target=_add_in_child, args=(str(tmp_path), results))
+    child.start()
+    assert results.get(timeout=60) == 4
+    child.join(timeout=30)
+    assert child.exitcode == 0
+    with Store.open(tmp_path) as store:
+        assert len(store.captures(store.environment("fork").id)) == 8
