@@ -16,6 +16,10 @@ from storage.records import Box
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png")
 # Other image types people drop into dataset folders: refused with a reason, not ignored.
 FOREIGN_IMAGE_SUFFIXES = (".bmp", ".gif", ".tif", ".tiff", ".webp", ".heic")
+# Where exports keep their images (an unlabelled image elsewhere, like a map.png, is not data).
+IMAGE_FOLDERS = ("images", "JPEGImages")
+# What a label file may say about a capture besides its boxes (COCO image fields).
+METADATA_KEYS = ("robot", "pose", "camera_height", "lighting", "captured_at")
 
 
 @dataclass(frozen=True)
@@ -61,9 +65,6 @@ class DatasetRead:
             self.notes[note] += 1
 
 
-METADATA_KEYS = ("robot", "pose", "camera_height", "lighting", "captured_at")
-
-
 @dataclass(frozen=True)
 class ExportItem:
     """One capture for a writer: `boxes` None = unlabelled; `split` "train" or "test"."""
@@ -89,19 +90,12 @@ def files_under(root: Path) -> list[Path]:
     return sorted(p for p in root.rglob("*") if p.is_file() and not is_hidden(p, root))
 
 
-def image_files(files: list[Path]) -> list[Path]:
-    return [p for p in files if p.suffix.lower() in IMAGE_SUFFIXES]
-
-
 def collect_images(read: DatasetRead, files: list[Path]) -> list[Path]:
     """The JPEG/PNG files among `files`; other image types are recorded as skipped."""
     for path in files:
         if path.suffix.lower() in FOREIGN_IMAGE_SUFFIXES:
             read.skip(path, f"{path.suffix} images are not supported; convert to JPEG or PNG")
-    return image_files(files)
-
-
-IMAGE_FOLDERS = ("images", "JPEGImages")
+    return [p for p in files if p.suffix.lower() in IMAGE_SUFFIXES]
 
 
 def add_unlabelled(read: DatasetRead, images: list[Path]) -> None:
