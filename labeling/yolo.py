@@ -32,20 +32,21 @@ def find_yaml(root: Path) -> Path | None:
     return None
 
 
-def read_names(yaml_path: Path) -> list[str]:
+def read_names(yaml_path: Path) -> dict[int, str]:
+    """{class id: name} from `names:` — a list (ids 0, 1, ...) or a mapping (ids as written)."""
     try:
         document = yaml.safe_load(yaml_path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, yaml.YAMLError) as error:
         raise LabelError(f"{yaml_path}: not readable YAML ({str(error).splitlines()[0]})") from None
     names = document.get("names") if isinstance(document, dict) else None
-    if isinstance(names, dict):
-        try:
-            return [str(names[k]) for k in sorted(names, key=int)]
-        except (TypeError, ValueError):
-            names = None
-    if not isinstance(names, list) or not names:
-        raise LabelError(f"{yaml_path}: needs `names:` (a list of class names, or {{id: name}})")
-    return [str(n) for n in names]
+    if isinstance(names, list):
+        names = dict(enumerate(names))
+    try:
+        if isinstance(names, dict) and names:
+            return {int(k): str(v) for k, v in names.items()}
+    except (TypeError, ValueError):
+        pass
+    raise LabelError(f"{yaml_path}: needs `names:` (a list of class names, or {{id: name}})")
 
 
 def label_path_for(image: Path, root: Path) -> list[Path]:
@@ -70,10 +71,11 @@ def read_yolo(root: Path) -> DatasetRead:
     if yaml_path:
         names = read_names(yaml_path)
     elif classes_txt.is_file():
-        names = [line.strip() for line in classes_txt.read_text(encoding="utf-8").splitlines() if line.strip()]
+        lines = classes_txt.read_text(encoding="utf-8").splitlines()
+        names = dict(enumerate(line.strip() for line in lines if line.strip()))
         read.notes["class names from classes.txt"] += 1
     else:
-        names = DEFAULT_NAMES
+        names = dict(enumerate(DEFAULT_NAMES))
         read.notes["no data.yaml: class ids 0=closed, 1=open"] += 1
     files = files_under(root)
     texts = {p for p in files if p.suffix.lower() == ".txt" and p.name.lower() not in NOT_LABELS}
@@ -100,7 +102,7 @@ def read_yolo(root: Path) -> DatasetRead:
     return read
 
 
-def _rows(label: Path, names: list[str], read: DatasetRead) -> list[RawBox]:
+def _rows(label: Path, names: dict[int, str], read: DatasetRead) -> list[RawBox]:
     try:
         text = label.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as error:
@@ -118,8 +120,8 @@ def _rows(label: Path, names: list[str], read: DatasetRead) -> list[RawBox]:
         if not all(math.isfinite(v) for v in values):
             raise ValueError(f"{where}: has a value that is not a finite number")
         cls, coords = values[0], values[1:]
-        if not cls.is_integer() or not 0 <= cls < len(names):
-            raise ValueError(f"{where}: class {fields[0]} is not one of the {len(names)} in data.yaml `names`")
+        if not cls.is_integer() or int(cls) not in names:
+            raise ValueError(f"{where}: class {fields[0]} is not an id of data.yaml `names` ({sorted(names)})")
         label_name = names[int(cls)]
         if len(coords) == 4:
             cx, cy, w, h = coords

@@ -101,12 +101,12 @@ def test_bad_class_mapping_is_refused(store, env, tmp_path):
 
 def test_yolo_names_as_mapping_and_no_yaml(store, env, tmp_path):
     root = tmp_path / "y"
-    write(root / "data.yaml", "names:\n  0: open\n  1: closed\n")
+    write(root / "data.yaml", "names:\n  0: open\n  5: closed\n")
     write(root / "images/a.jpg", encode_image(50, 50, seed=1))
-    write(root / "labels/a.txt", "0 0.5 0.5 0.2 0.2\n")
+    write(root / "labels/a.txt", "0 0.5 0.5 0.2 0.2\n5 0.2 0.2 0.1 0.1\n")
     import_path(store, root, env.name)
     (cap,) = store.captures(env.id)
-    assert store.boxes(cap.id)[0].status == 1
+    assert [b.status for b in store.boxes(cap.id)] == [1, 0]  # ids as data.yaml maps them
     bare = tmp_path / "bare"  # no data.yaml: our ids
     write(bare / "images/b.jpg", encode_image(50, 50, seed=2))
     write(bare / "labels/b.txt", "0 0.5 0.5 0.2 0.2\n")
