@@ -62,9 +62,11 @@ def is_voc_layout(root: Path) -> bool:
 
 
 def _find_image(xml_path: Path, filename: str, by_name: dict[str, list[Path]]) -> Path | None:
-    for candidate in (xml_path.parent.parent / "JPEGImages" / filename, xml_path.parent / filename):
-        if filename and candidate.is_file():
-            return candidate
+    name = Path(filename)
+    if filename and not name.is_absolute() and ".." not in name.parts:  # files of this dataset only
+        for candidate in (xml_path.parent.parent / "JPEGImages" / name, xml_path.parent / name):
+            if candidate.is_file():
+                return candidate
     # Tools disagree on folders: fall back to a unique file of that name, or the XML's stem.
     for key in (Path(filename).name, xml_path.stem):
         if key and len(by_name.get(key, [])) == 1:

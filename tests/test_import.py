@@ -396,3 +396,12 @@ def test_coco_file_names_cannot_leave_the_dataset(store, env, tmp_path):
         [{"id": 1, "file_name": "../../outside.jpg"}, {"id": 2, "file_name": str(tmp_path / "outside.jpg")}], []))
     summary = import_path(store, tmp_path / "d", env.name)
     assert summary.added == 0 and len(summary.skipped) == 2
+
+
+def test_voc_file_names_cannot_leave_the_dataset(store, env, tmp_path):
+    write(tmp_path / "outside.jpg", encode_image(seed=1))
+    write(tmp_path / "d" / "JPEGImages" / "in.jpg", encode_image(seed=2))
+    write(tmp_path / "d" / "Annotations" / "a.xml", voc_xml("../../outside.jpg", []))
+    summary = import_path(store, tmp_path / "d", env.name)
+    assert summary.added == 1 and summary.labelled == 0  # only in.jpg, unlabelled
+    assert "a.xml" in by_file(summary)
