@@ -4,8 +4,9 @@ Run: .venv/bin/python bench/sim.py [--buildings 2] [--workers 2]
 
 What is measured, honestly:
 - ours: `sim.simulate` end to end on `--buildings` buildings (floor plan, map, graph, poses,
-  the RGB and two segmentation passes per view, views rendered and then dropped, sensor model,
-  JPEG, COCO), wall-clock, with `--workers` processes; images per second of what it keeps;
+  one or two segmentation passes per view, RGB for the views kept, views segmented and then
+  dropped, sensor model, JPEG, COCO), wall-clock, with `--workers` processes; images per second
+  of what it keeps;
 - the peer: one `mujoco.Renderer` drawing only RGB images of the first building's scene from
   the very poses ours kept, in one process: the floor under any MuJoCo-based dataset builder;
 - the ratio ours (per process) / peer, and the projected time for the default set
@@ -96,7 +97,8 @@ def main() -> None:
     print(f"peer (plain MuJoCo RGB render, same poses, 1 process): {peer:.2f} images/s over "
           f"{peer_images} images")
     print(f"ratio ours per process / peer: {ours_single / peer:.3f}  "
-          f"(the peer draws 1 pass per kept image; ours draws 3 and drops views without doors)")
+          f"(the peer draws 1 RGB pass per kept image; ours 1 RGB + 1-2 segmentation passes, "
+          f"plus segmentation of views it then drops)")
     cpu_per_image = sum(b["cpu_seconds"] for b in report["buildings"]) / images
     print(f"CPU time per kept image: {cpu_per_image * 1000:.0f} ms (all stages, this process's "
           f"threads); on {args.workers} cores of its own the default set would take "
