@@ -3,7 +3,8 @@
 - key press -> next capture shown (p50 / p95): from the key event to the new capture's panel
   text in the DOM plus two animation frames (the frame with the new picture has been drawn);
 - click -> box shown: the second corner's click to the box count on screen (+ two frames);
-- save round trip: a status key -> saved in SQLite -> confirmed on screen (+ two frames);
+- save round trip: a status key -> saved in SQLite (writer thread) -> the new saved version on
+  screen (+ two frames);
 - the peer, in the same browser and run: a bare viser app that only swaps the picture and a
   counter on the same key (no store, no session). The ratio ours / peer is our overhead.
 
@@ -45,7 +46,10 @@ def timed(page, pattern: str, act) -> float:
     page.evaluate(ARM, pattern)
     page.evaluate("window.__t0 = performance.now()")
     act()
-    return float(page.evaluate("window.__done"))
+    ms = float(page.evaluate("Promise.race([window.__done, new Promise(r => setTimeout(() => r(-1), 15000))])"))
+    if ms < 0:
+        raise RuntimeError(f"the page never showed {pattern!r}: {page.inner_text('body')[:400]!r}")
+    return ms
 
 
 def pct(values, q):
@@ -83,8 +87,12 @@ def bench_ours(n_next: int, n_boxes: int) -> dict:
                         tech.page.mouse.down()
                         tech.page.mouse.up()
                     click.append(timed(tech.page, rf"Boxes: {b} ", press_release))
-                    status = "open" if b % 2 else "closed"
-                    save.append(timed(tech.page, rf"selected #{b} {status}",
+                    # each box is two saves (drawn, then its status changed): wait for the first
+                    version = 2 * b - 1
+                    tech.wait_text(rf"saved v{version}\b")
+                    # the status key: shown at once, then saved by the writer thread, then
+                    # the saved version is on screen
+                    save.append(timed(tech.page, rf"saved v{version + 1}(?!\d)",
                                       lambda: tech.press("2" if b % 2 else "1")))
         finally:
             ui.stop()
@@ -139,7 +147,7 @@ def main() -> None:
           f"{platform.system()} {platform.release()}, Chromium software WebGL (headless)")
     for name, values in (("key -> next capture shown", ours["next"]),
                          ("click -> box shown", ours["click"]),
-                         ("status key -> saved and shown", ours["save"]),
+                         ("status key -> saved, version shown", ours["save"]),
                          ("peer: bare viser image swap", peer)):
         print(f"{name:32s} p50 {pct(values, 50):7.1f} ms   p95 {pct(values, 95):7.1f} ms   (n={len(values)})")
     ratio = pct(ours["next"], 95) / pct(peer, 95)

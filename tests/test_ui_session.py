@@ -181,3 +181,68 @@ def test_shift_click_draws_even_on_an_adjacent_box_outline(store):
     s.click(101, 10, TOL, draw_only=True)
     s.click(180, 200, TOL, draw_only=True)
     assert store.boxes(s.capture.id)[1] == Box(101, 10, 180, 200, DoorStatus.CLOSED)
+
+
+class QueuedWriter:
+    """Holds writes until `run()`, like the UI's writer thread on a slow disk."""
+
+    def __init__(self):
+        self.queue = []
+
+    def __call__(self, write):
+        from concurrent.futures import Future
+
+        future = Future()
+        self.queue.append((write, future))
+        return future
+
+    def run(self):
+        while self.queue:
+            write, future = self.queue.pop(0)
+            write()
+            future.set_result(None)
+
+
+def test_queued_saves_chain_their_versions_and_a_conflict_voids_the_rest(store):
+    writer = QueuedWriter()
+    bo = session(store, "bo", run_write=writer)
+    ana = session(store, "ana")
+    cap = bo.capture.id
+    bo.click(10, 10, TOL)
+    bo.click(100, 100, TOL)
+    bo.set_status(DoorStatus.OPEN)
+    assert len(writer.queue) == 2 and store.boxes(cap) == []
+    writer.run()  # two saves in a row, each on the version the one before made: no conflict
+    assert store.boxes(cap) == [Box(10, 10, 100, 100, DoorStatus.OPEN)] and bo.counters.conflicts == 0
+    ana.open(ana.position)  # ana now sees bo's box ...
+    bo.click(200, 20, TOL)
+    bo.click(300, 200, TOL)  # ... bo adds one (queued) ...
+    bo.delete_selected()     # ... and deletes it again (queued)
+    ana.click(150, 150, TOL)
+    ana.click(170, 220, TOL)  # ana saves first
+    writer.run()
+    bo.apply_writes()  # what the UI does when the writer reports back
+    assert bo.counters.conflicts == 1 and len(store.boxes(cap)) == 2  # ana's set, untouched
+    assert bo.boxes == store.boxes(cap) and "Someone else saved" in bo.notices[-1]
+    bo.undo()
+    writer.run()
+    assert store.boxes(cap) == [Box(10, 10, 100, 100, DoorStatus.OPEN)]  # bo's latest, knowingly
+
+
+def test_going_back_to_a_capture_waits_for_its_queued_save(store):
+    import threading
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    pool = ThreadPoolExecutor(1)
+    gate = threading.Event()
+    pool.submit(gate.wait)  # the writer is busy elsewhere
+    s = session(store, run_write=lambda write: pool.submit(write))
+    first = s.capture.id
+    s.click(10, 10, TOL)
+    s.click(100, 100, TOL)
+    s.next()
+    threading.Timer(0.2, gate.set).start()
+    s.previous()  # reads the capture only after its save went through
+    assert s.capture.id == first and s.boxes == [Box(10, 10, 100, 100, DoorStatus.CLOSED)]
+    pool.shutdown(wait=True)

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,6 +27,10 @@ class UI:
     suggester: Suggester
     default_environment: str | None = None
     views: dict[int, ClientView] = field(default_factory=dict)
+    # Every store write of every tab, in order, off viser's event loop (a slow disk must not
+    # delay the next frame); the tab redraws when its write is done.
+    writer: ThreadPoolExecutor = field(default_factory=lambda: ThreadPoolExecutor(
+        max_workers=1, thread_name_prefix="doorqual-ui-writer"))
 
     @classmethod
     def start(cls, data_dir: str | Path, *, port: int = 0, model_path: str | Path | None = None,
@@ -58,6 +63,7 @@ class UI:
         self._stop.set()
         for view in list(self.views.values()):
             view.close()
+        self.writer.shutdown(wait=True)  # the last saves and label times reach the store
         self.suggester.close()
         self.server.stop()
 

@@ -9,6 +9,7 @@ and keeps ours one undo step away, so nothing is lost silently.
 from __future__ import annotations
 
 import threading
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
@@ -26,6 +27,15 @@ from app.ui.timer import ActiveTimer
 QUARTER_ORDER = tuple(LABEL_ORDER)
 
 SuggestFn = Callable[[Capture], "tuple[str | None, list[Suggestion]]"]
+WriteFn = Callable[[Callable[[], None]], Future]
+
+
+def write_now(write: Callable[[], None]) -> Future:
+    """Run a store write at once (tests, scripts); the UI passes a background writer instead."""
+    done: Future = Future()
+    write()
+    done.set_result(None)
+    return done
 
 
 def protocol_order(captures: Sequence[Capture]) -> list[Capture]:
@@ -64,6 +74,9 @@ class LabelSession:
     author: str
     suggest: SuggestFn | None = None
     timer: ActiveTimer = field(default_factory=ActiveTimer)
+    # Runs each store write, in order: at once by default; the UI hands them to a writer thread
+    # so a slow disk never holds up the next frame.
+    run_write: WriteFn = write_now
 
     def __post_init__(self) -> None:
         self.lock = threading.RLock()  # viser runs plain callbacks on a thread pool
@@ -81,6 +94,15 @@ class LabelSession:
         self.default_status = DoorStatus.CLOSED
         self.notices: list[str] = []
         self.counters = SessionCounters()
+        self._versions: dict[int, int] = {}  # capture id -> version the next save builds on
+        self._generation: dict[int, int] = {}  # bumped by a conflict: queued saves are void
+        self._pending: dict[int, Future] = {}  # capture id -> its last queued write
+        # Writes run on the writer thread and take only this lock (never `self.lock`, which the
+        # UI thread may hold while it waits for a write); a refused save leaves the other
+        # technician's boxes in `_refused` for the UI thread to show (`apply_writes`).
+        self._write_lock = threading.Lock()
+        self._refused: dict[int, tuple[list[Box], list[Box], Capture]] = {}
+        self._saved: dict[int, Capture] = {}
 
     # ------------------------------------------------------------------ navigation
     @property
@@ -110,7 +132,13 @@ class LabelSession:
             position = min(max(position, 0), len(self.order) - 1)
             self.leave()
             self.position = position
+            pending = self._pending.get(self.order[position])
+            if pending is not None:
+                pending.result()  # back to a capture whose save is still queued: read after it
+            self.apply_writes()
             self.capture = self.store.capture(self.order[position])
+            with self._write_lock:
+                self._versions[self.capture.id] = self.capture.version
             self.plane = ImagePlane.for_image(self.capture.width, self.capture.height)
             self.history = BoxEdits(self.store.boxes(self.capture.id), width=self.capture.width,
                                     height=self.capture.height, image=f"capture {self.capture.id}")
@@ -148,7 +176,8 @@ class LabelSession:
             self._save()
         seconds = self.timer.stop()
         if seconds > 0:
-            self.store.record_label_time(self.capture.id, seconds, author=self.author)
+            cid = self.capture.id
+            self.run_write(lambda: self.store.record_label_time(cid, seconds, author=self.author))
 
     # ------------------------------------------------------------------ suggestions
     def set_suggestions(self, model: str | None, suggestions: Sequence[Suggestion]) -> None:
@@ -340,25 +369,55 @@ class LabelSession:
             self._save()
 
     def _save(self) -> None:
-        """Save the current box list with the version check; a conflict reloads theirs."""
+        """Queue a save of the current box list with the version check; on a conflict the other
+        technician's boxes are shown and ours stay one undo away."""
         if self.capture is None:
             return
-        mine = self.boxes
-        try:
-            self.capture = self.store.save_boxes(self.capture.id, mine, author=self.author,
-                                                 base_version=self.capture.version)
-            self.history.mark_saved()
-            self.counters.saves += 1
-        except StaleVersion:
-            self.capture = self.store.capture(self.capture.id)
-            self.counters.conflicts += 1
-            theirs = self.store.boxes(self.capture.id)
-            self.history.replace_all(theirs)  # ours stays one Ctrl+Z away
-            self.history.mark_saved()
-            self.selected = None
-            self.notices.append(
-                f"Someone else saved capture {self.capture.id} meanwhile: their {len(theirs)} "
-                f"box(es) are shown; your {len(mine)} box(es) are one undo (Ctrl+Z) away.")
+        cid, mine = self.capture.id, self.boxes
+        with self._write_lock:
+            generation = self._generation.get(cid, 0)
+        self.history.mark_saved()
+
+        def write() -> None:  # on the writer thread
+            with self._write_lock:
+                if self._generation.get(cid, 0) != generation:
+                    return  # built on a version a conflict replaced: it would overwrite theirs
+                base = self._versions[cid]
+            try:
+                saved = self.store.save_boxes(cid, mine, author=self.author, base_version=base)
+            except StaleVersion:
+                theirs, now = self.store.boxes(cid), self.store.capture(cid)
+                with self._write_lock:
+                    self._versions[cid] = now.version
+                    self._generation[cid] = self._generation.get(cid, 0) + 1
+                    self._refused[cid] = (mine, theirs, now)
+                return
+            with self._write_lock:
+                self._versions[cid] = saved.version
+                self._saved[cid] = saved
+
+        self._pending[cid] = self.run_write(write)
+        self.apply_writes()
+
+    def apply_writes(self) -> None:
+        """Show what finished writes found (new versions, refused saves); UI thread only."""
+        with self.lock:
+            with self._write_lock:
+                saved, self._saved = self._saved, {}
+                refused, self._refused = self._refused, {}
+            self.counters.saves += len(saved)
+            if self.capture is not None and self.capture.id in saved:
+                self.capture = saved[self.capture.id]
+            for cid, (mine, theirs, now) in refused.items():
+                self.counters.conflicts += 1
+                if self.capture is not None and self.capture.id == cid:
+                    self.capture = now
+                    self.history.replace_all(theirs)  # ours stays one Ctrl+Z away
+                    self.history.mark_saved()
+                    self.selected = None
+                self.notices.append(
+                    f"Someone else saved capture {cid} meanwhile: their {len(theirs)} box(es) "
+                    f"are shown; your {len(mine)} box(es) are one undo (Ctrl+Z) away.")
 
 
 def _as_prelabel(box: Box) -> Box:

@@ -100,7 +100,7 @@ class ClientView:
         env = self.store.environment(name)
         if self.session is not None:
             self.session.leave()
-        self.session = LabelSession(self.store, env.id, self.author)
+        self.session = LabelSession(self.store, env.id, self.author, run_write=self._write)
         self.session.open(self.session.first_unlabelled())
         self.dashboard.env_id = env.id
         self.mapview.set_environment(env)
@@ -208,6 +208,22 @@ class ClientView:
         else:
             self._act("drag_end", u, v)
 
+    def _write(self, write):
+        """Hand a store write to the UI's writer thread; show its outcome when it is done."""
+        future = self.ui.writer.submit(write)
+        future.add_done_callback(lambda done: self.loop.call_soon_threadsafe(self._written, done))
+        return future
+
+    def _written(self, done) -> None:
+        session = self.session
+        if session is None or session.capture is None:
+            return
+        if done.exception() is not None:  # the store refused it: say so, nothing was half-written
+            self.client.add_notification("Not saved", str(done.exception()).splitlines()[0][:200],
+                                         color="red", auto_close_seconds=12)
+        session.apply_writes()
+        self._after_action(new_capture=False)
+
     def _open_from_map(self, capture_id: int) -> None:
         if self.session is not None:
             self._act("open_capture", capture_id)
@@ -263,7 +279,7 @@ class ClientView:
         state = {"labelled": "labelled ✓", "skipped": "skipped", "unlabelled": "not labelled yet"}
         quarter = "4 (test)" if cap.quarter == 4 else str(cap.quarter)
         set_text(self.info, f"**Capture {s.position + 1} / {len(s.order)}** · id {cap.id} · "
-                 f"quarter {quarter} · {state.get(cap.state, cap.state)}")
+                 f"quarter {quarter} · {state.get(cap.state, cap.state)} · saved v{cap.version}")
         n_open = sum(1 for b in s.boxes if b.status == DoorStatus.OPEN)
         parts = [f"Boxes: {len(s.boxes)} ({n_open} open, {len(s.boxes) - n_open} closed)"]
         if s.selected is not None:
