@@ -92,7 +92,7 @@ class Door:
 class Furniture:
     """A piece of furniture; its front faces direction `yaw` (radians), its back the wall."""
 
-    kind: str               # wardrobe, cabinet, wall_panel, table, shelf, sofa, plant, crate
+    kind: str               # wardrobe, cabinet, wall_panel, table, shelf, sofa, plant, crate, picture
     x: float
     y: float
     yaw: float
@@ -293,6 +293,7 @@ FURNITURE_KINDS = {
     "sofa": ((1.4, 2.0), (0.8, 0.9), (0.75, 0.85), False, 0.5),
     "plant": ((0.4, 0.5), (0.4, 0.5), (0.8, 1.4), False, 0.5),
     "crate": ((0.4, 0.8), (0.4, 0.6), (0.4, 0.8), False, 0.4),
+    "picture": ((0.4, 1.0), (0.03, 0.03), (0.3, 0.8), False, 0.8),      # hung at eye level
     "table": ((1.0, 1.6), (0.7, 0.9), (0.72, 0.76), False, 0.0),   # placed in room centres
 }
 
@@ -307,8 +308,8 @@ def _furnish(rng: np.random.Generator, space: Space, style: BuildingStyle,
     t = style.wall_thickness / 2
     ix0, iy0, ix1, iy1 = space.x0 + t, space.y0 + t, space.x1 - t, space.y1 - t
     if space.kind == "corridor":
-        kinds, count = ["wall_panel", "plant", "cabinet", "crate"], int(rng.integers(1, 4))
-        weights = np.array([2.0, 1.0, 1.0, 0.5])
+        kinds, count = ["wall_panel", "plant", "cabinet", "crate", "picture"], int(rng.integers(1, 5))
+        weights = np.array([2.0, 1.0, 1.0, 0.5, 1.5])
     else:
         kinds = [k for k, v in FURNITURE_KINDS.items() if v[4] > 0]
         weights = np.array([FURNITURE_KINDS[k][4] for k in kinds])

@@ -52,8 +52,9 @@ class CaptureConfig:
     clearance: float = 0.3               # m from obstacles for graph edges and poses
     prune: float = 1.0                   # m, dead-end branches shorter than this are cut
     min_forward: float = 0.9             # m of free view straight ahead (no face-in-the-wall)
+    min_forward_empty: float = 2.0       # m of free view for a view without doors (no blank walls)
     panel_clearance: float = 0.35        # m from any door panel in its session's state
-    keep_empty: float = 0.3              # share of views without a door that are kept
+    keep_empty: float = 0.5              # share of views without a door that are kept
     open_share: float = 0.5              # share of doors open in a session
     open_angles: tuple[float, float] = (60.0, 110.0)
     pitch_jitter: float = 3.0            # degrees, the robot's camera is never quite level
@@ -195,11 +196,12 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
                 maybe = _maybe_visible(corners, panels, pose, camera, min_px)
                 if not (maybe or keep_if_empty):
                     continue
-                if renderer.forward_clearance(pose) < config.min_forward:
+                ahead = renderer.forward_clearance(pose)
+                if ahead < config.min_forward:
                     continue
                 views = renderer.door_views(pose) if maybe else []
                 kept = labelled_views(building, views, pose, config)
-                if not kept and not keep_if_empty:
+                if not kept and (not keep_if_empty or ahead < config.min_forward_empty):
                     continue
                 rgb = renderer.image(pose)   # drawn only for views that are kept
                 image_id = len(images)

@@ -283,6 +283,11 @@ class _Writer:
         elif f.kind == "plant":
             parts.append(((0, 0, 0.18), (w / 3, w / 3, 0.18), (0.55, 0.3, 0.2)))
             parts.append(((0, 0, 0.36 + (h - 0.36) / 2), (w / 2, w / 2, (h - 0.36) / 2), (0.2, 0.42, 0.18)))
+        elif f.kind == "picture":   # centred at 1.45 m, above the map's 1 m cross-sections
+            parts.append(((0, 0, 1.45), (w / 2, dp / 2, h / 2), dark))
+            rng = np.random.default_rng(i * 17)
+            art = tuple(float(c) for c in rng.uniform(0.1, 0.9, 3))
+            parts.append(((0, dp / 2 + 0.002, 1.45), (w / 2 - 0.04, 0.002, h / 2 - 0.04), art))
         elif f.kind == "crate":
             parts.append(((0, 0, h / 2), (w / 2, dp / 2, h / 2), (0.66, 0.52, 0.34)))
         elif f.kind == "table":
