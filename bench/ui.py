@@ -28,6 +28,10 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 from tests.e2e.browser import browser_page  # noqa: E402
 from tests.e2e.conftest import H, W, door_scene  # noqa: E402
 
+# A technician looks at each capture before the next key; the pause also keeps one
+# measurement from overlapping the next.
+GAP_S = float(os.environ.get("BENCH_UI_GAP_S", 1.0))
+
 ARM = """(pattern) => {
   window.__done = new Promise((resolve) => {
     const re = new RegExp(pattern);
@@ -74,7 +78,7 @@ def bench_ours(n_next: int, n_boxes: int) -> dict:
                 nxt, click, save = [], [], []
                 for k in range(2, n_next + 2):
                     nxt.append(timed(tech.page, rf"Capture {k} / ", lambda: tech.press("n")))
-                    time.sleep(0.2)
+                    time.sleep(GAP_S)
                 for b in range(1, n_boxes + 1):
                     x = 20 + 55 * (b - 1)
                     tech.click_pixel(x, 100, W, H)
@@ -133,7 +137,7 @@ def bench_peer(n_next: int) -> list[float]:
             out = []
             for k in range(2, n_next + 2):
                 out.append(timed(tech.page, rf"Capture {k} / peer", lambda: tech.press("n")))
-                time.sleep(0.2)
+                time.sleep(GAP_S)
             return out
     finally:
         server.stop()
