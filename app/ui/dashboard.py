@@ -122,7 +122,7 @@ class Dashboard:
             ({"label": "% of training data"},
              {"label": "AP closed %", "stroke": "red", "width": 2},
              {"label": "AP open %", "stroke": "green", "width": 2}),
-            title="AP vs labelled data", scales={"x": {"time": False}, "y": {"range": [0, 100]}},
+            title="AP vs labelled data", scales={"x": {"time": False, "range": [0, 75]}, "y": {"range": [0, 100]}},
             aspect=1.6)
         self.download = gui.add_button("Download the deployed model", disabled=True)
         self.download.on_click(lambda event: self._send_model(event.client))
@@ -157,7 +157,7 @@ class Dashboard:
         model = deployed_model(self.store, self.env_id) if self.env_id is not None else None
         if client is None or model is None:
             return
-        client.send_file_download(model.name, model.read_bytes())
+        client.send_file_download(model.name, model.read_bytes(), save_immediately=True)
 
 
 def _job_line(job: dict) -> str:

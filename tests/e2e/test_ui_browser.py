@@ -235,3 +235,35 @@ def test_map_view_frustum_click_opens_that_capture(ui, labelled_store):
         tech.wait_text("Show the map")
         time.sleep(1.0)
         tech.shot("17-opened-from-map")
+
+
+def test_dashboard_table_and_deployed_model_download(ui, labelled_store):
+    from storage.results import Results
+
+    store = labelled_store
+    env = store.environments()[0]
+    results = Results(store)
+    ckpt = store.data_dir / "models" / "qd25.pt"
+    ckpt.parent.mkdir(exist_ok=True)
+    ckpt.write_bytes(b"a qualified checkpoint")
+    scores = {"mode": "paper", "tp": 7, "fp": 2, "bfd": 1, "gt": 10, "tp_pct": 70.0,
+              "fp_pct": 20.0, "bfd_pct": 10.0, "iou": 0.5, "rho_c": 0.75}
+    gd = results.add_model("general", ckpt)
+    results.add_evaluation(gd.id, env.id, "quarter4", {**scores, "ap": {"closed": 0.5, "open": 0.6}})
+    qd = results.add_model("qualified", ckpt, environment_id=env.id, fraction=25, parent_id=gd.id)
+    results.add_evaluation(qd.id, env.id, "quarter4", {**scores, "ap": {"closed": 0.7, "open": 0.65}})
+    with browser_page(ui.url) as tech:
+        tech.sign_in("gus")
+        tech.wait_text(r"Capture 1 / 8")
+        tech.page.get_by_role("tab", name="Dashboard").click()
+        tech.wait_text(r"QD25\s+70\.0\s+\+20\.0\s+65\.0\s+\+5\.0")
+        button = tech.page.get_by_role("button", name="Download the deployed model")
+        deadline = time.time() + 10
+        while button.is_disabled() and time.time() < deadline:
+            time.sleep(0.2)
+        tech.shot("18-dashboard-table")
+        with tech.page.expect_download() as download:
+            button.click()
+        path = download.value.path()
+        assert download.value.suggested_filename == "qd25.pt"
+        assert open(path, "rb").read() == b"a qualified checkpoint"
