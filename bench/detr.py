@@ -46,8 +46,9 @@ def machine() -> str:
                 break
     except OSError:
         pass
+    load = ", load average %.1f (shared host: absolute times scale with it, ratios much less)" % os.getloadavg()[0]
     return (f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__} with {torch.get_num_threads()} "
-            f"threads, Python {platform.python_version()}, {platform.system()} {platform.machine()}")
+            f"threads, Python {platform.python_version()}, {platform.system()} {platform.machine()}{load}")
 
 
 def hf_detr():
