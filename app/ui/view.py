@@ -211,8 +211,14 @@ class ClientView:
     def _write(self, write):
         """Hand a store write to the UI's writer thread; show its outcome when it is done."""
         future = self.ui.writer.submit(write)
-        future.add_done_callback(lambda done: self.loop.call_soon_threadsafe(self._written, done))
+        future.add_done_callback(self._report_written)
         return future
+
+    def _report_written(self, done) -> None:  # on the writer thread
+        try:
+            self.loop.call_soon_threadsafe(self._written, done)
+        except RuntimeError:  # the UI is stopping and its loop is closed: nothing to redraw
+            pass
 
     def _written(self, done) -> None:
         session = self.session
