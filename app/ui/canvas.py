@@ -31,6 +31,7 @@ class Canvas:
         self.fixed = True  # False while the map view lets the camera roam
         self._image_size: tuple[int, int] | None = None
         self._drawn: dict[str, bytes] = {}  # what each overlay node shows: skip resending it
+        self._overlays: dict[str, viser.LineSegmentsHandle] = {}
         client.camera.on_update(self._keep_fitted)
 
     # ---------------------------------------------------------------- camera
@@ -120,17 +121,26 @@ class Canvas:
             self._segments("/marks", marks, marks_rgb, 2.0)
 
     def _segments(self, name: str, segments, colours, width: float) -> None:
-        points = np.asarray(segments, dtype=np.float32)
-        rgb = np.asarray(colours, dtype=np.uint8)
+        """Show `segments` in the overlay node `name`: its arrays are updated in place (making a
+        new node costs the browser far more), an empty overlay is hidden."""
+        points = np.asarray(segments, dtype=np.float32).reshape(-1, 2, 3)
+        rgb = np.asarray(colours, dtype=np.uint8).reshape(-1, 2, 3)
         key = points.tobytes() + rgb.tobytes()
         if self._drawn.get(name) == key:  # unchanged: every message costs the browser a frame
             return
         self._drawn[name] = key
-        if not segments:
-            self.client.scene.remove_by_name(name)
+        node = self._overlays.get(name)
+        if not len(points):
+            if node is not None:
+                node.visible = False
             return
-        self.client.scene.add_line_segments(name, points, rgb, thickness=width,
-                                            thickness_units="screen")
+        if node is None:
+            self._overlays[name] = self.client.scene.add_line_segments(
+                name, points, rgb, thickness=width, thickness_units="screen")
+            return
+        node.points = points
+        node.colors = rgb
+        node.visible = True
 
 
 def _cross(plane: ImagePlane, u: float, v: float, half_px: float | None = None):
