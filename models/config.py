@@ -38,6 +38,8 @@ class DetrConfig:
     num_groups: int = 1
     # Learned anchor boxes as queries, refined layer by layer (DAB-DETR style positional queries).
     anchor_queries: bool = False
+    # Training-only dense auxiliary loss on the encoder tokens (models/dense.py).
+    dense_aux: bool = False
     # Input: the shorter image side the detector resizes to at inference (and the longest cap).
     input_short: int = 480
     input_max: int = 800
@@ -72,7 +74,7 @@ CONFIGS: dict[str, DetrConfig] = {
     "small": DetrConfig(
         name="small", block="basic", depths=(1, 1, 2, 1), widths=(32, 64, 128, 256), norm="bn",
         hidden_dim=128, nheads=4, enc_layers=2, dec_layers=2, dim_feedforward=512, dropout=0.0,
-        num_queries=10, num_groups=4, anchor_queries=False, input_short=240, input_max=320,
+        num_queries=10, num_groups=4, anchor_queries=False, dense_aux=True, input_short=240, input_max=320,
     ),
 }
 

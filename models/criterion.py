@@ -10,14 +10,16 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
+from models.dense import dense_loss
 from models.matcher import HungarianMatcher
 
 
 class SetCriterion(nn.Module):
     def __init__(self, num_classes: int, matcher: HungarianMatcher, *, eos_coef: float = 0.1,
                  weight_ce: float = 1.0, weight_bbox: float = 5.0, weight_giou: float = 2.0,
-                 num_queries: int = 10, aux_loss: bool = False):
+                 num_queries: int = 10, aux_loss: bool = False, weight_dense: float = 1.0):
         super().__init__()
+        self.weight_dense = weight_dense
         self.num_classes = num_classes
         self.matcher = matcher
         self.weights = {"loss_ce": weight_ce, "loss_bbox": weight_bbox, "loss_giou": weight_giou}
@@ -42,6 +44,12 @@ class SetCriterion(nn.Module):
                 total = total + sum(self.weights[k] * v for k, v in losses.items())
                 if depth == 0 and g == 0:
                     report = losses
+        if "dense_outputs" in outputs and self.weight_dense > 0:
+            dense = outputs["dense_outputs"]
+            loss_dense = dense_loss(dense["logits"], dense["ltrb"], dense["mask"], dense["shape"], targets,
+                                    self.weights["loss_bbox"], self.weights["loss_giou"])
+            total = total + self.weight_dense * loss_dense
+            report = {**report, "loss_dense": loss_dense}
         return {"loss": total, **{k: v.detach() for k, v in report.items()}}
 
     def single(self, outputs: dict, targets: list[dict], num_boxes: int) -> dict[str, Tensor]:
@@ -63,7 +71,9 @@ class SetCriterion(nn.Module):
 
 def build_criterion(num_classes: int, num_queries: int, *, eos_coef: float = 0.1, cost_class: float = 1.0,
                     cost_bbox: float = 5.0, cost_giou: float = 2.0, weight_ce: float = 1.0,
-                    weight_bbox: float = 5.0, weight_giou: float = 2.0, aux_loss: bool = False) -> SetCriterion:
+                    weight_bbox: float = 5.0, weight_giou: float = 2.0, aux_loss: bool = False,
+                    weight_dense: float = 1.0) -> SetCriterion:
     matcher = HungarianMatcher(cost_class, cost_bbox, cost_giou)
     return SetCriterion(num_classes, matcher, eos_coef=eos_coef, weight_ce=weight_ce, weight_bbox=weight_bbox,
-                        weight_giou=weight_giou, num_queries=num_queries, aux_loss=aux_loss)
+                        weight_giou=weight_giou, num_queries=num_queries, aux_loss=aux_loss,
+                        weight_dense=weight_dense)

@@ -13,6 +13,7 @@ from torch import Tensor, nn
 from models.backbone import Backbone
 from models.box_ops import box_cxcywh_to_xyxy
 from models.config import DetrConfig
+from models.dense import DenseHead
 from models.position_encoding import PositionEmbeddingSine
 from models.transformer import MLP, Transformer
 
@@ -40,6 +41,8 @@ class DETR(nn.Module):
         total_queries = config.num_queries * config.num_groups
         self.query_embed = nn.Embedding(total_queries, 4 if config.anchor_queries else d)
         self.input_proj = nn.Conv2d(config.num_channels, d, kernel_size=1)
+        # Training-only dense auxiliary head on the encoder (models/dense.py); unused at inference.
+        self.dense_head = DenseHead(d, config.num_classes) if config.dense_aux else None
         if config.anchor_queries:
             self.transformer.decoder.box_refine = self.bbox_embed  # shared: refinement = prediction
             reset_anchors(self.query_embed)
@@ -55,13 +58,18 @@ class DETR(nn.Module):
         features, mask, pos = self.backbone(x, mask)
         groups = self.num_groups if self.training else 1
         queries = self.query_embed.weight[: self.num_queries * groups]
-        hs, anchor_boxes = self.transformer(self.input_proj(features), mask, queries, pos,
-                                            group_mask(self.num_queries, groups, x.device))
+        src = self.input_proj(features)
+        hs, anchor_boxes, memory = self.transformer(src, mask, queries, pos,
+                                                    group_mask(self.num_queries, groups, x.device))
         logits = self.class_embed(hs)
         boxes = anchor_boxes if anchor_boxes is not None else self.bbox_embed(hs).sigmoid()
         out = {"pred_logits": logits[-1], "pred_boxes": boxes[-1]}
         if self.training:
             out["aux_outputs"] = [{"pred_logits": a, "pred_boxes": b} for a, b in zip(logits[:-1], boxes[:-1])]
+            if self.dense_head is not None:
+                dense_logits, dense_ltrb = self.dense_head(memory)
+                out["dense_outputs"] = {"logits": dense_logits, "ltrb": dense_ltrb, "shape": tuple(src.shape[-2:]),
+                                        "mask": mask}
         return out
 
 

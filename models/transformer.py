@@ -136,10 +136,11 @@ class Transformer(nn.Module):
                 nn.init.xavier_uniform_(p)
 
     def forward(self, src: Tensor, mask: Tensor, query_embed: Tensor, pos_embed: Tensor,
-                self_attn_mask: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
+                self_attn_mask: Tensor | None = None) -> tuple[Tensor, Tensor | None, Tensor]:
         """src, pos_embed: [B, d, h, w]; mask: [B, h, w]; query_embed: [Q, d] (or [Q, 4] anchors).
 
-        -> hs [L, B, Q, d] and the anchor-refined boxes [L, B, Q, 4] (None without anchors).
+        -> hs [L, B, Q, d], the anchor-refined boxes [L, B, Q, 4] (None without anchors), and
+        the encoder's memory [B, hw, d] (what the dense auxiliary loss reads).
         """
         bs = src.shape[0]
         src = src.flatten(2).permute(2, 0, 1)
@@ -148,4 +149,5 @@ class Transformer(nn.Module):
         mask = mask.flatten(1)
         memory = self.encoder(src, mask, pos_embed)
         tgt = torch.zeros(query_embed.shape[0], bs, self.d_model, device=src.device, dtype=src.dtype)
-        return self.decoder(tgt, memory, mask, pos_embed, query_pos, self_attn_mask)
+        hs, boxes = self.decoder(tgt, memory, mask, pos_embed, query_pos, self_attn_mask)
+        return hs, boxes, memory.transpose(0, 1)
