@@ -130,7 +130,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
 
     steps_per_epoch = math.ceil(len(samples) / recipe.batch_size)
     total_steps = steps_per_epoch * recipe.epochs
-    epoch, done_in_epoch, history = 0, 0, []
+    epoch, done_in_epoch, history, epoch_losses = 0, 0, [], []
 
     # Resume from the last checkpoint of this workdir (same recipe and config only).
     last = workdir / "last.pt"
@@ -143,18 +143,20 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(run["optimizer"])
         epoch, done_in_epoch, history = run["epoch"], run["step_in_epoch"], run["history"]
+        epoch_losses = list(run.get("epoch_losses", []))  # the stopped epoch's steps so far
 
     def save() -> None:
         train_state = {"optimizer": optimizer.state_dict(), "epoch": epoch, "step_in_epoch": done_in_epoch,
-                       "history": history, "recipe": recipe.to_dict(), "seed": seed}
+                       "history": history, "recipe": recipe.to_dict(), "seed": seed,
+                       "epoch_losses": epoch_losses}
         checkpoint.save_file(last, checkpoint.checkpoint_payload(
             model.state_dict(), cfg.to_dict(), detector.meta, train_state))
 
-    started, steps_this_run = time.monotonic(), 0
+    # eta stays defined when a run resumes right at an epoch's end (a stop on its last step).
+    started, steps_this_run, eta = time.monotonic(), 0, 0.0
     while epoch < recipe.epochs:
         order = np.random.default_rng([seed, epoch]).permutation(len(samples))
         model.train()
-        epoch_losses = []
         for b in range(done_in_epoch, steps_per_epoch):
             step = epoch * steps_per_epoch + b
             torch.manual_seed(hash((seed, epoch, b)) % (2 ** 31))  # dropout, reproducible on resume
@@ -190,7 +192,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
         if val_samples:
             record["val"] = validate(detector, val_samples, criterion, recipe.batch_size)
         history.append(record)
-        epoch, done_in_epoch = epoch + 1, 0
+        epoch, done_in_epoch, epoch_losses = epoch + 1, 0, []
         save()
         with open(workdir / "history.jsonl", "a") as log:
             log.write(json.dumps(record) + "\n")

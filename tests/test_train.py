@@ -76,6 +76,23 @@ def test_stop_then_resume_equals_an_uninterrupted_run(tmp_path):
     assert len(resumed.meta["history"]) == 2
 
 
+def test_stop_on_an_epochs_last_step_resumes_at_that_epochs_end(tmp_path):
+    whole = train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "whole")
+
+    def stop_at_two(progress):
+        if not progress.epoch_done and progress.step == 2:  # the last step of epoch 1
+            raise Stop
+
+    train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "split", callback=stop_at_two)
+    ends = []
+    resumed = train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "split",
+                    callback=lambda p: ends.append(p.epoch) if p.epoch_done else None)
+    assert ends == [1, 2]
+    assert all(torch.allclose(x, y, atol=1e-6) for x, y in zip(weights(whole), weights(resumed)))
+    losses = [round(r["loss"], 4) for r in resumed.meta["history"]]
+    assert losses == [round(r["loss"], 4) for r in whole.meta["history"]]
+
+
 def test_resume_refuses_another_runs_workdir(tmp_path):
     train(tiny_detector(), SAMPLES, TINY.with_(epochs=1), workdir=tmp_path)
     with pytest.raises(ModelError, match="another run"):
