@@ -123,6 +123,9 @@ def test_suggestions_accept_all_or_one_click_each(store):
     assert boxes == [suggested[1].box, suggested[0].box] and {b.source for b in boxes} == {"prelabel"}
     s.set_suggestions("gd", suggested)  # both already labelled: nothing left to suggest
     assert s.suggestions == []
+    twin = Suggestion(Box(201, 11, 251, 121, DoorStatus.OPEN, "prelabel"), 0.6, "gd")
+    s.set_suggestions("gd", [twin, Suggestion(Box(200, 10, 250, 120, DoorStatus.OPEN), 0.7, "gd")])
+    assert [x.score for x in s.suggestions] == [0.7]  # near-duplicates: the most confident
 
 
 def test_no_doors_counts_as_labelled_and_moves_on(store):

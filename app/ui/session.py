@@ -181,10 +181,15 @@ class LabelSession:
 
     # ------------------------------------------------------------------ suggestions
     def set_suggestions(self, model: str | None, suggestions: Sequence[Suggestion]) -> None:
-        """Show a model's detections for the current capture, except where a box already is."""
+        """Show a model's detections for the current capture, except where a box already is;
+        of near-duplicates (DETR has no NMS) only the most confident is shown."""
         with self.lock:
             self.suggestion_model = model
-            self.suggestions = [s for s in suggestions if not _covered(s.box, self.boxes)]
+            kept: list[Suggestion] = []
+            for s in sorted(suggestions, key=lambda s: -s.score):
+                if not _covered(s.box, self.boxes) and not _covered(s.box, [k.box for k in kept]):
+                    kept.append(s)
+            self.suggestions = kept
 
     def accept_all(self) -> None:
         """Enter: every suggestion becomes an ordinary box."""

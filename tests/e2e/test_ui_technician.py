@@ -157,12 +157,14 @@ def test_scripted_technician_with_suggestions(demo):
     try:
         with browser_page(ui.url) as tech:
             tech.sign_in("script")
-            first = order[N]
-            tech.wait_text(r"Capture \d+ / ")
+            shown = int(tech.wait_text(r"Capture \d+ / ").split()[1])
             tech.close_toasts()
-            while f"id {first.id} " not in tech.page.inner_text("body"):  # skip to capture N + 1
+            while shown < N + 1:  # on to capture N + 1 (the scratch test labelled those before)
                 tech.press("n")
-                tech.wait_text(r"Capture \d+ / ")
+                shown += 1
+                tech.wait_text(rf"Capture {shown} / ")
+            if shown > N + 1:
+                pytest.skip(f"the session opened at capture {shown}, after the {N} from scratch")
             tech.clicks = tech.keys = 0
             for k, cap in enumerate(order[N:2 * N], start=N):
                 tech.wait_text(rf"Capture {k + 1} / {len(order)} · id {cap.id}\b")
