@@ -18,9 +18,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import io
 import os
-import platform
 import shutil
 import sqlite3
 import sys
@@ -30,38 +28,13 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-import numpy as np
-from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import jpegs, machine  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 from storage import Box, NewCapture, Store  # noqa: E402
 
 BOXES = [Box(10, 20, 110, 220, 1), Box(150, 30, 200, 200, 0), Box(210, 5, 300, 230, 1)]
-
-
-def machine(where: Path) -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as info:
-            cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, SQLite "
-            f"{sqlite3.sqlite_version}, {platform.system()} {platform.release()}, data in {where}")
-
-
-def jpegs(count: int, seed: int) -> list[bytes]:
-    """Distinct camera-like 320x240 JPEGs (smooth gradients plus noise, about 10-20 kB)."""
-    rng = np.random.default_rng(seed)
-    base = np.linspace(0, 255, 320, dtype=np.float32)[None, :, None].repeat(240, 0).repeat(3, 2)
-    out = []
-    for _ in range(count):
-        pixels = np.clip(base + rng.normal(0, 12, base.shape), 0, 255).astype(np.uint8)
-        buffer = io.BytesIO()
-        Image.fromarray(pixels).save(buffer, "JPEG", quality=85)
-        out.append(buffer.getvalue())
-    return out
 
 
 def ours_ingest(root: Path, images: list[bytes]) -> float:
@@ -170,7 +143,7 @@ def main() -> None:
     args = parser.parse_args()
     base = Path(tempfile.mkdtemp(prefix="doorqual-bench-", dir=args.dir))
     try:
-        print(f"machine: {machine(base)}")
+        print(f"machine: {machine(f'data in {base}')}")
         ingests = {"ours ingest": ours_ingest, "plain ingest": plain_ingest,
                    "ours batched": ours_ingest_batched, "plain batched": plain_ingest_batched}
         best = dict.fromkeys([*ingests, "ours saves", "plain saves"], 0.0)

@@ -18,13 +18,10 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import io
 import json
 import multiprocessing
 import os
-import platform
 import socket
-import sqlite3
 import sys
 import tempfile
 import threading
@@ -32,35 +29,11 @@ import time
 from pathlib import Path
 
 import numpy as np
-from PIL import Image
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from _common import jpegs, machine  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 DUPLICATES_PER_UPLOADER = 25
-
-
-def machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as info:
-            cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, SQLite "
-            f"{sqlite3.sqlite_version}, {platform.system()} {platform.release()}, loopback")
-
-
-def jpegs(count: int, seed: int) -> list[bytes]:
-    """Distinct camera-like 320x240 JPEGs (smooth gradient plus noise, about 15 kB)."""
-    rng = np.random.default_rng(seed)
-    base = np.linspace(0, 255, 320, dtype=np.float32)[None, :, None].repeat(240, 0).repeat(3, 2)
-    out = []
-    for _ in range(count):
-        pixels = np.clip(base + rng.normal(0, 12, base.shape), 0, 255).astype(np.uint8)
-        buffer = io.BytesIO()
-        Image.fromarray(pixels).save(buffer, "JPEG", quality=85)
-        out.append(buffer.getvalue())
-    return out
 
 
 def _listen() -> socket.socket:
@@ -232,7 +205,7 @@ def main() -> None:
     print(f"stored exactly once: {'yes' if exactly_once else 'NO'} ({len(captures)} rows, {len(hashes)} distinct "
           f"hashes, {len(files)} files for {len(images)} images; {sum(map(len, neighbours))} racing "
           "duplicates answered 200)")
-    print(f"machine: {machine()}")
+    print(f"machine: {machine('loopback')}")
     if not exactly_once:
         raise SystemExit(1)
 

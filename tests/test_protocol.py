@@ -16,23 +16,7 @@ from models.train import Stop
 
 torch.set_num_threads(1)
 
-CLOSED_LEAF, OPENING = (180, 120, 60), (20, 20, 20)
-
-
-def scene(seed: int) -> Sample:
-    """A wall (128 x 96) with one or two doors: a light leaf (closed) or a dark opening (open)."""
-    rng = np.random.default_rng(seed)
-    image = np.empty((96, 128, 3), np.uint8)
-    image[:] = rng.integers(100, 220, 3)
-    boxes, labels = [], []
-    for k in range(int(rng.integers(1, 3))):
-        w, h = int(rng.integers(16, 28)), int(rng.integers(40, 70))
-        x, y = 10 + k * 60 + int(rng.integers(0, 20)), int(rng.integers(10, 96 - h))
-        status = int(rng.integers(0, 2))
-        image[y:y + h, x:x + w] = OPENING if status else CLOSED_LEAF
-        boxes.append([x, y, x + w, y + h])
-        labels.append(status)
-    return Sample(image, boxes, labels, seed)
+from tests.test_train import scene  # the same small walls with doors
 
 
 def tiny_general(seed: int = 0) -> Detector:
