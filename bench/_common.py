@@ -11,15 +11,18 @@ from PIL import Image
 
 
 def machine(where: str) -> str:
-    """CPU, cores, Python, SQLite and OS, plus where the benchmark's data lived."""
+    """CPU, cores, load average, Python, SQLite and OS, plus `where`: the benchmark's own
+    context (where its data lived, library versions, threads). The load average is there
+    because other work on a shared host slows absolute times, and ratios much less."""
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as info:
             cpu = next(line.split(":", 1)[1].strip() for line in info if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return (f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}, SQLite "
-            f"{sqlite3.sqlite_version}, {platform.system()} {platform.release()}, {where}")
+    return (f"{cpu}, {os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}, Python "
+            f"{platform.python_version()}, SQLite {sqlite3.sqlite_version}, {platform.system()} "
+            f"{platform.release()}, {where}")
 
 
 def jpegs(count: int, seed: int) -> list[bytes]:

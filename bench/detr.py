@@ -16,8 +16,6 @@
 from __future__ import annotations
 
 import argparse
-import os
-import platform
 import statistics
 import sys
 import tempfile
@@ -35,20 +33,7 @@ from models.backbone import freeze_stem  # noqa: E402
 from models.criterion import build_criterion  # noqa: E402
 from models.recipes import qualified_recipe  # noqa: E402
 from models.train import train  # noqa: E402
-
-
-def machine() -> str:
-    cpu = platform.processor() or "cpu"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    load = ", load average %.1f (shared host: absolute times scale with it, ratios much less)" % os.getloadavg()[0]
-    return (f"{cpu}, {os.cpu_count()} cores, torch {torch.__version__} with {torch.get_num_threads()} "
-            f"threads, Python {platform.python_version()}, {platform.system()} {platform.machine()}{load}")
+from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 
 def hf_detr():
@@ -169,7 +154,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    print(f"machine: {machine()}")
+    print(f"machine: {machine(f'torch {torch.__version__} with {torch.get_num_threads()} threads')}")
     compare(args.repeats)
     small_inference(args.repeats)
     qd_time(args.qd_epochs)

@@ -18,8 +18,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import io
-import os
-import platform
 import sys
 import time
 from pathlib import Path
@@ -29,23 +27,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from models import metrics  # noqa: E402
+from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 try:
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 except ImportError:  # pragma: no cover - a bench extra
     sys.exit("bench/metrics.py needs pycocotools: run `make bench` (installs requirements-bench.lock)")
-
-
-def machine() -> str:
-    cpu = platform.processor() or "unknown CPU"
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    return (f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} logical CPUs, "
-            f"Python {platform.python_version()}, numpy {np.__version__}")
 
 
 def random_case(images: int, seed: int = 0, queries: int = 10, width: int = 320, height: int = 240):
@@ -142,7 +130,7 @@ def main() -> None:
     parser.add_argument("--images", type=int, nargs="+", default=[150, 1500, 5000])
     parser.add_argument("--repeat", type=int, default=5)
     args = parser.parse_args()
-    print(f"machine: {machine()}")
+    print(f"machine: {machine(f'numpy {np.__version__}')}")
     print("IoU 0.5, 10 detections per image, best of", args.repeat, "runs")
     print(f"{'images':>7} {'dets':>6} {'ours std (s)':>12} {'ours paper (s)':>14} {'pycocotools (s)':>15} "
           f"{'ratio ours/theirs':>17}   AP closed/open: VOC ours | ours 101-pt | COCO 101-pt | VOC - COCO")

@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -36,15 +35,9 @@ from sim import simulate  # noqa: E402
 from sim.building import generate_building  # noqa: E402
 from sim.camera import PinholeCamera, Pose  # noqa: E402
 from sim.scene import build_scene  # noqa: E402
+from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 DEFAULT_SET_IMAGES = 5500
-
-
-def machine() -> str:
-    load = ", ".join(f"{v:.1f}" for v in os.getloadavg())
-    return (f"{platform.node()} {platform.machine()} {os.cpu_count()} cores, load {load}; "
-            f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}, "
-            f"MUJOCO_GL={os.environ['MUJOCO_GL']}")
 
 
 def peer_rgb_rate(seed: int, folder: Path) -> tuple[float, int]:
@@ -79,7 +72,8 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--seed", type=int, default=11)
     args = parser.parse_args()
-    print(f"machine: {machine()}")
+    gl = os.environ["MUJOCO_GL"]
+    print(f"machine: {machine(f'MuJoCo {mujoco.__version__}, MUJOCO_GL={gl}')}")
     with tempfile.TemporaryDirectory(prefix="bench-sim-") as tmp:
         started = time.perf_counter()
         folders = simulate(Path(tmp) / "out", buildings=args.buildings, seed=args.seed,

@@ -5,6 +5,8 @@
 - click -> box shown: the second corner's click to the box count on screen (+ two frames);
 - save round trip: a status key -> saved in SQLite (writer thread) -> the new saved version on
   screen (+ two frames);
+- ours runs as `doorqual serve` does: when the shipped general detector is there, its
+  suggestions for each capture are computed in a background thread while the bench labels;
 - the peer, in the same browser and run: a bare viser app that only swaps the picture and a
   counter on the same key (no store, no session). The ratio ours / peer is our overhead.
 
@@ -13,7 +15,6 @@ Run: `.venv/bin/python bench/ui.py` (about two minutes). Target: next-capture p9
 from __future__ import annotations
 
 import os
-import platform
 import sys
 import tempfile
 import time
@@ -25,8 +26,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
+from app.ui.suggestions import shipped_model_path  # noqa: E402
 from tests.e2e.browser import browser_page  # noqa: E402
 from tests.e2e.conftest import H, W, door_scene  # noqa: E402
+from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 # A technician looks at each capture before the next key; the pause also keeps one
 # measurement from overlapping the next.
@@ -81,7 +84,8 @@ def bench_ours(n_next: int, n_boxes: int) -> dict:
                     time.sleep(GAP_S)
                 for b in range(1, n_boxes + 1):
                     x = 20 + 55 * (b - 1)
-                    tech.click_pixel(x, 100, W, H)
+                    # Shift: a corner even inside a suggestion (the shipped detector's dashed boxes)
+                    tech.click_pixel(x, 100, W, H, shift=True)
                     tech.wait_text("click the opposite corner")
                     x2, y2 = tech.screen_of_pixel(x + 40, 300, W, H)
                     tech.page.mouse.move(round(x2), round(y2))
@@ -147,8 +151,8 @@ def main() -> None:
     n_next, n_boxes = int(os.environ.get("BENCH_UI_NEXT", 20)), int(os.environ.get("BENCH_UI_BOXES", 8))
     ours = bench_ours(n_next, n_boxes)
     peer = bench_peer(n_next)
-    print(f"machine: {platform.machine()} {platform.processor() or ''} {os.cpu_count()} CPUs, "
-          f"{platform.system()} {platform.release()}, Chromium software WebGL (headless)")
+    suggestions = "with" if shipped_model_path() else "without"
+    print(f"machine: {machine(f'Chromium software WebGL (headless), {suggestions} the shipped detector')}")
     for name, values in (("key -> next capture shown", ours["next"]),
                          ("click -> box shown", ours["click"]),
                          ("status key -> saved, version shown", ours["save"]),
