@@ -53,3 +53,14 @@ def test_stored_prelabels_win_and_disabled_shows_none(store, checkpoint):
     store.save_suggestions(cap.id, stored, model="qd50")
     assert Suggester(store, checkpoint).compute(cap) == ("qd50", stored)
     assert Suggester(store, checkpoint, enabled=False).compute(cap) == (None, [])
+
+
+def test_not_on_the_fly_shows_stored_prelabels_and_runs_no_model(store, checkpoint):
+    cap = store.captures(store.environments()[0].id)[0]
+    stored_only = Suggester(store, checkpoint, min_score=0.0, on_the_fly=False)
+    assert stored_only.compute(cap) == (None, [])  # nothing stored: no detector run here
+    assert stored_only._detector is None
+    stored = [Suggestion(Box(30, 10, 80, 110, DoorStatus.OPEN, "prelabel"), 0.8, "qd25")]
+    store.save_suggestions(cap.id, stored, model="qd25")
+    stored_only.forget(cap.id)
+    assert stored_only.compute(cap) == ("qd25", stored)

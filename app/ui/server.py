@@ -35,14 +35,15 @@ class UI:
     @classmethod
     def start(cls, data_dir: str | Path, *, port: int = 0, model_path: str | Path | None = None,
               environment: str | None = None, host: str = "127.0.0.1",
-              suggestions: bool = True) -> "UI":
+              suggestions: bool = True, on_the_fly: bool = True) -> "UI":
         """Serve the store in `data_dir`; `model_path` makes suggestions when none are stored
-        (default: the shipped general detector); `suggestions=False` shows none at all."""
+        (default: the shipped general detector); `on_the_fly=False` shows only the pre-labels
+        that `prelabel` jobs stored (no model runs in the UI); `suggestions=False` shows none."""
         store = Store.open(data_dir)
         server = viser.ViserServer(host=host, port=port, verbose=False)
         server.scene.set_up_direction("-y")
         server.scene.world_axes.visible = False
-        ui = cls(server, store, Suggester(store, model_path, enabled=suggestions), environment)
+        ui = cls(server, store, Suggester(store, model_path, enabled=suggestions, on_the_fly=on_the_fly), environment)
         server.on_client_connect(ui._connect)
         server.on_client_disconnect(ui._disconnect)
         ui._stop = threading.Event()

@@ -40,11 +40,13 @@ class Suggester:
     """Suggestions for captures of one store, computed at most once per capture."""
 
     def __init__(self, store: Store, model_path: str | Path | None = None, *,
-                 min_score: float = MIN_SCORE, threads: int = 1, enabled: bool = True) -> None:
+                 min_score: float = MIN_SCORE, threads: int = 1, enabled: bool = True,
+                 on_the_fly: bool = True) -> None:
         self.store = store
         self.enabled = enabled  # off: the technician labels from scratch (a measured baseline)
-        self.model_path = None if not enabled else (Path(model_path) if model_path
-                                                     else shipped_model_path())
+        # on_the_fly off: stored pre-labels only, no model in this process
+        self.model_path = None if not (enabled and on_the_fly) else (Path(model_path) if model_path
+                                                                    else shipped_model_path())
         self.min_score = min_score
         self.threads = threads
         self._detector = None

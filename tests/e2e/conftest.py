@@ -49,6 +49,8 @@ def ui(labelled_store):
     from app.ui import start_ui
 
     torch.set_num_threads(1)
-    running = start_ui(labelled_store.data_dir)
+    # Stored pre-labels only: these tests draw their boxes, and the shipped detector's live
+    # suggestions would take the clicks (test_ui_technician.py labels with those).
+    running = start_ui(labelled_store.data_dir, on_the_fly=False)
     yield running
     running.stop()

@@ -171,7 +171,8 @@ def test_scripted_technician_with_suggestions(demo):
                 tech.wait_text(rf"Suggestions: \d+ from model {model.name}", timeout_s=60)
                 session = next(iter(ui.views.values())).session
                 proposals = [s.box for s in session.suggestions]
-                boxes = correct(tech, proposals, truth[cap.id], cap.width, cap.height)
+                tolerance = next(iter(ui.views.values())).canvas.tolerance()
+                boxes = correct(tech, proposals, truth[cap.id], cap.width, cap.height, tolerance)
                 next_capture(tech, k + 1, len(order), bool(boxes))
             tech.shot("31-technician-with-suggestions")
             REPORT["with_suggestions"] = {"clicks": tech.clicks, "keys": tech.keys,
@@ -190,34 +191,73 @@ def test_scripted_technician_with_suggestions(demo):
             assert any(iou(want, got) >= KEEP_IOU and got.status == want.status for got in saved)
 
 
-def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int) -> list[Box]:
-    """Accept every suggestion (Enter), fix statuses, delete what is not a door, draw what is
-    missing; returns the boxes left on the capture."""
-    boxes = list(proposals)
-    if boxes:
-        tech.press("Enter")
-        tech.wait_text(rf"Boxes: {len(boxes)} ")
-    unmatched = list(truth)
-    wrong = []
-    for i, box in enumerate(boxes):
+def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolerance: float) -> list[Box]:
+    """What a technician does with the suggestions; returns the boxes left on the capture.
+
+    When every suggestion is a door, Enter accepts them all and wrong statuses are fixed.
+    Otherwise the doors among them are accepted one by one (a click inside each, where no
+    other suggestion or box outline would take the click); the rest are left alone, since a
+    suggestion nobody accepted is never saved. What is still missing is drawn."""
+    unmatched, door_of = list(truth), {}
+    for i, box in enumerate(proposals):
         best = max(unmatched, key=lambda t: iou(t, box), default=None)
         if best is not None and iou(best, box) >= KEEP_IOU:
             unmatched.remove(best)
-            if best.status != box.status:
+            door_of[i] = best
+    if proposals and len(door_of) == len(proposals):
+        tech.press("Enter")
+        tech.wait_text(rf"Boxes: {len(proposals)} ")
+        boxes = list(proposals)
+        for i, want in door_of.items():
+            if want.status != boxes[i].status:
                 select(tech, boxes, i, w, h)
-                tech.press("2" if best.status == DoorStatus.OPEN else "1")
-                boxes[i] = Box(box.x1, box.y1, box.x2, box.y2, best.status)
-        else:
-            wrong.append(i)
-    for i in reversed(wrong):
-        select(tech, boxes, i, w, h)
-        tech.press("x")
-        del boxes[i]
-        tech.wait_text(rf"Boxes: {len(boxes)} ")
+                set_status(tech, want.status, i + 1)
+                boxes[i] = Box(boxes[i].x1, boxes[i].y1, boxes[i].x2, boxes[i].y2, want.status)
+    else:
+        boxes, pending = [], list(range(len(proposals)))
+        for i, want in door_of.items():
+            point = free_point(proposals, pending, i, boxes, tolerance)
+            if point is None:  # buried under other suggestions: drawn like a missing door
+                unmatched.append(want)
+                continue
+            tech.click_pixel(*point, w, h)
+            pending.remove(i)
+            boxes.append(proposals[i])
+            tech.wait_text(rf"Boxes: {len(boxes)} .*selected #\d+")
+            if want.status != proposals[i].status:
+                set_status(tech, want.status)
+            boxes[-1] = Box(proposals[i].x1, proposals[i].y1, proposals[i].x2, proposals[i].y2, want.status)
     for want in unmatched:
         draw(tech, want, w, h, len(boxes) + 1)
         boxes.append(want)
     return boxes
+
+
+def set_status(tech, status: DoorStatus, index: int | None = None) -> None:
+    """The status key for the selected box, and wait until the UI shows it."""
+    name = "open" if status == DoorStatus.OPEN else "closed"
+    tech.press("2" if status == DoorStatus.OPEN else "1")
+    number = r"\d+" if index is None else str(index)
+    tech.wait_text(rf"selected #{number} {name}")
+
+
+def free_point(proposals: list[Box], pending: list[int], index: int, boxes: list[Box],
+               tolerance: float) -> tuple[float, float] | None:
+    """A pixel inside proposals[index] where a click accepts exactly that suggestion: the UI
+    gives a click to a box outline first, then to the first pending suggestion around it."""
+    from app.ui import geometry
+
+    b = proposals[index]
+    margin = 2 * tolerance + 1  # clear of box outlines, with room for the click's rounding
+    for fu in (0.5, 0.3, 0.7, 0.15, 0.85):
+        for fv in (0.5, 0.3, 0.7, 0.15, 0.85):
+            u, v = b.x1 + fu * (b.x2 - b.x1), b.y1 + fv * (b.y2 - b.y1)
+            first = next((j for j in pending if proposals[j].x1 <= u <= proposals[j].x2
+                          and proposals[j].y1 <= v <= proposals[j].y2), None)
+            if first == index and geometry.box_at(boxes, u, v, tolerance=margin) is None \
+                    and geometry.box_at([b], u, v, tolerance=margin) is None:
+                return u, v
+    return None
 
 
 def _write(report: dict) -> None:
