@@ -90,14 +90,23 @@ class _Writer:
             repeat = (1 / 1.2, 1 / 0.18)
         ET.SubElement(a, "material", name="floor", texture="floor", texuniform="true",
                       texrepeat=_fmt(repeat), reflectance="0.05")
-        # Plain walls: cube textures streak on long boxes, and the sensor adds the grain.
+        # Wall paints, each with its building's finish (sim.style.WALL_FINISHES).
         self.paints = [s.wall_rgb, *s.wall_accents]
         for rgb in self.b.space_rgb.values():
             if rgb not in self.paints:
                 self.paints.append(rgb)
         for k, rgb in enumerate(self.paints):
-            ET.SubElement(a, "material", name=f"wall{k}", rgba=_rgba(rgb), specular="0.15",
-                          shininess="0.3")
+            finish = s.wall_finishes[k] if k < len(s.wall_finishes) else "paint"
+            if finish == "paint":
+                ET.SubElement(a, "material", name=f"wall{k}", rgba=_rgba(rgb), specular="0.15",
+                              shininess="0.3")
+                continue
+            # Striped wallpaper: a 2-d checker on a box varies along the wall only.
+            ET.SubElement(a, "texture", name=f"wall{k}", type="2d", builtin="checker",
+                          rgb1=_fmt(rgb), rgb2=_fmt(_shade(rgb, 0.9)), width="64", height="64")
+            repeat = 1 / (2 * s.stripe_width)  # a checker period holds two stripes
+            ET.SubElement(a, "material", name=f"wall{k}", texture=f"wall{k}", texuniform="true",
+                          texrepeat=_fmt((repeat, repeat)), specular="0.15", shininess="0.3")
 
     def box(self, parent, name: str, pos, half, *, rgb=None, material=None, group: int = 0,
             euler=None) -> None:

@@ -12,6 +12,10 @@ import numpy as np
 RGB = tuple[float, float, float]
 
 PANEL_STYLES = ("flat", "panels", "glass", "grooves")
+# How a paint looks on the walls: plain, or striped wallpaper. MuJoCo maps a 2-d texture on a
+# wall box along the wall only, so stripes come out vertical (a grained finish came out as
+# streaks radiating in perspective: left out).
+WALL_FINISHES = ("paint", "stripes")
 HANDLE_STYLES = ("lever", "knob", "bar")
 
 # Palettes of plausible interior colours (0..1 RGB); a style jitters around them.
@@ -63,6 +67,10 @@ class BuildingStyle:
     lights_per_room: int      # 1 or 2 ceiling lights per room
     light_rgb: RGB            # warm or cool light colour
     furniture_density: float  # 0..1, how full rooms are
+    # The finishes of the building's first paints, in order ([wall_rgb, *wall_accents], then
+    # the rooms' own; any paint after these is plain), and the stripe width in m.
+    wall_finishes: tuple[str, ...] = ()
+    stripe_width: float = 0.15
 
 
 def _jitter(rng: np.random.Generator, rgb: RGB, amount: float = 0.05) -> RGB:
@@ -86,7 +94,12 @@ def random_door_model(rng: np.random.Generator) -> DoorModel:
 
 
 def random_style(rng: np.random.Generator) -> BuildingStyle:
-    """Draw a building's style; every choice comes from `rng`, so a seed fixes the look."""
+    """Draw a building's style; every choice comes from `rng`, so a seed fixes the look.
+
+    The wall finishes come from a generator seeded with `rng`'s state, not from `rng` itself:
+    they were added later, and drawing them from `rng` would have moved every floor plan,
+    pose and door state drawn after the style (the data sets made before keep their layouts)."""
+    finishes_rng = np.random.default_rng([int(rng.bit_generator.state["state"]["state"]) % 2 ** 63, 7])
     n_models = int(rng.integers(1, 4))
     models = tuple(random_door_model(rng) for _ in range(n_models))
     # The first model is the building's main door; the others are rarer.
@@ -112,4 +125,11 @@ def random_style(rng: np.random.Generator) -> BuildingStyle:
         lights_per_room=int(rng.integers(1, 3)),
         light_rgb=_jitter(rng, (1.0, 0.95, 0.85) if rng.random() < 0.6 else (0.92, 0.96, 1.0), 0.02),
         furniture_density=float(rng.uniform(0.4, 1.0)),
+        **_wall_finishes(finishes_rng),
     )
+
+
+def _wall_finishes(rng: np.random.Generator) -> dict:
+    """About a third of the paints striped, the rest plain."""
+    finishes = tuple(str(rng.choice(WALL_FINISHES, p=[0.65, 0.35])) for _ in range(3))
+    return {"wall_finishes": finishes, "stripe_width": float(rng.choice([0.05, 0.1, 0.15, 0.25]))}

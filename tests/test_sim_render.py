@@ -235,3 +235,20 @@ def test_night_is_dimmer_than_day_and_leaves_some_rooms_dark(camera):
              for s in range(3)]
     assert all(0 < len(d) < 20 for d in darks)
     assert draw_lighting("day", names, np.random.default_rng(0)).dark_spaces == frozenset()
+
+
+def test_striped_wallpaper_shows_stripes_where_paint_is_plain(camera):
+    import dataclasses
+
+    plain = row_of_rooms(1)
+    plain = dataclasses.replace(plain, style=dataclasses.replace(plain.style, wall_finishes=("paint",) * 3))
+    striped = dataclasses.replace(plain, style=dataclasses.replace(
+        plain.style, wall_finishes=("stripes",) * 3, stripe_width=0.25))
+    pose = Pose(1.5, 2.0, 0.0, 1.2)  # facing the end wall x = 6, 4.5 m away, eyes at 1.2 m
+
+    def banding(building) -> float:
+        rgb, _ = render(building, pose, [], camera)
+        patch = rgb[90:150, 100:220].astype(float).mean(axis=2)  # wall only: above the skirting
+        return max(patch.mean(axis=0).std(), patch.mean(axis=1).std())
+
+    assert banding(striped) > 3 * banding(plain) and banding(striped) > 2.0
