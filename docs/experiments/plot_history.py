@@ -1,0 +1,87 @@
+"""Learning curves of a training run, for the model card: loss and held-out AP per epoch.
+
+    .venv/bin/python docs/experiments/plot_history.py RUN.work/history.jsonl OUT.png [--title T]
+
+Reads the `history.jsonl` that `models.train.train` appends to at each epoch's end (training
+loss, and with --val the held-out loss and AP@0.5 per status in both modes) and writes one PNG
+with two panels: losses on the left, AP on the right. It also prints the epoch table in the
+card's Markdown layout.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+
+
+def read(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def minutes(history: list[dict]) -> list[float]:
+    """Training minutes up to each epoch's end. A resumed run's clock restarts at 0, so each
+    restart adds the minutes before it."""
+    out, offset, previous = [], 0.0, 0.0
+    for r in history:
+        if r["seconds"] < previous:
+            offset += previous
+        previous = r["seconds"]
+        out.append((offset + r["seconds"]) / 60)
+    return out
+
+
+def markdown(history: list[dict]) -> str:
+    rows = ["| epoch | training loss | held-out loss | AP@0.5 standard closed / open | paper closed / open | minutes |",
+            "|---|---|---|---|---|---|"]
+    for r, spent in zip(history, minutes(history)):
+        v = r.get("val") or {}
+        std, paper = v.get("ap50") or {}, v.get("ap50_paper") or {}
+        rows.append(f"| {r['epoch']} | {r['loss']:.2f} | {v.get('loss', float('nan')):.2f} | "
+                    f"{std.get('closed', 0):.3f} / {std.get('open', 0):.3f} | "
+                    f"{paper.get('closed', 0):.3f} / {paper.get('open', 0):.3f} | {spent:.1f} |")
+    return "\n".join(rows)
+
+
+def plot(history: list[dict], out: Path, title: str) -> None:
+    epochs = [r["epoch"] for r in history]
+    figure, (losses, ap) = plt.subplots(1, 2, figsize=(11, 4))
+    lines = losses.plot(epochs, [r["loss"] for r in history], "o-", label="training (all groups and layers)")
+    held_out = [(r["epoch"], r["val"]["loss"]) for r in history if r.get("val")]
+    if held_out:  # another scale: the inference queries' last layer only
+        twin = losses.twinx()
+        lines += twin.plot(*zip(*held_out), "s-", color="tab:orange", label="held-out (inference queries)")
+        twin.set_ylabel("held-out loss")
+    losses.set(xlabel="epoch", ylabel="training loss", title="loss")
+    losses.legend(lines, [line.get_label() for line in lines], loc="upper right")
+    for key, style, mode in (("ap50", "-", "standard"), ("ap50_paper", "--", "paper (ρc 0.75)")):
+        for status, colour in (("closed", "tab:red"), ("open", "tab:green")):
+            points = [(r["epoch"], r["val"][key][status]) for r in history
+                      if r.get("val") and r["val"].get(key, {}).get(status) is not None]
+            if points:
+                ap.plot(*zip(*points), style, color=colour, marker="o", label=f"{status}, {mode}")
+    ap.set(xlabel="epoch", ylabel="AP@0.5", ylim=(0, 1), title="held-out AP@0.5")
+    ap.grid(alpha=0.3)
+    ap.legend(loc="upper left", fontsize=8)
+    figure.suptitle(title)
+    figure.tight_layout()
+    figure.savefig(out, dpi=100)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("history", type=Path)
+    parser.add_argument("out", type=Path)
+    parser.add_argument("--title", default="general detector (small), from scratch")
+    args = parser.parse_args()
+    history = read(args.history)
+    plot(history, args.out, args.title)
+    print(markdown(history))
+
+
+if __name__ == "__main__":
+    main()
