@@ -3,7 +3,9 @@
     detector = train(Detector.build("small"), samples, general_recipe("small"), workdir="run/")
 
 Every epoch ends with `workdir/last.pt` (weights, optimizer, position, history); a run started
-again with the same workdir resumes there. Randomness (shuffling, augmentation, dropout) is
+again with the same workdir resumes there. With held-out samples, `workdir/best.pt` also keeps
+the weights of the epoch with the best held-out AP so far (`best_score`): a long run that starts
+to overfit has not lost its best epoch. Randomness (shuffling, augmentation, dropout) is
 drawn from (seed, epoch, step), so a resumed run equals an uninterrupted one.
 """
 from __future__ import annotations
@@ -100,6 +102,15 @@ def validate(detector: Detector, samples: list[Sample], criterion, batch_size: i
     return result
 
 
+def best_score(val: dict) -> float:
+    """What `best.pt` keeps the maximum of: mean standard AP@0.5 over the statuses (a status
+    with no held-out door counts 0); without metrics, minus the held-out loss."""
+    aps = val.get("ap50")
+    if not aps:
+        return -val["loss"]
+    return float(np.mean([ap or 0.0 for ap in aps.values()]))
+
+
 def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir: "str | Path",
           callback: Callable[[Progress], None] | None = None, threads: int | None = None, seed: int = 0,
           val_samples: list[Sample] | None = None) -> Detector:
@@ -131,6 +142,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
     steps_per_epoch = math.ceil(len(samples) / recipe.batch_size)
     total_steps = steps_per_epoch * recipe.epochs
     epoch, done_in_epoch, history, epoch_losses = 0, 0, [], []
+    best = None  # {"epoch", "score"} of workdir/best.pt
 
     # Resume from the last checkpoint of this workdir (same recipe and config only).
     last = workdir / "last.pt"
@@ -143,12 +155,13 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(run["optimizer"])
         epoch, done_in_epoch, history = run["epoch"], run["step_in_epoch"], run["history"]
+        best = run.get("best")
         epoch_losses = list(run.get("epoch_losses", []))  # the stopped epoch's steps so far
 
     def save() -> None:
         train_state = {"optimizer": optimizer.state_dict(), "epoch": epoch, "step_in_epoch": done_in_epoch,
                        "history": history, "recipe": recipe.to_dict(), "seed": seed,
-                       "epoch_losses": epoch_losses}
+                       "epoch_losses": epoch_losses, "best": best}
         checkpoint.save_file(last, checkpoint.checkpoint_payload(
             model.state_dict(), cfg.to_dict(), detector.meta, train_state))
 
@@ -193,6 +206,10 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
             record["val"] = validate(detector, val_samples, criterion, recipe.batch_size)
         history.append(record)
         epoch, done_in_epoch, epoch_losses = epoch + 1, 0, []
+        if val_samples and (best is None or best_score(record["val"]) > best["score"]):
+            best = {"epoch": epoch, "score": best_score(record["val"])}
+            checkpoint.save_file(workdir / "best.pt", checkpoint.checkpoint_payload(
+                model.state_dict(), cfg.to_dict(), {**detector.meta, "best": {**best, "val": record["val"]}}))
         save()
         with open(workdir / "history.jsonl", "a") as log:
             log.write(json.dumps(record) + "\n")
@@ -204,7 +221,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
             except Stop:
                 return detector_eval(detector)
     detector.meta.update({"recipe": recipe.to_dict(), "seed": seed, "history": history,
-                          "train_images": len(samples)})
+                          "train_images": len(samples), **({"best": best} if best else {})})
     return detector_eval(detector)
 
 

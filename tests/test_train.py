@@ -142,3 +142,35 @@ def test_recipes_are_plain_data_with_the_papers_defaults():
 def test_no_samples_is_a_model_error(tmp_path):
     with pytest.raises(ModelError, match="no training samples"):
         train(tiny_detector(), [], TINY, workdir=tmp_path)
+
+
+def test_best_epoch_is_kept_by_held_out_ap_and_survives_a_resume(tmp_path):
+    from models import checkpoint
+    from models.train import best_score
+
+    recipe = TINY.with_(epochs=4)
+    held_out = SAMPLES[:2]
+    scores = []
+
+    def stop_after_two(p):
+        if p.epoch_done:
+            scores.append(best_score(p.val))
+            if p.epoch == 2:
+                raise Stop()
+    train(tiny_detector(), SAMPLES, recipe, workdir=tmp_path, callback=stop_after_two, val_samples=held_out)
+    detector = train(tiny_detector(), SAMPLES, recipe, workdir=tmp_path, val_samples=held_out,
+                     callback=lambda p: scores.append(best_score(p.val)) if p.epoch_done else None)
+    assert len(scores) == 4
+    want = int(np.argmax(scores)) + 1  # the first of equal scores: a later tie does not replace it
+    best = checkpoint.load_file(tmp_path / "best.pt")
+    assert detector.meta["best"]["epoch"] == best["meta"]["best"]["epoch"] == want
+    assert best["meta"]["best"]["score"] == pytest.approx(max(scores))
+    same = all(torch.equal(a, b) for a, b in zip(weights(Detector.load(tmp_path / "best.pt")), weights(detector)))
+    assert same == (want == 4)  # kept weights are the last epoch's only when it was the best
+
+
+def test_best_score_is_mean_standard_ap_else_minus_loss():
+    from models.train import best_score
+
+    assert best_score({"loss": 2.0, "ap50": {"closed": 0.6, "open": None}}) == pytest.approx(0.3)
+    assert best_score({"loss": 2.0}) == -2.0

@@ -55,6 +55,7 @@ def test_train_general_then_predict(tmp_path, capsys):
 @pytest.mark.parametrize("argv,message", [
     (["train-general", "--dataset", "{tmp}/nowhere", "--out", "{tmp}/x.pt"], "no annotations.json"),
     (["train-general", "--dataset", "{tmp}/b", "--out", "{tmp}/x.pt", "--epochs", "0"], "--epochs must be"),
+    (["train-general", "--dataset", "{tmp}/b", "--out", "{tmp}/x.pt", "--keep", "best"], "give the held-out buildings with --val"),
     (["predict", "--model", "{tmp}/missing.pt", "{tmp}/b/images/0.png"], "does not exist"),
     (["predict", "--model", "{tmp}/b/annotations.json", "{tmp}/b/images/0.png"], "not a readable torch checkpoint"),
 ])
@@ -64,6 +65,22 @@ def test_bad_input_is_one_line_and_status_2(tmp_path, capsys, argv, message):
     err = capsys.readouterr().err
     assert status == 2 and message in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "x.pt").exists()
+
+
+def test_keep_best_writes_the_best_held_out_epoch(tmp_path, capsys):
+    write_coco(tmp_path / "train" / "building_00")
+    held_out = write_coco(tmp_path / "held_out", n=2)
+    out = tmp_path / "gd.pt"
+    status = main(["train-general", "--dataset", str(tmp_path / "train"), "--val", str(held_out), "--out", str(out),
+                   "--epochs", "2", "--keep", "best", "--threads", "1", "--json", "--data", str(tmp_path / "d")])
+    assert status == 0
+    document = json.loads(capsys.readouterr().out)
+    best = document["best"]
+    assert document["kept"] == "best" and best["epoch"] in (1, 2)
+    kept, from_workdir = Detector.load(out), Detector.load(tmp_path / "gd.pt.work" / "best.pt")
+    assert all(torch.equal(a, b) for a, b in zip(kept.model.state_dict().values(),
+                                                 from_workdir.model.state_dict().values()))
+    assert kept.meta["kept"] == "best" and len(kept.meta["history"]) == 2
 
 
 def test_missing_image_is_named_before_training(tmp_path, capsys):

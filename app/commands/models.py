@@ -26,6 +26,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     train.add_argument("--init", metavar="CKPT", help="start from our checkpoint or the official DETR .pth")
     train.add_argument("--epochs", type=int, help="override the recipe's number of epochs")
     train.add_argument("--val", nargs="*", default=[], metavar="DIR", help="held-out COCO folders (loss, AP per epoch)")
+    train.add_argument("--keep", choices=["last", "best"], default="last",
+                       help="write the last epoch's weights (default), or with --val the epoch with the "
+                            "best held-out AP (then --val is no longer an unseen test)")
     train.add_argument("--workdir", metavar="DIR", help="epoch checkpoints and resume (default CKPT.work/)")
     train.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     train.add_argument("--seed", type=int, default=0)
@@ -89,6 +92,7 @@ def initial_detector(args):
 
 def train_general(args) -> int:
     from app.cli import emit
+    from models import Detector
     from models.recipes import general_recipe
     from models.train import train
 
@@ -96,6 +100,8 @@ def train_general(args) -> int:
         raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
     if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
+    if args.keep == "best" and not args.val:
+        raise UsageError("--keep best picks the epoch by its held-out AP: give the held-out buildings with --val")
     samples = load_samples(args.dataset)
     val = load_samples(args.val) if args.val else None
     detector = initial_detector(args)
@@ -115,14 +121,19 @@ def train_general(args) -> int:
     detector = train(detector, samples, recipe, workdir=workdir, callback=report, threads=args.threads,
                      seed=args.seed, val_samples=val)
     seconds = time.monotonic() - started
+    history, best = detector.meta.get("history", []), detector.meta.get("best")
+    kept = f"epoch {recipe.epochs}"
+    if args.keep == "best":  # the weights of best.pt, with the whole run's meta
+        detector.model.load_state_dict(Detector.load(workdir / "best.pt").model.state_dict())
+        kept = f"epoch {best['epoch']} (best held-out AP, mean {best['score']:.3f})"
     detector.save(out, {"kind": "general", "datasets": [str(p) for p in coco_folders(args.dataset)],
-                        "train_seconds": round(seconds, 1)})
-    history = detector.meta.get("history", [])
+                        "train_seconds": round(seconds, 1), "kept": args.keep})
     document = {"out": str(out), "config": detector.config.name, "recipe": recipe.to_dict(),
                 "images": len(samples), "epochs": recipe.epochs, "seconds": round(seconds, 1),
-                "final_loss": history[-1]["loss"] if history else None, "history": history}
+                "final_loss": history[-1]["loss"] if history else None, "history": history,
+                "kept": args.keep, "best": best}
     emit(args, document, f"trained {detector.config.name} on {len(samples)} images for {recipe.epochs} epochs "
-                         f"in {seconds / 60:.1f} min -> {out}")
+                         f"in {seconds / 60:.1f} min -> {out} (weights of {kept})")
     return 0
 
 
