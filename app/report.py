@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import json
 import re
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -142,49 +143,49 @@ def write_report(store, environment, report: dict[str, Any], out_dir: str | Path
 
 def plot_ap(report: dict[str, Any], path: Path) -> Path:
     """AP per status (%) against the % of the building's data used for training; GD dashed."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     rows = [r for r in report["rows"] if r["name"] in FRACTION_OF and r["name"] != "QD100"]
-    figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=120)
-    for status, colour in (("closed", "tab:red"), ("open", "tab:green")):
-        points = [(FRACTION_OF[r["name"]], 100 * r["ap"][status]) for r in rows if r["ap"][status] is not None]
-        if points:
-            axes.plot(*zip(*points), marker="o", color=colour, label=f"{status}")
-        gd = next((r for r in rows if r["name"] == "GD" and r["ap"][status] is not None), None)
-        if gd is not None:
-            axes.axhline(100 * gd["ap"][status], color=colour, linestyle="--", linewidth=1,
-                         label=f"GD baseline ({status})")
-    axes.set(xlabel="% of the building's data used for fine-tuning", ylabel=f"AP (%, {report['mode']} mode)",
-             title=f"{report['environment']}: AP vs labelled data", xticks=[0, 25, 50, 75], ylim=(0, 100))
-    axes.grid(alpha=0.3)
-    axes.legend(fontsize=8)
-    figure.tight_layout()
-    figure.savefig(path)
-    plt.close(figure)
+    with _plot(path) as axes:
+        for status, colour in (("closed", "tab:red"), ("open", "tab:green")):
+            points = [(FRACTION_OF[r["name"]], 100 * r["ap"][status]) for r in rows if r["ap"][status] is not None]
+            if points:
+                axes.plot(*zip(*points), marker="o", color=colour, label=f"{status}")
+            gd = next((r for r in rows if r["name"] == "GD" and r["ap"][status] is not None), None)
+            if gd is not None:
+                axes.axhline(100 * gd["ap"][status], color=colour, linestyle="--", linewidth=1,
+                             label=f"GD baseline ({status})")
+        axes.set(xlabel="% of the building's data used for fine-tuning", ylabel=f"AP (%, {report['mode']} mode)",
+                 title=f"{report['environment']}: AP vs labelled data", xticks=[0, 25, 50, 75], ylim=(0, 100))
     return path
 
 
 def plot_sweep(report: dict[str, Any], path: Path) -> Path:
     """TP%, FP%, BFD% of GT doors against rho_c for the latest qualified detector."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
     sweep = report["sweep"]
     rows = sweep["rows"]
     rho = [r["rho_c"] for r in rows]
-    figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=120)
-    for kind, colour in (("tp", "tab:green"), ("fp", "tab:orange"), ("bfd", "tab:red")):
-        axes.plot(rho, [r[f"{kind}_pct"] if r[f"{kind}_pct"] is not None else float("nan") for r in rows],
-                  marker=".", color=colour, label=f"{kind.upper()} %")
-    axes.axvline(report["rho_c"] or 0.75, color="grey", linestyle=":", linewidth=1, label="ρc used")
-    axes.set(xlabel="confidence threshold ρc", ylabel="% of GT doors",
-             title=f"{report['environment']}: {sweep['name']} robot metrics vs ρc")
-    axes.grid(alpha=0.3)
-    axes.legend(fontsize=8)
-    figure.tight_layout()
-    figure.savefig(path)
-    plt.close(figure)
+    with _plot(path) as axes:
+        for kind, colour in (("tp", "tab:green"), ("fp", "tab:orange"), ("bfd", "tab:red")):
+            axes.plot(rho, [r[f"{kind}_pct"] if r[f"{kind}_pct"] is not None else float("nan") for r in rows],
+                      marker=".", color=colour, label=f"{kind.upper()} %")
+        axes.axvline(report["rho_c"] or 0.75, color="grey", linestyle=":", linewidth=1, label="ρc used")
+        axes.set(xlabel="confidence threshold ρc", ylabel="% of GT doors",
+                 title=f"{report['environment']}: {sweep['name']} robot metrics vs ρc")
     return path
+
+
+@contextmanager
+def _plot(path: Path):
+    """One report figure: yields its axes, then adds grid and legend and writes `path`."""
+    import matplotlib
+    matplotlib.use("Agg")  # no display on a server
+    import matplotlib.pyplot as plt
+
+    figure, axes = plt.subplots(figsize=(5.5, 3.8), dpi=120)
+    try:
+        yield axes
+        axes.grid(alpha=0.3)
+        axes.legend(fontsize=8)
+        figure.tight_layout()
+        figure.savefig(path)
+    finally:
+        plt.close(figure)

@@ -133,22 +133,13 @@ class Results:
             return self.add_model("general", absolute, name=name or "GD", sha256=sha256)
 
     def model(self, model_id: int) -> ModelRecord:
-        rows = list(self.store.db["models"].rows_where("id = ?", [int(model_id)]))
-        if not rows:
-            raise StoreError(f"no model with id {model_id}")
-        return _model(rows[0])
+        return _model(self._row("models", model_id, "model"))
 
     def models(self, *, environment_id: int | None = None, kind: str | None = None,
                fraction: int | None = None, fresh_only: bool = False) -> list[ModelRecord]:
         """Model rows, oldest first."""
-        where, params = [], []
-        for column, value in (("environment_id", environment_id), ("kind", kind), ("fraction", fraction)):
-            if value is not None:
-                where.append(f"{column} = ?")
-                params.append(value)
-        if fresh_only:
-            where.append("stale = 0")
-        rows = self.store.db["models"].rows_where(" AND ".join(where) or None, params, order_by="id")
+        rows = self._rows("models", {"environment_id": environment_id, "kind": kind, "fraction": fraction},
+                          fresh_only)
         return [_model(row) for row in rows]
 
     def current_model(self, environment_id: int, fraction: int) -> ModelRecord | None:
@@ -160,6 +151,20 @@ class Results:
     def model_for_job(self, job_id: int) -> ModelRecord | None:
         rows = list(self.store.db["models"].rows_where("job_id = ?", [int(job_id)]))
         return _model(rows[0]) if rows else None
+
+    def _row(self, table: str, row_id: int, what: str) -> dict[str, Any]:
+        rows = list(self.store.db[table].rows_where("id = ?", [int(row_id)]))
+        if not rows:
+            raise StoreError(f"no {what} with id {row_id}")
+        return rows[0]
+
+    def _rows(self, table: str, equal: dict[str, Any], fresh_only: bool):
+        """Rows of `table` whose columns equal the non-None values of `equal`, oldest first."""
+        clauses = [f"{column} = ?" for column, value in equal.items() if value is not None]
+        params = [value for value in equal.values() if value is not None]
+        if fresh_only:
+            clauses.append("stale = 0")
+        return self.store.db[table].rows_where(" AND ".join(clauses) or None, params, order_by="id")
 
     def resolve(self, path: str | Path) -> Path:
         """A stored model path as a file path (relative ones are inside the data directory)."""
@@ -199,24 +204,14 @@ class Results:
         return self.evaluation(evaluation_id)
 
     def evaluation(self, evaluation_id: int) -> EvaluationRecord:
-        rows = list(self.store.db["evaluations"].rows_where("id = ?", [int(evaluation_id)]))
-        if not rows:
-            raise StoreError(f"no evaluation with id {evaluation_id}")
-        return _evaluation(rows[0])
+        return _evaluation(self._row("evaluations", evaluation_id, "evaluation"))
 
     def evaluations(self, *, environment_id: int | None = None, model_id: int | None = None,
                     mode: str | None = None, split: str | None = None,
                     fresh_only: bool = False) -> list[EvaluationRecord]:
         """Evaluation rows, oldest first."""
-        where, params = [], []
-        for column, value in (("environment_id", environment_id), ("model_id", model_id),
-                              ("mode", mode), ("split", split)):
-            if value is not None:
-                where.append(f"{column} = ?")
-                params.append(value)
-        if fresh_only:
-            where.append("stale = 0")
-        rows = self.store.db["evaluations"].rows_where(" AND ".join(where) or None, params, order_by="id")
+        rows = self._rows("evaluations", {"environment_id": environment_id, "model_id": model_id,
+                                          "mode": mode, "split": split}, fresh_only)
         return [_evaluation(row) for row in rows]
 
     def latest_evaluation(self, model_id: int, environment_id: int, split: str,
