@@ -342,8 +342,8 @@ def qualify_job(ctx: JobContext) -> None:
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{tag}"
 
     def on_progress(progress: Progress) -> None:
-        if not progress.epoch_done and progress.step == progress.epoch * (progress.steps // progress.epochs):
-            return  # an epoch's last step: its end, checkpoint saved, is reported (and stops) next
+        if progress.last_step_of_epoch:
+            return  # its epoch's end, checkpoint saved, is reported (and can stop the job) next
         ctx.report(TRAINING_SHARE * progress.fraction, epoch=progress.epoch, epochs=progress.epochs,
                    loss=progress.loss, eta_s=progress.eta_s, force=progress.epoch_done)
 

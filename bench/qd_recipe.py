@@ -50,8 +50,9 @@ def recipe_named(name: str) -> Recipe:
         return Recipe(name="paper-qd", epochs=40)
     if name == "small-qd":
         return SMALL_QUALIFIED
-    if name.startswith("small-qd-") and name.rsplit("-", 1)[1].isdigit():
-        return SMALL_QUALIFIED.with_(name=name, epochs=int(name.rsplit("-", 1)[1]))
+    prefix, _, epochs = name.rpartition("-")
+    if prefix == "small-qd" and epochs.isdigit():
+        return SMALL_QUALIFIED.with_(name=name, epochs=int(epochs))
     sys.exit(f"unknown recipe {name!r}; use paper-qd, small-qd or small-qd-N (N epochs)")
 
 

@@ -46,6 +46,11 @@ class Progress:
     epoch_done: bool = False  # True once per epoch, after its checkpoint is saved
     val: dict | None = field(default=None)  # then: held-out "loss", "ap50", "ap50_paper"
 
+    @property
+    def last_step_of_epoch(self) -> bool:
+        """A step report for an epoch's last step; its epoch_done report (checkpoint saved) follows."""
+        return not self.epoch_done and self.step == self.epoch * (self.steps // self.epochs)
+
 
 def lr_factor(recipe: Recipe, step: int, total: int) -> float:
     """Multiplier of the base learning rates at optimizer step `step` of `total`."""
@@ -206,8 +211,9 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
             record["val"] = validate(detector, val_samples, criterion, recipe.batch_size)
         history.append(record)
         epoch, done_in_epoch, epoch_losses = epoch + 1, 0, []
-        if val_samples and (best is None or best_score(record["val"]) > best["score"]):
-            best = {"epoch": epoch, "score": best_score(record["val"])}
+        score = best_score(record["val"]) if val_samples else None
+        if score is not None and (best is None or score > best["score"]):
+            best = {"epoch": epoch, "score": score}
             checkpoint.save_file(workdir / "best.pt", checkpoint.checkpoint_payload(
                 model.state_dict(), cfg.to_dict(), {**detector.meta, "best": {**best, "val": record["val"]}}))
         save()

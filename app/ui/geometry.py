@@ -109,6 +109,12 @@ def on_edge(box: Box, u: float, v: float, tolerance: float) -> bool:
     return near_v or near_h
 
 
+def box_containing(boxes: Sequence[Box], u: float, v: float) -> int | None:
+    """Index of the first box with (u, v) inside it (edges included), or None: which
+    suggestion a click accepts."""
+    return next((i for i, b in enumerate(boxes) if b.x1 <= u <= b.x2 and b.y1 <= v <= b.y2), None)
+
+
 def box_at(boxes: Sequence[Box], u: float, v: float, tolerance: float) -> int | None:
     """Index of the box a click at (u, v) selects, or None.
 

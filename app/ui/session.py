@@ -227,10 +227,10 @@ class LabelSession:
             if hit is not None:
                 self.selected = hit
                 return
-            for i, s in enumerate([] if draw_only else self.suggestions):
-                if s.box.x1 <= u <= s.box.x2 and s.box.y1 <= v <= s.box.y2:
-                    self.accept(i)
-                    return
+            inside = None if draw_only else geometry.box_containing([s.box for s in self.suggestions], u, v)
+            if inside is not None:
+                self.accept(inside)
+                return
             self.selected = None
             self.first_corner = (u, v)
 

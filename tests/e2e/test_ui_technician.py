@@ -7,6 +7,7 @@ must sit at the clicked pixels (±2 px) with the right status.
 """
 import json
 import os
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -74,9 +75,7 @@ def draw(tech, box: Box, w: int, h: int, n_after: int) -> tuple:
     tech.wait_text("click the opposite corner")
     pb = tech.pixel_of_screen(*tech.click_pixel(*b, w, h, shift=True), w, h)
     tech.wait_text(rf"Boxes: {n_after} .*selected #{n_after}")
-    name = "open" if box.status == DoorStatus.OPEN else "closed"
-    tech.press("2" if box.status == DoorStatus.OPEN else "1")
-    tech.wait_text(rf"selected #{n_after} {name}")
+    set_status(tech, box.status, n_after)
     return pa, pb
 
 
@@ -212,7 +211,7 @@ def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolera
             if want.status != boxes[i].status:
                 select(tech, boxes, i, w, h)
                 set_status(tech, want.status, i + 1)
-                boxes[i] = Box(boxes[i].x1, boxes[i].y1, boxes[i].x2, boxes[i].y2, want.status)
+                boxes[i] = replace(boxes[i], status=want.status)
     else:
         boxes, pending = [], list(range(len(proposals)))
         for i, want in door_of.items():
@@ -226,7 +225,7 @@ def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolera
             tech.wait_text(rf"Boxes: {len(boxes)} .*selected #\d+")
             if want.status != proposals[i].status:
                 set_status(tech, want.status)
-            boxes[-1] = Box(proposals[i].x1, proposals[i].y1, proposals[i].x2, proposals[i].y2, want.status)
+            boxes[-1] = replace(proposals[i], status=want.status)
     for want in unmatched:
         draw(tech, want, w, h, len(boxes) + 1)
         boxes.append(want)
@@ -252,9 +251,8 @@ def free_point(proposals: list[Box], pending: list[int], index: int, boxes: list
     for fu in (0.5, 0.3, 0.7, 0.15, 0.85):
         for fv in (0.5, 0.3, 0.7, 0.15, 0.85):
             u, v = b.x1 + fu * (b.x2 - b.x1), b.y1 + fv * (b.y2 - b.y1)
-            first = next((j for j in pending if proposals[j].x1 <= u <= proposals[j].x2
-                          and proposals[j].y1 <= v <= proposals[j].y2), None)
-            if first == index and geometry.box_at(boxes, u, v, tolerance=margin) is None \
+            first = geometry.box_containing([proposals[j] for j in pending], u, v)
+            if first is not None and pending[first] == index and geometry.box_at(boxes, u, v, tolerance=margin) is None \
                     and geometry.box_at([b], u, v, tolerance=margin) is None:
                 return u, v
     return None
