@@ -1,12 +1,15 @@
 """A scripted technician labels demo captures in the browser: from scratch, then with suggestions.
 
 The technician's "eyes" are the simulator's ground truth for each capture (the demo building,
-simulated by `app.demo.ensure_demo` with its output kept). Every click and key is counted; the
-figures go to test-artifacts/technician.json and are printed. From scratch, every saved box
-must sit at the clicked pixels (±2 px) with the right status.
+simulated by `app.demo.ensure_demo` with its output kept). Both runs label the same first N
+captures of the protocol order, each in its own copy of the unlabelled demo store, so the two
+counts compare like with like. Every click and key is counted; the figures go to
+test-artifacts/technician.json and are printed. From scratch, every saved box must sit at the
+clicked pixels (±2 px) with the right status.
 """
 import json
 import os
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -28,10 +31,16 @@ def demo(tmp_path_factory):
 
     os.environ.setdefault("MUJOCO_GL", "osmesa")
     root = tmp_path_factory.mktemp("technician")
-    store = Store.open(root / "data")
+    store = Store.open(root / "scratch")
     env = ensure_demo(store, spacing=2.0, heights=(0.7,), sim_dir=root / "sim")
     (building,) = (root / "sim").glob("building_*")
-    return store, env, truth_by_capture(store, env, building)
+    truth = truth_by_capture(store, env, building)
+    store.close()  # copied while nothing writes: the same captures, ids and quarters
+    shutil.copytree(root / "scratch", root / "suggested")
+    stores = {name: Store.open(root / name) for name in ("scratch", "suggested")}
+    yield stores, env, truth
+    for each in stores.values():
+        each.close()
 
 
 def truth_by_capture(store, env, sim_dir: Path) -> dict[int, list[Box]]:
@@ -100,15 +109,17 @@ def next_capture(tech, position: int, total: int, had_boxes: bool) -> None:
 
 
 REPORT: dict = {"captures_each": N}
+BURIED: list[Box] = []  # good suggestions no click could take alone, so drawn again
 
 
 def test_scripted_technician_from_scratch(demo):
     from app.ui import start_ui
     from app.ui.session import protocol_order
 
-    store, env, truth = demo
+    stores, env, truth = demo
+    store = stores["scratch"]
     order = protocol_order(store.captures(env.id))
-    assert len(order) >= 2 * N
+    assert len(order) >= N
     ui = start_ui(store.data_dir, suggestions=False)
     try:
         with browser_page(ui.url) as tech:
@@ -147,7 +158,8 @@ def test_scripted_technician_with_suggestions(demo):
     from app.ui.session import protocol_order
     from app.ui.suggestions import shipped_model_path
 
-    store, env, truth = demo
+    stores, env, truth = demo
+    store = stores["suggested"]
     model = shipped_model_path()
     if model is None:
         pytest.skip("no shipped general detector (models/weights/general-small.pt) to suggest boxes")
@@ -156,16 +168,9 @@ def test_scripted_technician_with_suggestions(demo):
     try:
         with browser_page(ui.url) as tech:
             tech.sign_in("script")
-            shown = int(tech.wait_text(r"Capture \d+ / ").split()[1])
+            tech.wait_text(rf"Capture 1 / {len(order)}")
             tech.close_toasts()
-            while shown < N + 1:  # on to capture N + 1 (the scratch test labelled those before)
-                tech.press("n")
-                shown += 1
-                tech.wait_text(rf"Capture {shown} / ")
-            if shown > N + 1:
-                pytest.skip(f"the session opened at capture {shown}, after the {N} from scratch")
-            tech.clicks = tech.keys = 0
-            for k, cap in enumerate(order[N:2 * N], start=N):
+            for k, cap in enumerate(order[:N]):
                 tech.wait_text(rf"Capture {k + 1} / {len(order)} · id {cap.id}\b")
                 tech.wait_text(rf"Suggestions: \d+ from model {model.name}", timeout_s=60)
                 session = next(iter(ui.views.values())).session
@@ -176,14 +181,14 @@ def test_scripted_technician_with_suggestions(demo):
             tech.shot("31-technician-with-suggestions")
             REPORT["with_suggestions"] = {"clicks": tech.clicks, "keys": tech.keys,
                                           "actions_per_capture": (tech.clicks + tech.keys) / N,
-                                          "model": model.name}
+                                          "model": model.name, "good_but_buried": len(BURIED)}
     finally:
         ui.stop()
     if "from_scratch" in REPORT:
         REPORT["ratio"] = (REPORT["with_suggestions"]["actions_per_capture"]
                            / REPORT["from_scratch"]["actions_per_capture"])
     _write(REPORT)
-    for cap in order[N:2 * N]:
+    for cap in order[:N]:
         saved = store.boxes(cap.id)
         assert len(saved) == len(truth[cap.id]), (cap.id, saved, truth[cap.id])
         for want in truth[cap.id]:
@@ -217,6 +222,7 @@ def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolera
         for i, want in door_of.items():
             point = free_point(proposals, pending, i, boxes, tolerance)
             if point is None:  # buried under other suggestions: drawn like a missing door
+                BURIED.append(want)
                 unmatched.append(want)
                 continue
             tech.click_pixel(*point, w, h)
