@@ -10,6 +10,7 @@ drawn from (seed, epoch, step), so a resumed run equals an uninterrupted one.
 """
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import time
@@ -131,8 +132,24 @@ def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir:
         torch.set_num_threads(previous_threads)
 
 
+def run_fingerprint(model: torch.nn.Module, samples: list[Sample]) -> str:
+    """sha256 of the starting weights and the training set (image, boxes, labels of each sample):
+    a workdir's checkpoint may only resume the run that wrote it."""
+    digest = hashlib.sha256()
+    for name, tensor in model.state_dict().items():
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    for sample in samples:
+        image = sample.image
+        digest.update(image.tobytes() if isinstance(image, np.ndarray) else str(image).encode())
+        digest.update(sample.boxes.tobytes())
+        digest.update(sample.labels.tobytes())
+    return digest.hexdigest()
+
+
 def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
     model, cfg = detector.model, detector.config
+    start = run_fingerprint(model, samples)
     if recipe.freeze_stem:
         freeze_stem(model.backbone[0])
     criterion = build_criterion(
@@ -157,6 +174,9 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
         if run.get("recipe") != recipe.to_dict() or state["config"] != cfg.to_dict() or run.get("seed") != seed:
             raise ModelError(f"{last} belongs to another run (recipe, config or seed differ); "
                              "use a fresh --workdir or delete it")
+        if run.get("start", start) != start:  # checkpoints from before the fingerprint resume as they did
+            raise ModelError(f"{last} belongs to another run (it started from other weights or trained on "
+                             "other images); use a fresh --workdir or delete it")
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(run["optimizer"])
         epoch, done_in_epoch, history = run["epoch"], run["step_in_epoch"], run["history"]
@@ -165,7 +185,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
 
     def save() -> None:
         train_state = {"optimizer": optimizer.state_dict(), "epoch": epoch, "step_in_epoch": done_in_epoch,
-                       "history": history, "recipe": recipe.to_dict(), "seed": seed,
+                       "history": history, "recipe": recipe.to_dict(), "seed": seed, "start": start,
                        "epoch_losses": epoch_losses, "best": best}
         checkpoint.save_file(last, checkpoint.checkpoint_payload(
             model.state_dict(), cfg.to_dict(), detector.meta, train_state))

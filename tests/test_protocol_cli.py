@@ -95,6 +95,16 @@ def test_qualify_a_coco_folder_prints_the_papers_table(setup, capsys):
     assert "Exp.   Label     AP  Increment" in out and "QD50   Closed" in out and "TP (TP%)" in out
     assert "epoch 1/1" not in err  # nothing trained again
 
+    # Another general detector on the same data directory: its own checkpoints, trained afresh.
+    other = root / "gd-other.pt"
+    Detector.build(Detector.load(model).config, seed=1).save(other, {"kind": "general"})
+    status, out, err = run(capsys, "qualify", "--dataset", building, "--model", other, "--epochs", "1",
+                           "--json", "--data", data)
+    assert status == 0, err
+    assert "QD25: epoch 1/1" in err and "QD75: epoch 1/1" in err
+    fresh = json.loads(out)["checkpoints"]
+    assert all(fresh[name] != path for name, path in document["checkpoints"].items())
+
 
 def test_qualify_several_buildings_adds_the_mean_and_sigma_table(setup, tmp_path, capsys):
     _, _, model = setup

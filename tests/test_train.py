@@ -99,6 +99,22 @@ def test_resume_refuses_another_runs_workdir(tmp_path):
         train(tiny_detector(), SAMPLES, TINY.with_(epochs=1, lr=1e-3), workdir=tmp_path)
 
 
+@pytest.mark.parametrize("other", ["weights", "images"])
+def test_resume_refuses_a_run_from_other_weights_or_images(tmp_path, other):
+    """Same recipe, config and seed, but another start: e.g. qualifying again with a new GD."""
+    finished = train(tiny_detector(), SAMPLES, TINY.with_(epochs=1), workdir=tmp_path)
+    detector, samples = tiny_detector(), SAMPLES
+    if other == "weights":
+        detector = tiny_detector(seed=1)
+    else:
+        samples = SAMPLES[:5]
+    with pytest.raises(ModelError, match="other weights or trained on other images"):
+        train(detector, samples, TINY.with_(epochs=1), workdir=tmp_path)
+    # the same start resumes: the finished run's weights come back untouched
+    again = train(tiny_detector(), SAMPLES, TINY.with_(epochs=1), workdir=tmp_path)
+    assert all(torch.equal(x, y) for x, y in zip(weights(finished), weights(again)))
+
+
 def test_thread_limit_applies_during_training_only(tmp_path):
     before = torch.get_num_threads()
     seen = []

@@ -47,7 +47,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     qualify.add_argument("--full", action="store_true",
                          help="also train QD100 on all four quarters (the deployed model; no honest test)")
     qualify.add_argument("--workdir", metavar="DIR",
-                         help="checkpoints and resume (default DATA/models/qualify/NAME-seedS)")
+                         help="checkpoints and resume (default DATA/models/qualify/NAME-seedS-MODEL, "
+                              "MODEL a hash of the general detector's file)")
     qualify.add_argument("--threads", type=int, help="torch threads (default: torch's)")
     qualify.set_defaults(func=qualify_command)
 
@@ -187,7 +188,7 @@ def qualify_command(args) -> int:
             raise UsageError(f"environment {args.env!r} has no labelled image in the test quarter (4); "
                              "label quarter 4 first (the UI shows it first)")
         model, general = _detector(path)
-        document = _qualify_one(args, general, quarters, args.env, data_dir, hours)
+        document = _qualify_one(args, model, general, quarters, args.env, data_dir, hours)
         document.update({"model": str(model), "source": {"env": args.env}})
         emit(args, document, format_table(document))
         return 0
@@ -202,7 +203,7 @@ def qualify_command(args) -> int:
     for folder, quarters in splits.items():
         if len(folders) > 1:
             sys.stderr.write(f"== {folder.name}\n")
-        document = _qualify_one(args, general, quarters, folder.name, Path(args.data), None)
+        document = _qualify_one(args, model, general, quarters, folder.name, Path(args.data), None)
         document.update({"model": str(model), "source": {"dataset": str(folder)}})
         documents.append(document)
     if len(documents) == 1:
@@ -215,7 +216,7 @@ def qualify_command(args) -> int:
     return 0
 
 
-def _qualify_one(args, general, quarters: dict[int, list], name: str, data_dir: Path,
+def _qualify_one(args, model: Path, general, quarters: dict[int, list], name: str, data_dir: Path,
                  label_hours: dict[int, float] | None) -> dict[str, Any]:
     """models.protocol.qualify on one environment's quarters, with progress on stderr."""
     from models.protocol import qualify, ready_rows
@@ -232,7 +233,9 @@ def _qualify_one(args, general, quarters: dict[int, list], name: str, data_dir: 
     if args.epochs:
         recipe = recipe.with_(epochs=args.epochs)
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", name)
-    workdir = Path(args.workdir) if args.workdir else data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}"
+    # Keyed by the GD's file too: qualifying again with another general detector starts afresh.
+    tag = hashlib.sha256(model.read_bytes()).hexdigest()[:10]
+    workdir = Path(args.workdir) if args.workdir else data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}-{tag}"
 
     def report(row: str, progress) -> None:
         if progress is None:
