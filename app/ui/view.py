@@ -46,6 +46,7 @@ class ClientView:
         self.author: str | None = None
         self._image_for: int | None = None  # capture id whose picture the canvas shows
         self._clickable = None
+        self._suggesting: int | None = None  # capture id whose suggestions are being computed
         client.gui.configure_theme(show_share_button=False, dark_mode=False)
         client.gui.main_panel.dock_right()
         self.canvas = Canvas(client)
@@ -260,11 +261,14 @@ class ClientView:
             image.on_drag(self._on_drag)
             self._clickable = image
         self._image_for = cap.id
+        self._suggesting = cap.id
         self.ui.suggester.submit(cap, self._suggestions_ready)
 
     def _suggestions_ready(self, capture_id: int, model, suggestions) -> None:
         """From the suggestion thread: hand the result to the event loop, in order with clicks."""
         def apply() -> None:
+            if self._suggesting == capture_id:
+                self._suggesting = None
             session = self.session
             if session is None or session.capture is None or session.capture.id != capture_id:
                 return
@@ -296,8 +300,11 @@ class ClientView:
             parts.append("boxes hidden (H)")
         set_text(self.box_line, " · ".join(parts))
         model = s.suggestion_model or self.ui.suggester.model_name or "none"
-        set_text(self.model_line, f"Suggestions: {len(s.suggestions)} from model `{model}`"
-                 + (" · Enter accepts all" if s.suggestions else ""))
+        if self._suggesting == s.capture.id:  # "0 suggestions" would tell the technician to draw
+            set_text(self.model_line, f"Suggestions: computing with model `{model}` …")
+        else:
+            set_text(self.model_line, f"Suggestions: {len(s.suggestions)} from model `{model}`"
+                     + (" · Enter accepts all" if s.suggestions else ""))
         set_text(self.quarters, quarter_panel(self.store, s.environment_id))
 
     def close(self) -> None:
