@@ -59,9 +59,11 @@ class Recipe:
 
 # From random weights on 2 CPU cores (models/weights/ABLATION.md): rates 20x the paper's,
 # the whole backbone trained, warm-up + cosine decay, clipping, auxiliary decoding losses,
-# batches of 8 at the robot camera's 320x240 with mild rescaling.
+# batches of 8 at the robot camera's 320x240 with mild rescaling. 8 epochs because buildings,
+# not epochs, are what the detector lacks: on 28 simulated buildings (14,193 images) that is
+# 14,200 steps, 82 min here, and it beat 20 epochs on 8 buildings plus 2 on 28 (the card).
 SMALL_GENERAL = Recipe(
-    name="small-gd-scratch", epochs=60, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
+    name="small-gd-scratch", epochs=8, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
     freeze_stem=False, schedule="cosine", warmup_steps=200, clip_max_norm=0.1, aux_loss=True,
     scales=(208, 224, 240, 256, 272), max_size=368,
 )
