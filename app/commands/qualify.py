@@ -188,7 +188,7 @@ def qualify_command(args) -> int:
             raise UsageError(f"environment {args.env!r} has no labelled image in the test quarter (4); "
                              "label quarter 4 first (the UI shows it first)")
         model, general = _detector(path)
-        document = _qualify_one(args, model, general, quarters, args.env, data_dir, hours)
+        document = _qualify_one(args, _file_tag(model), general, quarters, args.env, data_dir, hours)
         document.update({"model": str(model), "source": {"env": args.env}})
         emit(args, document, format_table(document))
         return 0
@@ -199,11 +199,12 @@ def qualify_command(args) -> int:
         raise UsageError("--workdir takes one building; leave it out to give each building its own")
     splits = {folder: dataset_quarters(folder, args.seed) for folder in folders}  # all checked first
     model, general = _detector(args.model)
+    model_tag = _file_tag(model)
     documents = []
     for folder, quarters in splits.items():
         if len(folders) > 1:
             sys.stderr.write(f"== {folder.name}\n")
-        document = _qualify_one(args, model, general, quarters, folder.name, Path(args.data), None)
+        document = _qualify_one(args, model_tag, general, quarters, folder.name, Path(args.data), None)
         document.update({"model": str(model), "source": {"dataset": str(folder)}})
         documents.append(document)
     if len(documents) == 1:
@@ -216,7 +217,14 @@ def qualify_command(args) -> int:
     return 0
 
 
-def _qualify_one(args, model: Path, general, quarters: dict[int, list], name: str, data_dir: Path,
+def _file_tag(model: Path) -> str:
+    """Short hash of the general detector's file: qualifying with another GD starts afresh."""
+    from storage.results import file_sha256
+
+    return file_sha256(model)[:10]
+
+
+def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name: str, data_dir: Path,
                  label_hours: dict[int, float] | None) -> dict[str, Any]:
     """models.protocol.qualify on one environment's quarters, with progress on stderr."""
     from models.protocol import qualify, ready_rows
@@ -233,9 +241,8 @@ def _qualify_one(args, model: Path, general, quarters: dict[int, list], name: st
     if args.epochs:
         recipe = recipe.with_(epochs=args.epochs)
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", name)
-    # Keyed by the GD's file too: qualifying again with another general detector starts afresh.
-    tag = hashlib.sha256(model.read_bytes()).hexdigest()[:10]
-    workdir = Path(args.workdir) if args.workdir else data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}-{tag}"
+    default = data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}-{model_tag}"
+    workdir = Path(args.workdir) if args.workdir else default
 
     def report(row: str, progress) -> None:
         if progress is None:

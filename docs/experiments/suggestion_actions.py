@@ -24,11 +24,11 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 KEEP_IOU = 0.75
 
 
-def iou(a, b):
-    ix = max(0.0, min(a[2], b[2]) - max(a[0], b[0]))
-    iy = max(0.0, min(a[3], b[3]) - max(a[1], b[1]))
-    inter = ix * iy
-    return inter / ((a[2] - a[0]) * (a[3] - a[1]) + (b[2] - b[0]) * (b[3] - b[1]) - inter)
+def iou(a, b) -> float:
+    """IoU of two (x1, y1, x2, y2, ...) tuples, continuous pixels (the technician's measure)."""
+    from models.metrics import box_iou
+
+    return float(box_iou(np.asarray(a[:4], float), np.asarray(b[:4], float), paper=False))
 
 
 def actions_with(suggested, doors):
