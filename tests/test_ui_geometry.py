@@ -71,6 +71,21 @@ def test_handle_at_finds_the_nearest_corner_within_tolerance():
     assert geometry.handle_at(box, 150, 200, 5) is None
 
 
+def test_a_click_inside_nested_suggestions_takes_the_smallest():
+    wide = Box(0, 0, 200, 200, DoorStatus.CLOSED)  # the model boxed two doors as one, first
+    door = Box(20, 20, 80, 180, DoorStatus.OPEN)
+    assert geometry.box_containing([wide, door], 50, 100) == 1
+    assert geometry.box_containing([wide, door], 150, 100) == 0
+    assert geometry.box_containing([wide, door], 250, 100) is None
+
+
+def test_nearest_handle_picks_the_closest_corner_of_all_boxes():
+    a, b = Box(0, 0, 100, 100, DoorStatus.CLOSED), Box(103, 0, 200, 100, DoorStatus.OPEN)
+    assert geometry.nearest_handle([a, b], 102, 99, 5) == (1, "bottom_left")
+    assert geometry.nearest_handle([a, b], 101, 99, 5) == (0, "bottom_right")
+    assert geometry.nearest_handle([a, b], 50, 50, 5) is None
+
+
 def test_move_keeps_the_size_and_stops_at_the_border():
     box = Box(100, 100, 200, 300, DoorStatus.OPEN, source="prelabel")
     moved = geometry.move_box(box, 30, -20, PLANE)

@@ -128,6 +128,57 @@ def test_suggestions_accept_all_or_one_click_each(store):
     assert [x.score for x in s.suggestions] == [0.7]  # near-duplicates: the most confident
 
 
+def test_shift_enter_accepts_what_is_left_saves_and_moves_on(store):
+    s = session(store)
+    first = s.capture.id
+    door = Suggestion(Box(10, 10, 60, 120, DoorStatus.OPEN, "prelabel"), 0.9, "gd")
+    s.set_suggestions("gd", [door])
+    s.click(200, 20, TOL)
+    s.click(260, 150, TOL)  # a door the model missed, drawn first
+    s.accept_all_and_next()
+    assert store.boxes(first) == [Box(200, 20, 260, 150, DoorStatus.CLOSED), door.box]
+    assert store.capture(first).state == "labelled" and s.position == 1
+    assert s.counters.keys == 1 and s.counters.clicks == 2
+    # nothing suggested and nothing drawn: done means "no doors here", and it counts as labelled
+    second = s.capture.id
+    s.accept_all_and_next()
+    assert store.capture(second).state == "labelled" and store.boxes(second) == [] and s.position == 2
+
+
+def test_alt_click_accepts_a_suggestion_with_the_other_status_or_flips_a_box(store):
+    s = session(store)
+    cap = s.capture.id
+    s.set_suggestions("gd", [Suggestion(Box(10, 10, 60, 120, DoorStatus.OPEN, "prelabel"), 0.9, "gd")])
+    s.click(30, 60, TOL, flip=True)  # inside the suggestion
+    assert store.boxes(cap) == [Box(10, 10, 60, 120, DoorStatus.CLOSED, "prelabel")] and s.suggestions == []
+    s.click(60, 60, TOL, flip=True)  # on the box's right edge: back to open, selected
+    assert store.boxes(cap)[0].status == DoorStatus.OPEN and s.selected == 0
+    s.click(200, 50, TOL, flip=True)  # empty image: a plain click, the first corner of a box
+    assert s.first_corner == (200, 50)
+    s.undo()
+    s.undo()
+    assert store.boxes(cap) == []  # each flip is its own undo step
+
+
+def test_dragging_a_suggestion_corner_accepts_it_and_fits_it(store):
+    s = session(store)
+    cap = s.capture.id
+    s.set_suggestions("gd", [Suggestion(Box(10, 10, 60, 120, DoorStatus.OPEN, "prelabel"), 0.9, "gd"),
+                             Suggestion(Box(100, 10, 160, 120, DoorStatus.CLOSED, "prelabel"), 0.8, "gd")])
+    s.drag_start(60.5, 119, TOL)  # the first one's bottom-right corner
+    s.drag_update(70, 140)
+    s.drag_end(72, 150)
+    assert store.boxes(cap) == [Box(10, 10, 72, 150, DoorStatus.OPEN, "prelabel")]
+    assert [x.box.x1 for x in s.suggestions] == [100] and s.selected == 0
+    s.drag_start(130, 10, TOL)  # the other's top edge: accepted and moved
+    s.drag_end(130, 30)
+    assert store.boxes(cap)[1] == Box(100, 30, 160, 140, DoorStatus.CLOSED, "prelabel")
+    assert s.suggestions == []
+    s.undo()
+    s.undo()  # the move, then the acceptance
+    assert store.boxes(cap) == [Box(10, 10, 72, 150, DoorStatus.OPEN, "prelabel")]
+
+
 def test_no_doors_counts_as_labelled_and_moves_on(store):
     s = session(store)
     first = s.capture.id

@@ -110,9 +110,19 @@ def on_edge(box: Box, u: float, v: float, tolerance: float) -> bool:
 
 
 def box_containing(boxes: Sequence[Box], u: float, v: float) -> int | None:
-    """Index of the first box with (u, v) inside it (edges included), or None: which
-    suggestion a click accepts."""
-    return next((i for i, b in enumerate(boxes) if b.x1 <= u <= b.x2 and b.y1 <= v <= b.y2), None)
+    """Index of the smallest box with (u, v) inside it (edges included), or None: which
+    suggestion a click accepts. The smallest, so a door the model also boxed too large (or
+    with its neighbour) can still be taken with one click inside it."""
+    inside = [i for i, b in enumerate(boxes) if b.x1 <= u <= b.x2 and b.y1 <= v <= b.y2]
+    return min(inside, key=lambda i: boxes[i].width * boxes[i].height, default=None)
+
+
+def nearest_handle(boxes: Sequence[Box], u: float, v: float, tolerance: float) -> tuple[int, str] | None:
+    """(index, corner) of the box corner nearest to (u, v) within `tolerance`, or None."""
+    found = [(math.hypot(cu - u, cv - v), i, name) for i, b in enumerate(boxes)
+             for name, (cu, cv) in zip(CORNERS, corners(b))]
+    d, i, name = min(found, default=(math.inf, None, None))
+    return (i, name) if d <= tolerance else None
 
 
 def box_at(boxes: Sequence[Box], u: float, v: float, tolerance: float) -> int | None:

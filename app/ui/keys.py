@@ -1,7 +1,8 @@
 """The keyboard of the labelling canvas, as data: (label, key, modifier, action).
 
 Conventions of the tools technicians know (labelling-ux.md): 1 / C closed, 2 / O open,
-Delete / X delete, Ctrl+Z / Ctrl+Shift+Z undo / redo, Enter accepts the suggestions.
+Delete / X delete, Ctrl+Z / Ctrl+Shift+Z undo / redo, Enter accepts the suggestions;
+Shift+Enter submits the capture as it stands (like Label Studio's Submit) and goes on.
 Next / previous are N / Space and P / Backspace: viser's camera owns the arrow keys and
 W A S D Q E. Each action is the name of a `LabelSession` method and its arguments.
 """
@@ -25,6 +26,7 @@ KEYMAP: list[tuple[str, str, str | None, str, tuple]] = [
     ("Hide / show the boxes", "H", None, "toggle_hidden", ()),
     ("Copy the previous capture's boxes", "V", None, "copy_previous", ()),
     ("Accept all suggestions", "enter", None, "accept_all", ()),
+    ("Done: accept the suggestions left, next capture", "enter", "shift", "accept_all_and_next", ()),
     ("No doors here (saved, next)", "0", None, "no_doors", ()),
     ("Next capture", "N", None, "next", ()),
     ("Next capture", "space", None, "next", ()),
@@ -43,8 +45,9 @@ KEYMAP: list[tuple[str, str, str | None, str, tuple]] = [
 
 HELP_MARKDOWN = """
 **Draw**: click two corners (or drag; Shift+click on another box's outline) · **1/C** closed · **2/O** open · click an outline to
-select, drag it to move, drag a corner to resize · **Del/X** delete · **Ctrl+Z / Ctrl+Shift+Z**
-undo / redo · **Enter** accept suggestions (or click one) · **V** copy previous boxes ·
+select (Alt+click: flip its status), drag it to move, drag a corner to resize · **Del/X** delete · **Ctrl+Z / Ctrl+Shift+Z**
+undo / redo · **Enter** accept suggestions (or click one; Alt+click: with the other status;
+drag its corner: accept and resize) · **Shift+Enter** done: accept the rest, next · **V** copy previous boxes ·
 **H** hide boxes · **0** no doors here · **N/Space** next · **P/Backspace** previous ·
 **I J K L** nudge (Shift: 10 px) · **Esc** cancel
 """

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import threading
 from concurrent.futures import Future
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
 
 from labeling import Box, DoorStatus
@@ -185,38 +185,67 @@ class LabelSession:
         of near-duplicates (DETR has no NMS) only the most confident is shown."""
         with self.lock:
             self.suggestion_model = model
-            kept: list[Suggestion] = []
-            for s in sorted(suggestions, key=lambda s: -s.score):
-                if not _covered(s.box, self.boxes) and not _covered(s.box, [k.box for k in kept]):
-                    kept.append(s)
-            self.suggestions = kept
+            self.suggestions = shown_suggestions(suggestions, self.boxes)
 
     def accept_all(self) -> None:
         """Enter: every suggestion becomes an ordinary box."""
         with self.lock:
             self._key()
-            if not self.suggestions:
-                return
-            accepted = [_as_prelabel(s.box) for s in self.suggestions]
-            self.suggestions = []
-            self.history.replace_all(self.boxes + accepted)
-            self._saved_edit(select=None)
+            self._accept_all()
 
-    def accept(self, index: int) -> None:
+    def accept_all_and_next(self) -> None:
+        """Shift+Enter, the capture is done: the suggestions left become boxes, the capture is
+        saved as labelled (with no doors when there are none) and the next one opens. One key
+        for a capture whose suggestions were right, or were corrected first."""
         with self.lock:
-            s = self.suggestions.pop(index)
-            self._saved_edit(select=self.history.add(_as_prelabel(s.box)))
+            self._key()
+            self._accept_all()
+            if not self.boxes and self.capture is not None and self.capture.state != "labelled":
+                self._save()  # an empty list reaches the store: labelled, no doors
+            self.open(self.position + 1)
+
+    def accept(self, index: int, status: DoorStatus | None = None) -> int:
+        """A click on suggestion `index`: it becomes an ordinary box (with `status` when
+        given), selected; returns the box's index."""
+        with self.lock:
+            box = _as_prelabel(self.suggestions.pop(index).box)
+            if status is not None:
+                box = replace(box, status=DoorStatus(status))
+            added = self.history.add(box)
+            self._saved_edit(select=added)
+            return added
+
+    def _accept_all(self) -> None:
+        if not self.suggestions:
+            return
+        accepted = [_as_prelabel(s.box) for s in self.suggestions]
+        self.suggestions = []
+        self.history.replace_all(self.boxes + accepted)
+        self._saved_edit(select=None)
 
     # ------------------------------------------------------------------ pointer
-    def click(self, u: float, v: float, tolerance: float, *, draw_only: bool = False) -> None:
+    def click(self, u: float, v: float, tolerance: float, *, draw_only: bool = False,
+              flip: bool = False) -> None:
         """A click at pixel (u, v); `tolerance` is how many image pixels a few screen pixels are.
         With `draw_only` (Shift+click) it is always a corner, even on another box's outline
-        (adjacent doors share edges)."""
+        (adjacent doors share edges). With `flip` (Alt+click) a box's outline is selected and
+        its status flipped, and a suggestion is accepted with the other status: one click for
+        a door the model found with the wrong status; elsewhere it is a plain click."""
         with self.lock:
             self.counters.clicks += 1
             self.timer.tick()
             if self.plane is None or not self.plane.contains(u, v):
                 return
+            if flip and self.first_corner is None:
+                hit = geometry.box_at(self.boxes, u, v, tolerance)
+                if hit is not None:
+                    self.history.set_status(hit, _other(self.boxes[hit].status))
+                    self._saved_edit(select=hit)
+                    return
+                inside = geometry.box_containing([s.box for s in self.suggestions], u, v)
+                if inside is not None:
+                    self.accept(inside, _other(self.suggestions[inside].box.status))
+                    return
             if self.first_corner is not None:  # second corner: the box is done, the tool stays armed
                 box = geometry.box_from_corners(self.first_corner, (u, v), self.default_status, self.plane)
                 self.first_corner = None
@@ -252,6 +281,19 @@ class LabelSession:
             if hit is not None:
                 self.selected = hit
                 self.drag = Drag("move", (u, v), hit, None, boxes[hit])
+                return
+            # A suggestion's corner or outline: it is accepted and the drag fits it to the door
+            # (one drag for a box the model drew a little off, instead of drawing it again).
+            proposed = [s.box for s in self.suggestions]
+            grabbed = geometry.nearest_handle(proposed, u, v, tolerance)
+            if grabbed is not None:
+                index = self.accept(grabbed[0])
+                self.drag = Drag("resize", (u, v), index, grabbed[1], self.boxes[index])
+                return
+            hit = geometry.box_at(proposed, u, v, tolerance)
+            if hit is not None:
+                index = self.accept(hit)
+                self.drag = Drag("move", (u, v), index, None, self.boxes[index])
                 return
             self.selected = None
             self.drag = Drag("draw", self.plane.clamp(u, v) if self.plane else (u, v))
@@ -423,6 +465,20 @@ class LabelSession:
                 self.notices.append(
                     f"Someone else saved capture {cid} meanwhile: their {len(theirs)} box(es) "
                     f"are shown; your {len(mine)} box(es) are one undo (Ctrl+Z) away.")
+
+
+def shown_suggestions(suggestions: Sequence[Suggestion], boxes: Sequence[Box]) -> list[Suggestion]:
+    """The suggestions the canvas shows, most confident first: none where a box already is,
+    and of near-duplicates (DETR has no NMS) only the most confident."""
+    kept: list[Suggestion] = []
+    for s in sorted(suggestions, key=lambda s: -s.score):
+        if not _covered(s.box, boxes) and not _covered(s.box, [k.box for k in kept]):
+            kept.append(s)
+    return kept
+
+
+def _other(status: DoorStatus) -> DoorStatus:
+    return DoorStatus.OPEN if status == DoorStatus.CLOSED else DoorStatus.CLOSED
 
 
 def _as_prelabel(box: Box) -> Box:

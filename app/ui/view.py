@@ -127,7 +127,7 @@ class ClientView:
             buttons.on_click(self._on_nav_button)
             edit = gui.add_button_group("Edit", ("Closed", "Open", "Delete", "Undo", "Redo"))
             edit.on_click(self._on_edit_button)
-            more = gui.add_button_group("Boxes", ("Accept all", "Copy previous", "Hide"))
+            more = gui.add_button_group("Boxes", ("Accept all", "Done, next", "Copy previous", "Hide"))
             more.on_click(self._on_more_button)
             self.quarters = gui.add_markdown("")
             # In the labelling tab (viser cannot switch tabs from Python): a frustum click opens
@@ -158,7 +158,7 @@ class ClientView:
             self._act({"Delete": "delete_selected", "Undo": "undo", "Redo": "redo"}[value])
 
     async def _on_more_button(self, event) -> None:
-        self._act({"Accept all": "accept_all", "Copy previous": "copy_previous",
+        self._act({"Accept all": "accept_all", "Done, next": "accept_all_and_next", "Copy previous": "copy_previous",
                    "Hide": "toggle_hidden"}[event.target.value])
 
     # ---------------------------------------------------------------- events
@@ -176,22 +176,17 @@ class ClientView:
                                          color="red", auto_close_seconds=8)
         self._after_action(new_capture=session.capture.id != before)
 
-    async def _on_click(self, event) -> None:
-        session = self.session
-        if session is None or session.plane is None:
-            return
-        pixel = session.plane.ray_to_pixel(event.ray_origin, event.ray_direction)
-        if pixel is not None:
-            self._act("click", pixel[0], pixel[1], self.canvas.tolerance())
-
-    async def _on_shift_click(self, event) -> None:
-        """Shift+click: always a box corner (never selects or accepts)."""
-        session = self.session
-        if session is None or session.plane is None:
-            return
-        pixel = session.plane.ray_to_pixel(event.ray_origin, event.ray_direction)
-        if pixel is not None:
-            self._act("click", pixel[0], pixel[1], self.canvas.tolerance(), draw_only=True)
+    def _click_handler(self, **how):
+        """An image click at the ray's pixel: plain; `draw_only` (Shift: always a box corner);
+        `flip` (Alt: flip a box's status, or accept a suggestion with the other status)."""
+        async def handler(event) -> None:
+            session = self.session
+            if session is None or session.plane is None:
+                return
+            pixel = session.plane.ray_to_pixel(event.ray_origin, event.ray_direction)
+            if pixel is not None:
+                self._act("click", pixel[0], pixel[1], self.canvas.tolerance(), **how)
+        return handler
 
     async def _on_drag(self, event) -> None:
         session = self.session
@@ -256,8 +251,9 @@ class ClientView:
         cap = session.capture
         image = self.canvas.show_image(self.store.image(cap.id))
         if image is not self._clickable:  # a new node: viser forgets the old node's callbacks
-            image.on_click(self._on_click)
-            image.on_click(modifier="shift")(self._on_shift_click)
+            image.on_click(self._click_handler())
+            image.on_click(modifier="shift")(self._click_handler(draw_only=True))
+            image.on_click(modifier="alt")(self._click_handler(flip=True))
             image.on_drag(self._on_drag)
             self._clickable = image
         self._image_for = cap.id
@@ -304,7 +300,7 @@ class ClientView:
             set_text(self.model_line, f"Suggestions: computing with model `{model}` …")
         else:
             set_text(self.model_line, f"Suggestions: {len(s.suggestions)} from model `{model}`"
-                     + (" · Enter accepts all" if s.suggestions else ""))
+                     + (" · Enter accepts all · Shift+Enter accepts and goes on" if s.suggestions else ""))
         set_text(self.quarters, quarter_panel(self.store, s.environment_id))
 
     def close(self) -> None:

@@ -122,19 +122,20 @@ class Technician:
                 pass
 
     def click_pixel(self, u: float, v: float, width: int, height: int, *,
-                    shift: bool = False) -> tuple[float, float]:
-        """Click pixel (u, v) of the capture (Shift held: always a box corner); returns the
-        screen point clicked."""
+                    shift: bool = False, alt: bool = False) -> tuple[float, float]:
+        """Click pixel (u, v) of the capture (Shift held: always a box corner; Alt held: the
+        other status); returns the screen point clicked."""
         x, y = self.screen_of_pixel(u, v, width, height)
         x, y = round(x), round(y)  # the mouse lands on whole CSS pixels
         self.page.mouse.move(x, y)
         time.sleep(SETTLE_S)
-        if shift:
-            self.page.keyboard.down("Shift")
+        held = [k for k, on in (("Shift", shift), ("Alt", alt)) if on]
+        for key in held:
+            self.page.keyboard.down(key)
         self.page.mouse.down()
         self.page.mouse.up()
-        if shift:
-            self.page.keyboard.up("Shift")
+        for key in held:
+            self.page.keyboard.up(key)
         self.clicks += 1
         return x, y
 

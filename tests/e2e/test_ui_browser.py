@@ -130,6 +130,34 @@ def test_accept_suggestions_with_enter_and_by_click(ui, labelled_store):
     assert store.boxes(second.id) == [proposals[0].box]
 
 
+def test_correct_suggestions_alt_click_drag_a_corner_then_shift_enter(ui, labelled_store):
+    store = labelled_store
+    cap, second = in_order(store)[:2]
+    proposals = [Suggestion(Box(60, 90, 180, 400, DoorStatus.OPEN, "prelabel"), 0.93, "gd-small"),
+                 Suggestion(Box(280, 110, 340, 350, DoorStatus.CLOSED, "prelabel"), 0.81, "gd-small"),
+                 Suggestion(Box(450, 100, 560, 300, DoorStatus.CLOSED, "prelabel"), 0.77, "gd-small")]
+    store.save_suggestions(cap.id, proposals, model="gd-small")
+    with browser_page(ui.url) as tech:
+        tech.sign_in("di")
+        tech.wait_text(r"Suggestions: 3 from model gd-small")
+        tech.close_toasts()
+        tech.click_pixel(120, 250, W, H, alt=True)  # right box, wrong status: one Alt+click
+        tech.wait_text(r"Boxes: 1 \(0 open, 1 closed\) · selected #1 closed")
+        tech.drag_pixels((340, 350), (362, 391), W, H)  # too short: its corner onto the door's
+        tech.wait_text(r"Boxes: 2 .*selected #2 closed")
+        tech.shot("12-suggestions-corrected")
+        tech.press("Shift+Enter")  # the third as it is, saved, and on to the next capture
+        tech.wait_text(rf"Capture 2 / 8 · id {second.id}\b")
+        tech.shot("13-done-next")
+        assert (tech.clicks, tech.keys) == (2, 1)  # three doors: two clicks and a key
+    boxes = store.boxes(cap.id)
+    assert [b.status for b in boxes] == [DoorStatus.CLOSED, DoorStatus.CLOSED, DoorStatus.CLOSED]
+    assert (boxes[0].x1, boxes[0].y1, boxes[0].x2, boxes[0].y2) == (60, 90, 180, 400)
+    grown = (boxes[1].x1, boxes[1].y1, boxes[1].x2, boxes[1].y2)
+    assert all(abs(g - w) <= PX_TOL for g, w in zip(grown, (280, 110, 362, 391))), grown
+    assert boxes[2] == proposals[2].box and store.capture(cap.id).state == "labelled"
+
+
 def test_conflict_between_two_browsers_loses_nothing(ui, labelled_store):
     store = labelled_store
     cap = first_capture(store)
