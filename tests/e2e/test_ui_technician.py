@@ -22,6 +22,7 @@ pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 N = int(os.environ.get("DOORQUAL_TECHNICIAN_CAPTURES", 20))
 MIN_SIDE = 4.0  # slivers a technician would not label (and storage refuses under 2 px)
 KEEP_IOU = 0.75  # a suggestion this close to a door is kept as it is
+LOOSE_IOU = 0.3  # one this close is fitted by dragging its corners, not drawn again
 
 
 @pytest.fixture(scope="module")
@@ -110,6 +111,7 @@ def next_capture(tech, position: int, total: int, had_boxes: bool) -> None:
 
 REPORT: dict = {"captures_each": N}
 BURIED: list[Box] = []  # good suggestions no click could take alone, so drawn again
+SORTED: list[dict] = []  # per capture: how its suggestions sorted, and the actions it took
 
 
 def test_scripted_technician_from_scratch(demo):
@@ -176,18 +178,23 @@ def test_scripted_technician_with_suggestions(demo):
                 session = next(iter(ui.views.values())).session
                 proposals = [s.box for s in session.suggestions]
                 tolerance = next(iter(ui.views.values())).canvas.tolerance()
-                boxes = correct(tech, proposals, truth[cap.id], cap.width, cap.height, tolerance)
-                next_capture(tech, k + 1, len(order), bool(boxes))
+                before = tech.clicks + tech.keys
+                correct(tech, proposals, truth[cap.id], cap.width, cap.height, tolerance)
+                tech.wait_text(rf"Capture {k + 2} / {len(order)}")
+                SORTED[-1].update(capture=cap.id, actions=tech.clicks + tech.keys - before)
             tech.shot("31-technician-with-suggestions")
             REPORT["with_suggestions"] = {"clicks": tech.clicks, "keys": tech.keys,
                                           "actions_per_capture": (tech.clicks + tech.keys) / N,
-                                          "model": model.name, "good_but_buried": len(BURIED)}
+                                          "model": model.name, "good_but_buried": len(BURIED),
+                                          "captures": SORTED}
     finally:
         ui.stop()
     if "from_scratch" in REPORT:
         REPORT["ratio"] = (REPORT["with_suggestions"]["actions_per_capture"]
                            / REPORT["from_scratch"]["actions_per_capture"])
     _write(REPORT)
+    if "ratio" in REPORT:  # issue 6's target: the suggestions at least halve the actions
+        assert REPORT["ratio"] <= 0.5, REPORT
     for cap in order[:N]:
         saved = store.boxes(cap.id)
         assert len(saved) == len(truth[cap.id]), (cap.id, saved, truth[cap.id])
@@ -196,46 +203,130 @@ def test_scripted_technician_with_suggestions(demo):
 
 
 def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolerance: float) -> list[Box]:
-    """What a technician does with the suggestions; returns the boxes left on the capture.
+    """What a technician does with one capture's suggestions, up to going on to the next
+    capture; returns the boxes saved on it.
 
-    When every suggestion is a door, Enter accepts them all and wrong statuses are fixed.
-    Otherwise the doors among them are accepted one by one (a click inside each, where no
-    other suggestion or box outline would take the click); the rest are left alone, since a
-    suggestion nobody accepted is never saved. What is still missing is drawn."""
-    unmatched, door_of = list(truth), {}
+    The suggestions are sorted (`sort_suggestions`). A wrong status is one Alt+click (accepted
+    with the other status); a loose box is fitted by dragging its corners (the first drag also
+    accepts it); a missing door is drawn. The good suggestions are then taken the cheaper way:
+    all at once by Shift+Enter (which also goes on), after a click + X on each suggestion that
+    is no door; or one click each, then N (a suggestion nobody accepted is never saved)."""
+    from app.ui import geometry
+
+    good, wrong, loose, junk, missing = sort_suggestions(proposals, truth, geometry.ImagePlane.for_image(w, h))
+    pending, boxes = list(range(len(proposals))), []
+    SORTED.append(dict(doors=len(truth), good=len(good), wrong=len(wrong), loose=len(loose),
+                       corners=sum(len(c) for _, c in loose.values()), junk=len(junk), missing=len(missing)))
+    buried = sum(free_point(proposals, pending, i, boxes, tolerance) is None for i in good)
+    one_by_one = len(good) + 2 * buried  # a click each; a buried one is drawn (3 actions)
+    all_at_once = (not junk or 2 * len(junk) < one_by_one) and all(
+        free_point(proposals, pending, i, boxes, tolerance) for i in junk)
+    if all_at_once:
+        for i in junk:  # accepted by a click (and selected), then deleted
+            take(tech, proposals, pending, i, boxes, w, h, tolerance)
+            tech.press("x")
+            boxes.pop()
+            tech.wait_text(rf"Boxes: {len(boxes)} ")
+    for i, want in wrong.items():
+        if not take(tech, proposals, pending, i, boxes, w, h, tolerance, flip=True):
+            missing.append(want)
+    for i, (want, corners) in loose.items():
+        if not fit(tech, proposals, pending, i, want, corners, boxes, w, h, tolerance):
+            missing.append(want)
+    if not all_at_once:
+        for i in good:
+            if not take(tech, proposals, pending, i, boxes, w, h, tolerance):
+                BURIED.append(good[i])  # no click takes it alone: drawn like a missing door
+                missing.append(good[i])
+    for want in missing:
+        draw(tech, want, w, h, len(boxes) + 1)
+        boxes.append(want)
+    if all_at_once:  # done: the good ones are accepted, and on to the next capture
+        boxes += [proposals[i] for i in pending]
+        tech.press("Shift+Enter")
+    else:
+        tech.press("n" if boxes else "0")
+    return boxes
+
+
+def sort_suggestions(proposals: list[Box], truth: list[Box], plane) -> tuple:
+    """The technician's look at the suggestions (most confident first, as the UI lists them):
+    {index: door} kept as they are and with the wrong status (IoU >= KEEP_IOU), {index: (door,
+    corners to drag)} loose (IoU >= LOOSE_IOU), the indices of those that are no door, and the
+    doors no suggestion is near."""
+    unmatched, good, wrong, loose = list(truth), {}, {}, {}
     for i, box in enumerate(proposals):
         best = max(unmatched, key=lambda t: iou(t, box), default=None)
         if best is not None and iou(best, box) >= KEEP_IOU:
             unmatched.remove(best)
-            door_of[i] = best
-    if proposals and len(door_of) == len(proposals):
-        tech.press("Enter")
-        tech.wait_text(rf"Boxes: {len(proposals)} ")
-        boxes = list(proposals)
-        for i, want in door_of.items():
-            if want.status != boxes[i].status:
-                select(tech, boxes, i, w, h)
-                set_status(tech, want.status, i + 1)
-                boxes[i] = replace(boxes[i], status=want.status)
+            (good if best.status == box.status else wrong)[i] = best
+    for i, box in enumerate(proposals):
+        best = max(unmatched, key=lambda t: iou(t, box), default=None)
+        if i not in good and i not in wrong and best is not None and iou(best, box) >= LOOSE_IOU:
+            unmatched.remove(best)
+            loose[i] = (best, corners_to_drag(box, best, plane))
+    junk = [i for i in range(len(proposals)) if i not in good and i not in wrong and i not in loose]
+    return good, wrong, loose, junk, unmatched
+
+
+def corners_to_drag(box: Box, door: Box, plane) -> tuple[str, ...]:
+    """One corner dragged onto the door's when that makes the box good enough, else two."""
+    from app.ui import geometry
+
+    for name, (u, v) in zip(geometry.CORNERS, geometry.corners(door)):
+        if iou(geometry.resize_box(box, name, u, v, plane), door) >= KEEP_IOU:
+            return (name,)
+    return ("top_left", "bottom_right")
+
+
+def take(tech, proposals, pending, i, boxes, w, h, tolerance, *, flip: bool = False) -> bool:
+    """Accept suggestion i with a click inside it (Alt+click: with the other status)."""
+    point = free_point(proposals, pending, i, boxes, tolerance)
+    if point is None:
+        return False
+    tech.click_pixel(*point, w, h, alt=flip)
+    pending.remove(i)
+    box = proposals[i]
+    if flip:
+        box = replace(box, status=DoorStatus.OPEN if box.status == DoorStatus.CLOSED else DoorStatus.CLOSED)
+    boxes.append(box)
+    tech.wait_text(rf"Boxes: {len(boxes)} .*selected #{len(boxes)} {box.status.name.lower()}")
+    return True
+
+
+def fit(tech, proposals, pending, i, want: Box, corners: tuple[str, ...], boxes, w, h, tolerance) -> bool:
+    """Drag suggestion i's corners onto the door's (the first drag accepts it), then fix its status."""
+    from app.ui import geometry
+
+    plane = geometry.ImagePlane.for_image(w, h)
+
+    def clamp(u: float, v: float) -> tuple[float, float]:
+        return min(max(u, 0.5), w - 0.5), min(max(v, 0.5), h - 0.5)
+
+    box, first = proposals[i], corners[0]
+    grab = clamp(*dict(zip(geometry.CORNERS, geometry.corners(box)))[first])
+    margin = 2 * tolerance + 1  # clear of the other boxes, with room for the mouse's rounding
+    grabbed = geometry.nearest_handle([proposals[j] for j in pending], *grab, tolerance)
+    if grabbed == (pending.index(i), first) and not any(geometry.handle_at(b, *grab, margin) for b in boxes) \
+            and geometry.box_at(boxes, *grab, margin) is None:
+        pending.remove(i)
+        n = len(boxes) + 1
+    elif take(tech, proposals, pending, i, boxes, w, h, tolerance):  # accepted by a click first:
+        boxes.pop()  # then selected, and a selected box's corners are grabbed before any other
+        n = len(boxes) + 1
     else:
-        boxes, pending = [], list(range(len(proposals)))
-        for i, want in door_of.items():
-            point = free_point(proposals, pending, i, boxes, tolerance)
-            if point is None:  # buried under other suggestions: drawn like a missing door
-                BURIED.append(want)
-                unmatched.append(want)
-                continue
-            tech.click_pixel(*point, w, h)
-            pending.remove(i)
-            boxes.append(proposals[i])
-            tech.wait_text(rf"Boxes: {len(boxes)} .*selected #\d+")
-            if want.status != proposals[i].status:
-                set_status(tech, want.status)
-            boxes[-1] = replace(proposals[i], status=want.status)
-    for want in unmatched:
-        draw(tech, want, w, h, len(boxes) + 1)
-        boxes.append(want)
-    return boxes
+        return False
+    for name in corners:
+        at = dict(zip(geometry.CORNERS, geometry.corners(box)))[name]
+        to = dict(zip(geometry.CORNERS, geometry.corners(want)))[name]
+        tech.drag_pixels(clamp(*at), clamp(*to), w, h)
+        box = geometry.resize_box(box, name, *to, plane)
+        tech.wait_text(rf"Boxes: {n} .*selected #{n}")
+    boxes.append(box)
+    if want.status != box.status:
+        set_status(tech, want.status, len(boxes))
+        boxes[-1] = replace(box, status=want.status)
+    return True
 
 
 def set_status(tech, status: DoorStatus, index: int | None = None) -> None:
