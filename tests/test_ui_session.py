@@ -128,6 +128,28 @@ def test_suggestions_accept_all_or_one_click_each(store):
     assert [x.score for x in s.suggestions] == [0.7]  # near-duplicates: the most confident
 
 
+def test_undo_brings_back_the_suggestion_it_unaccepts_and_redo_takes_it_again(store):
+    s = session(store)
+    cap = s.capture.id
+    first, second = (Suggestion(Box(10, 10, 60, 120, DoorStatus.OPEN, "prelabel"), 0.9, "gd"),
+                     Suggestion(Box(100, 10, 160, 120, DoorStatus.CLOSED, "prelabel"), 0.8, "gd"))
+    s.click(200, 20, TOL)
+    s.click(260, 150, TOL)  # drawn before the model answered
+    s.set_suggestions("gd", [first, second])
+    s.click(30, 60, TOL)  # the first, by a click
+    s.accept_all()  # then the second
+    assert s.suggestions == [] and len(store.boxes(cap)) == 3
+    s.undo()
+    assert s.suggestions == [second] and len(store.boxes(cap)) == 2
+    s.undo()
+    assert s.suggestions == [first, second]
+    s.undo()  # back before the drawn box: the model's suggestions stay
+    assert s.suggestions == [first, second] and store.boxes(cap) == []
+    s.redo()
+    s.redo()
+    assert s.suggestions == [second] and len(store.boxes(cap)) == 2
+
+
 def test_shift_enter_accepts_what_is_left_saves_and_moves_on(store):
     s = session(store)
     first = s.capture.id

@@ -91,6 +91,9 @@ class LabelSession:
         self.hidden = False
         self.suggestions: list[Suggestion] = []
         self.suggestion_model: str | None = None
+        # The suggestions shown with each set of boxes of this capture, so an undo brings back
+        # the dashed box it un-accepts (and a redo takes it away again).
+        self._offered: dict[tuple[Box, ...], list[Suggestion]] = {}
         self.default_status = DoorStatus.CLOSED
         self.notices: list[str] = []
         self.counters = SessionCounters()
@@ -146,6 +149,7 @@ class LabelSession:
             self.first_corner = None
             self.drag = None
             self.suggestions, self.suggestion_model = [], None
+            self._offered = {}
             if self.suggest is not None:
                 self.set_suggestions(*self.suggest(self.capture))
             self.timer.start()
@@ -186,6 +190,9 @@ class LabelSession:
         with self.lock:
             self.suggestion_model = model
             self.suggestions = shown_suggestions(suggestions, self.boxes)
+            for boxes in self._offered:  # the states edited before the model answered
+                self._offered[boxes] = shown_suggestions(suggestions, boxes)
+            self._offered[tuple(self.boxes)] = list(self.suggestions)
 
     def accept_all(self) -> None:
         """Enter: every suggestion becomes an ordinary box."""
@@ -366,12 +373,14 @@ class LabelSession:
         with self.lock:
             self._key()
             if self.history.undo():
+                self.suggestions = list(self._offered.get(tuple(self.boxes), self.suggestions))
                 self._saved_edit(select=None)
 
     def redo(self) -> None:
         with self.lock:
             self._key()
             if self.history.redo():
+                self.suggestions = list(self._offered.get(tuple(self.boxes), self.suggestions))
                 self._saved_edit(select=None)
 
     def toggle_hidden(self) -> None:
@@ -412,6 +421,7 @@ class LabelSession:
     def _saved_edit(self, *, select: int | None) -> None:
         """After one edit of the history: select a box and save at once (if anything changed)."""
         self.selected = select if select is None or select < len(self.history.boxes) else None
+        self._offered[tuple(self.boxes)] = list(self.suggestions)
         if self.history.dirty:
             self._save()
 
