@@ -92,12 +92,8 @@ def corners(box: Box) -> list[tuple[float, float]]:
 
 def handle_at(box: Box, u: float, v: float, tolerance: float) -> str | None:
     """The corner of `box` within `tolerance` pixels of (u, v), nearest first; None if none is."""
-    best, best_d = None, tolerance
-    for name, (cu, cv) in zip(CORNERS, corners(box)):
-        d = math.hypot(cu - u, cv - v)
-        if d <= best_d:
-            best, best_d = name, d
-    return best
+    found = nearest_handle([box], u, v, tolerance)
+    return None if found is None else found[1]
 
 
 def on_edge(box: Box, u: float, v: float, tolerance: float) -> bool:

@@ -189,10 +189,9 @@ class LabelSession:
         of near-duplicates (DETR has no NMS) only the most confident is shown."""
         with self.lock:
             self.suggestion_model = model
-            self.suggestions = shown_suggestions(suggestions, self.boxes)
-            for boxes in self._offered:  # the states edited before the model answered
-                self._offered[boxes] = shown_suggestions(suggestions, boxes)
-            self._offered[tuple(self.boxes)] = list(self.suggestions)
+            self._offered.setdefault(tuple(self.boxes), [])  # with the states edited before it came
+            self._offered = {boxes: shown_suggestions(suggestions, boxes) for boxes in self._offered}
+            self.suggestions = list(self._offered[tuple(self.boxes)])
 
     def accept_all(self) -> None:
         """Enter: every suggestion becomes an ordinary box."""
@@ -207,9 +206,7 @@ class LabelSession:
         with self.lock:
             self._key()
             self._accept_all()
-            if not self.boxes and self.capture is not None and self.capture.state != "labelled":
-                self._save()  # an empty list reaches the store: labelled, no doors
-            self.open(self.position + 1)
+            self._finish()
 
     def accept(self, index: int, status: DoorStatus | None = None) -> int:
         """A click on suggestion `index`: it becomes an ordinary box (with `status` when
@@ -243,16 +240,6 @@ class LabelSession:
             self.timer.tick()
             if self.plane is None or not self.plane.contains(u, v):
                 return
-            if flip and self.first_corner is None:
-                hit = geometry.box_at(self.boxes, u, v, tolerance)
-                if hit is not None:
-                    self.history.set_status(hit, _other(self.boxes[hit].status))
-                    self._saved_edit(select=hit)
-                    return
-                inside = geometry.box_containing([s.box for s in self.suggestions], u, v)
-                if inside is not None:
-                    self.accept(inside, _other(self.suggestions[inside].box.status))
-                    return
             if self.first_corner is not None:  # second corner: the box is done, the tool stays armed
                 box = geometry.box_from_corners(self.first_corner, (u, v), self.default_status, self.plane)
                 self.first_corner = None
@@ -261,11 +248,15 @@ class LabelSession:
                 return
             hit = None if draw_only else geometry.box_at(self.boxes, u, v, tolerance)
             if hit is not None:
-                self.selected = hit
+                if flip:
+                    self.history.set_status(hit, _other(self.boxes[hit].status))
+                    self._saved_edit(select=hit)
+                else:
+                    self.selected = hit
                 return
             inside = None if draw_only else geometry.box_containing([s.box for s in self.suggestions], u, v)
             if inside is not None:
-                self.accept(inside)
+                self.accept(inside, _other(self.suggestions[inside].box.status) if flip else None)
                 return
             self.selected = None
             self.first_corner = (u, v)
@@ -372,16 +363,18 @@ class LabelSession:
     def undo(self) -> None:
         with self.lock:
             self._key()
-            if self.history.undo():
-                self.suggestions = list(self._offered.get(tuple(self.boxes), self.suggestions))
-                self._saved_edit(select=None)
+            self._step(self.history.undo)
 
     def redo(self) -> None:
         with self.lock:
             self._key()
-            if self.history.redo():
-                self.suggestions = list(self._offered.get(tuple(self.boxes), self.suggestions))
-                self._saved_edit(select=None)
+            self._step(self.history.redo)
+
+    def _step(self, move: Callable[[], bool]) -> None:
+        """An undo or redo step, with the suggestions that were shown with those boxes."""
+        if move():
+            self.suggestions = list(self._offered.get(tuple(self.boxes), self.suggestions))
+            self._saved_edit(select=None)
 
     def toggle_hidden(self) -> None:
         with self.lock:
@@ -407,11 +400,15 @@ class LabelSession:
         with self.lock:
             self._key()
             self.suggestions = []
-            if self.boxes or self.capture is None or self.capture.state != "labelled":
-                self.history.clear()
-                self.history.mark_saved()  # even an unchanged empty list must reach the store
-                self._save()
-            self.open(self.position + 1)
+            self.history.clear()
+            self._finish()
+
+    def _finish(self) -> None:
+        """The capture is labelled as it stands, then the next one opens: its boxes are saved,
+        and so is an empty list (no doors here) on a capture not labelled yet."""
+        if self.capture is not None and (self.history.dirty or self.capture.state != "labelled"):
+            self._save()
+        self.open(self.position + 1)
 
     # ------------------------------------------------------------------ saving
     def _key(self) -> None:

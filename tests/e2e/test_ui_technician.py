@@ -219,7 +219,7 @@ def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolera
                        corners=sum(len(c) for _, c in loose.values()), junk=len(junk), missing=len(missing)))
     buried = sum(free_point(proposals, pending, i, boxes, tolerance) is None for i in good)
     one_by_one = len(good) + 2 * buried  # a click each; a buried one is drawn (3 actions)
-    all_at_once = (not junk or 2 * len(junk) < one_by_one) and all(
+    all_at_once = all_at_once_is_cheaper(len(junk), one_by_one) and all(
         free_point(proposals, pending, i, boxes, tolerance) for i in junk)
     if all_at_once:
         for i in junk:  # accepted by a click (and selected), then deleted
@@ -247,6 +247,12 @@ def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolera
     else:
         tech.press("n" if boxes else "0")
     return boxes
+
+
+def all_at_once_is_cheaper(junk: int, one_by_one: int) -> bool:
+    """Shift+Enter after a click + X per suggestion that is no door, rather than `one_by_one`
+    actions to take the good ones (the key that goes on is the same either way)."""
+    return junk == 0 or 2 * junk < one_by_one
 
 
 def sort_suggestions(proposals: list[Box], truth: list[Box], plane) -> tuple:
