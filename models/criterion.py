@@ -1,5 +1,7 @@
 """The set criterion (facebookresearch/detr, SetCriterion): Hungarian-matched CE + L1 + GIoU.
 
+A door without a status (models/classes.py) is matched and scored as "any door".
+
 With query groups (Group DETR) each group of `num_queries` is matched and scored on its own and
 the group losses are summed, so every ground-truth box supervises `num_groups` queries.
 """
@@ -10,6 +12,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
+from models.classes import class_loss
 from models.dense import dense_loss
 from models.matcher import HungarianMatcher
 
@@ -60,7 +63,7 @@ class SetCriterion(nn.Module):
         src_idx = torch.cat([src for src, _ in indices])
         target_classes = torch.full(logits.shape[:2], self.num_classes, dtype=torch.int64, device=logits.device)
         target_classes[batch_idx, src_idx] = torch.cat([t["labels"][j] for t, (_, j) in zip(targets, indices)])
-        loss_ce = F.cross_entropy(logits.transpose(1, 2), target_classes, self.empty_weight)
+        loss_ce = class_loss(logits.flatten(0, 1), target_classes.flatten(), self.empty_weight)
         src_boxes = outputs["pred_boxes"][batch_idx, src_idx]
         target_boxes = torch.cat([t["boxes"][j] for t, (_, j) in zip(targets, indices)])
         loss_bbox = F.l1_loss(src_boxes, target_boxes, reduction="none").sum() / num_boxes

@@ -15,17 +15,18 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from models.classes import STATUSES, UNKNOWN_NAME, UNKNOWN_STATUS
 from models.config import ModelError
 
 IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
 IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
-CLASS_NAMES = ("closed", "open")
 
 
 @dataclass
 class Sample:
     """One labelled image. image: RGB uint8 [H, W, 3] or a file path; boxes: float32 [N, 4]
-    (x1, y1, x2, y2, pixels); labels: int64 [N] (0 closed, 1 open)."""
+    (x1, y1, x2, y2, pixels); labels: int64 [N] (0 closed, 1 open, UNKNOWN_STATUS a door with no
+    status)."""
 
     image: "np.ndarray | str | Path"
     boxes: np.ndarray
@@ -54,7 +55,8 @@ def read_rgb(path: "str | Path") -> np.ndarray:
 def load_coco_folder(folder: "str | Path") -> list[Sample]:
     """Read a COCO folder (`annotations.json` + images, what `doorqual simulate` writes).
 
-    Categories are mapped by name (closed -> 0, open -> 1) when named so, else by id.
+    Categories are mapped by name (closed -> 0, open -> 1, door -> UNKNOWN_STATUS, a door box
+    with no status) when named so, else by id.
     """
     folder = Path(folder)
     path = folder / "annotations.json"
@@ -70,7 +72,8 @@ def load_coco_folder(folder: "str | Path") -> list[Sample]:
     label_of = {}
     for cid, name in categories.items():
         lowered = str(name).lower()
-        label_of[cid] = CLASS_NAMES.index(lowered) if lowered in CLASS_NAMES else int(cid)
+        label_of[cid] = (STATUSES.index(lowered) if lowered in STATUSES else
+                         UNKNOWN_STATUS if lowered == UNKNOWN_NAME else int(cid))
     per_image: dict[int, list[dict]] = {img["id"]: [] for img in images}
     for ann in annotations:
         per_image.setdefault(ann["image_id"], []).append(ann)
@@ -85,9 +88,10 @@ def load_coco_folder(folder: "str | Path") -> list[Sample]:
         anns = [a for a in per_image[img["id"]] if not a.get("iscrowd", 0)]
         boxes = [[a["bbox"][0], a["bbox"][1], a["bbox"][0] + a["bbox"][2], a["bbox"][1] + a["bbox"][3]] for a in anns]
         labels = [label_of.get(a["category_id"], a["category_id"]) for a in anns]
-        bad = [l for l in labels if l not in (0, 1)]
+        bad = [l for l in labels if l not in (0, 1, UNKNOWN_STATUS)]
         if bad:
-            raise ModelError(f"{path}: category ids {sorted(set(bad))} are neither closed (0) nor open (1)")
+            raise ModelError(f"{path}: category ids {sorted(set(bad))} are neither closed (0) nor open (1) "
+                             f"nor a category named {UNKNOWN_NAME!r} (a door with no status)")
         samples.append(Sample(str(file), boxes, labels, img["id"]))
     return samples
 
@@ -113,6 +117,55 @@ def augment(image: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, scal
         image = image[:, ::-1]
         boxes = np.stack([w - boxes[:, 2], boxes[:, 1], w - boxes[:, 0], boxes[:, 3]], axis=1) if len(boxes) else boxes
     return resize_to(np.ascontiguousarray(image), boxes, int(rng.choice(scales)), max_size)
+
+
+def random_crop(image: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.random.Generator,
+                min_side: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A random window of at least `min_side` of each side (DETR's RandomSizeCrop); boxes are
+    clipped to it. A door cut to under half of its area would be a box nobody could draw, so
+    such windows are drawn again (10 tries, then the image stays whole); doors wholly outside
+    the window go. image [H, W, 3], boxes [N, 4] xyxy px, labels [N]."""
+    h, w = image.shape[:2]
+    area = np.prod(np.clip(boxes[:, 2:] - boxes[:, :2], 0, None), axis=1) if len(boxes) else np.zeros(0)
+    for _ in range(10):
+        cw, ch = int(w * rng.uniform(min_side, 1.0)), int(h * rng.uniform(min_side, 1.0))
+        x0, y0 = int(rng.integers(0, w - cw + 1)), int(rng.integers(0, h - ch + 1))
+        clipped = np.clip(boxes - np.array([x0, y0, x0, y0], np.float32), 0, [cw, ch, cw, ch]).astype(np.float32)
+        kept_area = np.prod(np.clip(clipped[:, 2:] - clipped[:, :2], 0, None), axis=1)
+        inside = kept_area > 0
+        if np.all(~inside | (kept_area >= 0.5 * area)):
+            return (np.ascontiguousarray(image[y0:y0 + ch, x0:x0 + cw]), clipped[inside].reshape(-1, 4),
+                    labels[inside])
+    return image, boxes, labels
+
+
+def camera_effects(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """What differs between real cameras and renders: exposure, white balance, contrast,
+    saturation, gamma, then sometimes defocus or motion blur, sensor noise and JPEG artefacts.
+    RGB uint8 [H, W, 3] -> the same shape."""
+    img = image.astype(np.float32) / 255.0
+    img = img * rng.uniform(0.6, 1.4) * rng.uniform(0.85, 1.15, 3).astype(np.float32)   # exposure, white balance
+    mean = img.mean()
+    img = (img - mean) * rng.uniform(0.7, 1.3) + mean                                    # contrast
+    grey = img.mean(axis=2, keepdims=True)
+    img = grey + (img - grey) * (0.0 if rng.random() < 0.05 else rng.uniform(0.5, 1.5))  # saturation
+    img = np.power(np.clip(img, 0.0, 1.0), rng.uniform(0.7, 1.4)) * 255.0                # gamma
+    kind = rng.random()
+    if kind < 0.2:
+        img = cv2.GaussianBlur(img, (0, 0), rng.uniform(0.5, 1.5))
+    elif kind < 0.35:  # motion blur along a random direction
+        length = int(rng.integers(3, 8))
+        kernel = np.zeros((length, length), np.float32)
+        kernel[length // 2] = 1.0 / length
+        rotation = cv2.getRotationMatrix2D(((length - 1) / 2, (length - 1) / 2), rng.uniform(0, 180), 1.0)
+        kernel = cv2.warpAffine(kernel, rotation, (length, length))
+        img = cv2.filter2D(img, -1, kernel / max(kernel.sum(), 1e-6))
+    img = img + rng.standard_normal(img.shape, dtype=np.float32) * np.float32(rng.uniform(0, 6))
+    out = np.clip(img, 0, 255).astype(np.uint8)
+    if rng.random() < 0.3:
+        ok, buf = cv2.imencode(".jpg", out, [cv2.IMWRITE_JPEG_QUALITY, int(rng.integers(30, 90))])
+        out = cv2.imdecode(buf, cv2.IMREAD_UNCHANGED) if ok else out
+    return out
 
 
 def normalise(image: np.ndarray) -> Tensor:

@@ -15,6 +15,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
+from models.classes import class_loss
 
 BACKGROUND_WEIGHT = 0.2  # most cells are background; keep them from swamping the door cells
 
@@ -94,7 +95,7 @@ def dense_loss(logits: Tensor, ltrb: Tensor, mask: Tensor, shape: tuple[int, int
     weight[-1] = BACKGROUND_WEIGHT
     # Cells that fall on padding carry no image: leave them out of the class loss.
     real = (px <= 1) & (py <= 1)
-    loss = F.cross_entropy(logits[real], classes[real], weight=weight)
+    loss = class_loss(logits[real], classes[real], weight)
     if predicted:
         predicted_boxes, wanted_boxes = torch.cat(predicted), torch.cat(wanted)
         n = len(predicted_boxes)

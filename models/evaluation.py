@@ -61,6 +61,7 @@ def score(predictions: Predictions, truth: Truth, *, iou: float = 0.5, rho_c: fl
     return {
         "iou": float(iou),
         "rho_c": float(rho_c),
+        "door_ap": door_ap(predictions, truth, iou=iou, rho_c=rho_c),
         "images": paper["images"],
         "negative_images": paper["negative_images"],
         "paper": paper,
@@ -68,6 +69,15 @@ def score(predictions: Predictions, truth: Truth, *, iou: float = 0.5, rho_c: fl
         "robot": robot,
         "sweep": metrics.sweep(predictions, truth, iou=iou, thresholds=thresholds),
     }
+
+
+def door_ap(predictions: Predictions, truth: Truth, *, iou: float = 0.5, rho_c: float = 0.75) -> dict[str, float]:
+    """AP of finding doors whatever their status, per mode: every box and detection counted as
+    one class. What a detector knows of doors apart from telling open from closed."""
+    as_door = {i: [(*d[:4], 0, d[5]) for d in found] for i, found in predictions.items()}
+    doors = {i: [(*t[:4], 0) for t in boxes] for i, boxes in truth.items()}
+    return {mode: float(metrics.evaluate(as_door, doors, mode=mode, iou=iou, rho_c=rho_c)["ap"]["closed"] or 0.0)
+            for mode in metrics.MODES}
 
 
 def evaluate_detector(detector: Detector, samples: Sequence[Sample], *, iou: float = 0.5,

@@ -6,10 +6,12 @@ from scipy.optimize import linear_sum_assignment
 from torch import Tensor, nn
 
 from models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
+from models.classes import target_probability
 
 
 class HungarianMatcher(nn.Module):
-    """One-to-one assignment minimising cost_class * -p(class) + cost_bbox * L1 + cost_giou * -GIoU."""
+    """One-to-one assignment minimising cost_class * -p(class) + cost_bbox * L1 + cost_giou * -GIoU
+    (p(class) of a door with no status: p(closed) + p(open))."""
 
     def __init__(self, cost_class: float = 1.0, cost_bbox: float = 5.0, cost_giou: float = 2.0):
         super().__init__()
@@ -28,7 +30,7 @@ class HungarianMatcher(nn.Module):
             empty = torch.empty(0, dtype=torch.int64)
             return [(empty, empty) for _ in targets]
         cost = (self.cost_bbox * torch.cdist(out_bbox, tgt_bbox, p=1)
-                - self.cost_class * prob[:, tgt_ids]
+                - self.cost_class * target_probability(prob, tgt_ids)
                 - self.cost_giou * generalized_box_iou(box_cxcywh_to_xyxy(out_bbox), box_cxcywh_to_xyxy(tgt_bbox)))
         cost = cost.view(bs, num_queries, -1).cpu()
         sizes = [len(t["boxes"]) for t in targets]

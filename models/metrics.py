@@ -37,9 +37,9 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import numpy as np
 
+from models.classes import STATUSES
 from models.config import ModelError
 
-STATUSES = ("closed", "open")  # index = label, the paper's ids
 MODES = ("paper", "standard")
 SWEEP_THRESHOLDS = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 ... 0.95
 

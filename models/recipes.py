@@ -42,6 +42,16 @@ class Recipe:
     p_augment: float = 0.5
     scales: tuple[int, ...] = PAPER_SCALES
     max_size: int = 800
+    # Beyond the paper (0 = off): the share of each image's chance of a random crop (DETR's
+    # RandomSizeCrop: keeps at least `crop_min` of each side), and of camera effects (exposure,
+    # white balance, contrast, saturation, gamma, blur, noise, JPEG; models/data.py).
+    p_crop: float = 0.0
+    crop_min: float = 0.6
+    p_camera: float = 0.0
+    # With real photos given beside the simulated images: the share of each batch drawn from them,
+    # and whether their statuses are used (False: every real box trains "a door", status unknown).
+    real_share: float = 0.0
+    real_statuses: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

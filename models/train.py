@@ -23,9 +23,10 @@ import torch
 
 from models import checkpoint
 from models.backbone import freeze_stem
+from models.classes import UNKNOWN_STATUS
 from models.config import ModelError
 from models.criterion import build_criterion
-from models.data import Sample, augment, collate, normalise, resize_to, target
+from models.data import Sample, augment, camera_effects, collate, normalise, random_crop, resize_to, target
 from models.detector import Detector
 from models.recipes import Recipe
 
@@ -73,10 +74,17 @@ def make_batch(samples: list[Sample], recipe: Recipe, rng: np.random.Generator |
     images, targets = [], []
     for sample in samples:
         rgb, boxes = resize_to(sample.rgb(), sample.boxes, short, max_size)
+        labels = sample.labels
         if rng is not None:
             rgb, boxes = augment(rgb, boxes, rng, recipe.scales, recipe.max_size, recipe.p_augment)
+            # Each draw only when its switch is on, so recipes without them keep their randomness.
+            if recipe.p_crop and rng.random() < recipe.p_crop:
+                rgb, boxes, labels = random_crop(rgb, boxes, labels, rng, recipe.crop_min)
+                rgb, boxes = resize_to(rgb, boxes, int(rng.choice(recipe.scales)), recipe.max_size)
+            if recipe.p_camera and rng.random() < recipe.p_camera:
+                rgb = camera_effects(rgb, rng)
         images.append(normalise(rgb))
-        targets.append(target(boxes, sample.labels, rgb.shape[0], rgb.shape[1]))
+        targets.append(target(boxes, labels, rgb.shape[0], rgb.shape[1]))
     x, mask = collate(images)
     return x, mask, targets
 
@@ -119,37 +127,77 @@ def best_score(val: dict) -> float:
 
 def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir: "str | Path",
           callback: Callable[[Progress], None] | None = None, threads: int | None = None, seed: int = 0,
-          val_samples: list[Sample] | None = None) -> Detector:
-    """Train `detector` in place on `samples` with `recipe`; returns it (in eval mode)."""
+          val_samples: list[Sample] | None = None, real_samples: list[Sample] | None = None) -> Detector:
+    """Train `detector` in place on `samples` with `recipe`; returns it (in eval mode).
+
+    real_samples: real photos mixed into every batch at the recipe's `real_share` (their door
+    boxes may lack a status); an epoch is still one pass over `samples`."""
     if not samples:
         raise ModelError("no training samples; give at least one labelled image")
     previous_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)  # leave the other cores to the UI and the server
     try:
-        return _train(detector, samples, recipe, Path(workdir), callback, seed, val_samples)
+        return _train(detector, samples, recipe, Path(workdir), callback, seed, val_samples, real_samples)
     finally:
         torch.set_num_threads(previous_threads)
 
 
+def samples_digest(samples: list[Sample], digest=None):
+    """sha256 of a training set by content: each sample's image (the file's bytes, not its
+    path, so the same images copied elsewhere are the same set), boxes and labels."""
+    digest = digest or hashlib.sha256()
+    for sample in samples:
+        image = sample.image
+        pixels = image.tobytes() if isinstance(image, np.ndarray) else Path(image).read_bytes()
+        digest.update(hashlib.sha256(pixels).digest())
+        digest.update(sample.boxes.tobytes())
+        digest.update(sample.labels.tobytes())
+    return digest
+
+
 def run_fingerprint(model: torch.nn.Module, samples: list[Sample]) -> str:
-    """sha256 of the starting weights and the training set (image, boxes, labels of each sample):
-    a workdir's checkpoint may only resume the run that wrote it."""
+    """sha256 of the starting weights and the training set (`samples_digest`): a workdir's
+    checkpoint may only resume the run that wrote it."""
     digest = hashlib.sha256()
     for name, tensor in model.state_dict().items():
         digest.update(name.encode())
         digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    for sample in samples:
-        image = sample.image
-        digest.update(image.tobytes() if isinstance(image, np.ndarray) else str(image).encode())
-        digest.update(sample.boxes.tobytes())
-        digest.update(sample.labels.tobytes())
-    return digest.hexdigest()
+    return samples_digest(samples, digest).hexdigest()
 
 
-def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
+def epoch_batches(n_samples: int, n_real: int, recipe: Recipe, seed: int, epoch: int) -> list[np.ndarray]:
+    """One epoch's batches, as indices into samples + real_samples.
+
+    An epoch is one pass over the (simulated) samples in a seeded order; with real photos, each
+    batch also takes `round(batch_size * real_share)` of them, drawn in their own seeded order
+    (cycled: a small real set is seen many times an epoch).
+    """
+    order = np.random.default_rng([seed, epoch]).permutation(n_samples)
+    per_real = round(recipe.batch_size * recipe.real_share) if n_real else 0
+    per_sample = recipe.batch_size - per_real
+    steps = math.ceil(n_samples / per_sample)
+    if per_real == 0:
+        return [order[b * per_sample:(b + 1) * per_sample] for b in range(steps)]
+    real_rng = np.random.default_rng([seed, epoch, 1])
+    cycles = math.ceil(steps * per_real / n_real)
+    real = n_samples + np.concatenate([real_rng.permutation(n_real) for _ in range(cycles)])
+    return [np.concatenate([order[b * per_sample:(b + 1) * per_sample], real[b * per_real:(b + 1) * per_real]])
+            for b in range(steps)]
+
+
+def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real_samples):
     model, cfg = detector.model, detector.config
-    start = run_fingerprint(model, samples)
+    real_samples = list(real_samples or [])
+    if not recipe.real_statuses:
+        real_samples = [Sample(s.image, s.boxes, np.full(len(s.labels), UNKNOWN_STATUS), s.image_id)
+                        for s in real_samples]
+    if real_samples and not 0 < round(recipe.batch_size * recipe.real_share) < recipe.batch_size:
+        raise ModelError(f"recipe {recipe.name} gives real photos {recipe.real_share:.2f} of a batch of "
+                         f"{recipe.batch_size}, which is no image or every image; set real_share so that "
+                         "real photos take part of each batch")
+    start = run_fingerprint(model, samples + real_samples)
+    pool = samples + real_samples
     if recipe.freeze_stem:
         freeze_stem(model.backbone[0])
     criterion = build_criterion(
@@ -161,7 +209,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
     groups = [{"params": rest, "lr": recipe.lr}, {"params": backbone, "lr": recipe.lr_backbone}]
     optimizer = torch.optim.AdamW(groups, lr=recipe.lr, weight_decay=recipe.weight_decay)
 
-    steps_per_epoch = math.ceil(len(samples) / recipe.batch_size)
+    steps_per_epoch = len(epoch_batches(len(samples), len(real_samples), recipe, seed, 0))
     total_steps = steps_per_epoch * recipe.epochs
     epoch, done_in_epoch, history, epoch_losses = 0, 0, [], []
     best = None  # {"epoch", "score"} of workdir/best.pt
@@ -193,13 +241,13 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
     # eta stays defined when a run resumes right at an epoch's end (a stop on its last step).
     started, steps_this_run, eta = time.monotonic(), 0, 0.0
     while epoch < recipe.epochs:
-        order = np.random.default_rng([seed, epoch]).permutation(len(samples))
+        batches = epoch_batches(len(samples), len(real_samples), recipe, seed, epoch)
         model.train()
         for b in range(done_in_epoch, steps_per_epoch):
             step = epoch * steps_per_epoch + b
             torch.manual_seed(hash((seed, epoch, b)) % (2 ** 31))  # dropout, reproducible on resume
             rng = np.random.default_rng([seed, epoch, b])
-            batch = [samples[i] for i in order[b * recipe.batch_size:(b + 1) * recipe.batch_size]]
+            batch = [pool[i] for i in batches[b]]
             x, mask, targets = make_batch(batch, recipe, rng, cfg.input_short, cfg.input_max)
 
             factor = lr_factor(recipe, step, total_steps)
@@ -247,7 +295,8 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples):
             except Stop:
                 return detector_eval(detector)
     detector.meta.update({"recipe": recipe.to_dict(), "seed": seed, "history": history,
-                          "train_images": len(samples), **({"best": best} if best else {})})
+                          "train_images": len(samples), "real_images": len(real_samples),
+                          **({"best": best} if best else {})})
     return detector_eval(detector)
 
 

@@ -25,6 +25,11 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                        help="model configuration for a fresh model (default small)")
     train.add_argument("--init", metavar="CKPT", help="start from our checkpoint or the official DETR .pth")
     train.add_argument("--epochs", type=int, help="override the recipe's number of epochs")
+    train.add_argument("--recipe", metavar="JSON", default=None,
+                       help='override recipe fields, e.g. \'{"real_share": 0.25, "lr": 1e-4}\' (models/recipes.py)')
+    train.add_argument("--real", nargs="*", default=[], metavar="DIR",
+                       help="COCO folders of real photos (door boxes may have no status: category 'door'), "
+                            "mixed into every batch at the recipe's real_share (doorqual prepare-real writes one)")
     train.add_argument("--val", nargs="*", default=[], metavar="DIR", help="held-out COCO folders (loss, AP per epoch)")
     train.add_argument("--keep", choices=["last", "best"], default="last",
                        help="write the last epoch's weights (default), or with --val the epoch with the "
@@ -90,6 +95,21 @@ def initial_detector(args):
     return detector
 
 
+def recipe_with(recipe, overrides: str):
+    """`recipe` with the fields of a JSON object changed (unknown fields refused by name)."""
+    import json
+
+    from models.recipes import Recipe
+
+    try:
+        changes = json.loads(overrides)
+    except ValueError as error:
+        raise UsageError(f"--recipe {overrides!r} is not JSON ({error}); write e.g. '{{\"lr\": 1e-4}}'") from None
+    if not isinstance(changes, dict):
+        raise UsageError(f"--recipe must be a JSON object of recipe fields, got {overrides!r}")
+    return Recipe.from_dict({**recipe.to_dict(), **changes})
+
+
 def train_general(args) -> int:
     from app.cli import emit
     from models import Detector
@@ -103,9 +123,12 @@ def train_general(args) -> int:
     if args.keep == "best" and not args.val:
         raise UsageError("--keep best picks the epoch by its held-out AP: give the held-out buildings with --val")
     samples = load_samples(args.dataset)
+    real = load_samples(args.real) if args.real else None
     val = load_samples(args.val) if args.val else None
     detector = initial_detector(args)
     recipe = general_recipe(detector.config)
+    if args.recipe:
+        recipe = recipe_with(recipe, args.recipe)
     if args.epochs:
         recipe = recipe.with_(epochs=args.epochs)
     out = Path(args.out)
@@ -119,7 +142,7 @@ def train_general(args) -> int:
                              f"eta {p.eta_s / 60:.1f} min{val}\n")
 
     detector = train(detector, samples, recipe, workdir=workdir, callback=report, threads=args.threads,
-                     seed=args.seed, val_samples=val)
+                     seed=args.seed, val_samples=val, real_samples=real)
     seconds = time.monotonic() - started
     history, best = detector.meta.get("history", []), detector.meta.get("best")
     kept = f"epoch {recipe.epochs}"
@@ -127,9 +150,10 @@ def train_general(args) -> int:
         detector.model.load_state_dict(Detector.load(workdir / "best.pt").model.state_dict())
         kept = f"epoch {best['epoch']} (best held-out AP, mean {best['score']:.3f})"
     detector.save(out, {"kind": "general", "datasets": [str(p) for p in coco_folders(args.dataset)],
+                        "real": [str(p) for p in coco_folders(args.real)] if args.real else [],
                         "train_seconds": round(seconds, 1), "kept": args.keep})
     document = {"out": str(out), "config": detector.config.name, "recipe": recipe.to_dict(),
-                "images": len(samples), "epochs": recipe.epochs, "seconds": round(seconds, 1),
+                "images": len(samples), "real_images": len(real or []), "epochs": recipe.epochs, "seconds": round(seconds, 1),
                 "final_loss": history[-1]["loss"] if history else None, "history": history,
                 "kept": args.keep, "best": best}
     emit(args, document, f"trained {detector.config.name} on {len(samples)} images for {recipe.epochs} epochs "
