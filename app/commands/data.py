@@ -1,4 +1,4 @@
-"""Data commands: `env create|list`, `import`, `export` (DESIGN.md, "Command line").
+"""Data commands: `env create|list`, `import`, `export`, `prepare-real`.
 
 Handlers open the store at `--data`, call `labeling`, and print through `app.cli.emit`; bad input
 raises StoreError / LabelError / UsageError, which the CLI reports in one line (exit 2).
@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import argparse
 from dataclasses import asdict
+from pathlib import Path
 
 from app.errors import UsageError
 
@@ -40,6 +41,16 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     exporter.add_argument("--format", required=True, choices=["coco", "voc", "yolo"])
     exporter.add_argument("--out", required=True, metavar="DIR", help="a new or empty folder")
     exporter.set_defaults(func=export_command)
+
+    real = subparsers.add_parser("prepare-real", parents=[common],
+                                 help="real photo sets (val with statuses, train) from the DoorDetect data set")
+    real.add_argument("source", metavar="DOORDETECT", help="the DoorDetect folder (classes.txt, images/, labels/)")
+    real.add_argument("--out", required=True, metavar="DIR", help="a new or empty folder for val/ and train/")
+    real.add_argument("--statuses", metavar="CSV", default=None,
+                      help="door statuses (columns image,door,status,first,second; default: the ones "
+                           "doorqual ships, labelled for DoorDetect)")
+    real.add_argument("--sheet", action="store_true", help="also write val-sheet.png, a sample of labelled crops")
+    real.set_defaults(func=prepare_real_command)
 
 
 def _store(args):
@@ -96,3 +107,17 @@ def export_command(args) -> None:
     emit(args, result, f"exported {result['images']} image(s) of {result['environment']} "
          f"({result['labelled']} labelled: {result['boxes']['closed']} closed, {result['boxes']['open']} "
          f"open boxes; {result['unlabelled']} unlabelled) as {result['format']} to {result['out']}")
+
+
+def prepare_real_command(args) -> None:
+    from app.cli import emit
+    from labeling.realsets import STATUS_FILE, status_sheet, write_real_sets
+
+    counts = write_real_sets(args.source, args.out, args.statuses or STATUS_FILE)
+    if args.sheet:
+        counts["sheet"] = str(status_sheet(Path(args.out) / "val", Path(args.out) / "val-sheet.png"))
+    val, train = counts["val"], counts["train"]
+    emit(args, counts, f"{args.out}/val: {val['images']} photos, {val['closed']} closed and {val['open']} open doors "
+                       f"({counts['val_images_left_out']} photos with a door of unreadable status left out)\n"
+                       f"{args.out}/train: {train['images']} photos, {train['doors']} doors "
+                       f"({train['closed']} closed, {train['open']} open, {train['unknown']} without a status)")

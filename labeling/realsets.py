@@ -1,0 +1,198 @@
+"""Real photo sets from the DoorDetect data set, with door statuses labelled by this project.
+
+DoorDetect (Arduengo et al. 2019: Open Images V4 photos, CC BY 2.0, annotations CC BY 4.0; and
+MCIndoor20000) is a flat YOLO folder — `images/NAME.jpg`, `labels/NAME.txt`, `classes.txt` —
+with boxes of room doors, handles, cabinet doors and refrigerator doors, but no open/closed
+status. `STATUS_FILE` holds the statuses this project labelled for its room doors (how: see
+docs/real-photos.md). `write_real_sets` turns the folder into two COCO folders:
+
+    OUT/val/    room-door photos of the validation split whose every door has a status:
+                categories closed and open; never for training
+    OUT/train/  the other room-door photos (doors with a status as closed / open, the rest as
+                `door`, a door of unknown status) and every photo with no room door (cabinets,
+                refrigerators and handles only: hard negatives)
+    OUT/backgrounds/  the photos with no room door, as plain files: door-free textures and
+                backgrounds for `doorqual simulate --randomise --photos`
+
+The split is a fixed rule on the file name (`split_of`), so it never depends on the order or
+number of files; the photos of one MCIndoor series stay on one side.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+import re
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from labeling.errors import LabelError
+
+STATUS_FILE = Path(__file__).with_name("real") / "doordetect-status.csv"
+STATUS_COLUMNS = ("image", "door", "status", "first", "second")
+STATUS_VALUES = ("closed", "open", "unsure", "not_door")
+ROOM_DOOR = "door"           # DoorDetect's class name for a room door
+UNKNOWN_NAME = "door"        # our COCO category for a door with no status
+CATEGORIES = [{"id": 0, "name": "closed", "supercategory": "door"},
+              {"id": 1, "name": "open", "supercategory": "door"},
+              {"id": 2, "name": UNKNOWN_NAME, "supercategory": "door"}]
+CATEGORY_ID = {"closed": 0, "open": 1, "unknown": 2}
+OPEN_IMAGES_NAME = re.compile(r"[0-9a-f]{16}")
+VALIDATION_SERIES = ("DOR_S3_",)   # MCIndoor series held out whole
+
+
+@dataclass(frozen=True)
+class RealImage:
+    """One photo: its room-door boxes (x1, y1, x2, y2 px) in label-file order."""
+
+    name: str
+    path: Path
+    width: int
+    height: int
+    doors: tuple[tuple[float, float, float, float], ...]
+
+
+def split_of(name: str) -> str:
+    """"val" or "train" for an image name (its stem): half of the Open Images photos by the
+    SHA-256 of the name, MCIndoor series S3 whole to validation, everything else to training."""
+    if name.startswith(VALIDATION_SERIES):
+        return "val"
+    if not OPEN_IMAGES_NAME.fullmatch(name):
+        return "train"
+    return "val" if int(hashlib.sha256(name.encode()).hexdigest(), 16) % 2 == 0 else "train"
+
+
+def read_doordetect(folder: "str | Path") -> list[RealImage]:
+    """Every image of a DoorDetect folder with its room-door boxes (sorted by name)."""
+    folder = Path(folder)
+    classes_file, images_dir, labels_dir = folder / "classes.txt", folder / "images", folder / "labels"
+    if not (classes_file.is_file() and images_dir.is_dir() and labels_dir.is_dir()):
+        raise LabelError(f"{folder} is not a DoorDetect folder: it needs classes.txt, images/ and labels/")
+    names = [line.strip() for line in classes_file.read_text().splitlines() if line.strip()]
+    if ROOM_DOOR not in names:
+        raise LabelError(f"{classes_file} has no class {ROOM_DOOR!r}; it lists {names}")
+    door_id = names.index(ROOM_DOOR)
+    images = []
+    for path in sorted(images_dir.glob("*.jpg")):
+        image = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if image is None:
+            raise LabelError(f"{path} does not decode as an image; restore it from the data set")
+        height, width = image.shape[:2]
+        label = labels_dir / f"{path.stem}.txt"
+        rows = [line.split() for line in label.read_text().splitlines() if line.strip()] if label.is_file() else []
+        doors = []
+        for k, row in enumerate(rows):
+            try:
+                cls, cx, cy, w, h = int(row[0]), *map(float, row[1:5])
+            except (ValueError, IndexError):
+                raise LabelError(f"{label} row {k + 1} is {' '.join(row)!r}; rows are `class cx cy w h`") from None
+            if cls == door_id:
+                x1, y1 = max(0.0, (cx - w / 2) * width), max(0.0, (cy - h / 2) * height)
+                x2, y2 = min(float(width), (cx + w / 2) * width), min(float(height), (cy + h / 2) * height)
+                doors.append((round(x1, 2), round(y1, 2), round(x2, 2), round(y2, 2)))
+        images.append(RealImage(path.stem, path, width, height, tuple(doors)))
+    return images
+
+
+def read_statuses(path: "str | Path" = STATUS_FILE) -> dict[tuple[str, int], str]:
+    """{(image, door index): status} from a status CSV (`STATUS_COLUMNS`)."""
+    path = Path(path)
+    statuses = {}
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        if tuple(reader.fieldnames or ()) != STATUS_COLUMNS:
+            raise LabelError(f"{path}: columns must be {','.join(STATUS_COLUMNS)}, got {reader.fieldnames}")
+        for line, row in enumerate(reader, start=2):
+            if row["status"] not in STATUS_VALUES:
+                raise LabelError(f"{path} line {line}: status {row['status']!r} is not one of {STATUS_VALUES}")
+            statuses[(row["image"], int(row["door"]))] = row["status"]
+    return statuses
+
+
+def write_coco(folder: Path, entries: list[tuple[RealImage, list[tuple[tuple[float, ...], str]]]],
+               description: str) -> dict:
+    """Write `folder/annotations.json` and copy the images to `folder/images/`.
+    entries: (image, [(box, "closed" | "open" | "unknown")]) -> counts."""
+    (folder / "images").mkdir(parents=True, exist_ok=True)
+    images, annotations = [], []
+    for image_id, (image, doors) in enumerate(entries):
+        shutil.copyfile(image.path, folder / "images" / image.path.name)
+        images.append({"id": image_id, "file_name": f"images/{image.path.name}", "width": image.width,
+                       "height": image.height, "source": "DoorDetect"})
+        for (x1, y1, x2, y2), status in doors:
+            annotations.append({"id": len(annotations), "image_id": image_id, "category_id": CATEGORY_ID[status],
+                                "bbox": [x1, y1, round(x2 - x1, 2), round(y2 - y1, 2)],
+                                "area": round((x2 - x1) * (y2 - y1), 1), "iscrowd": 0})
+    document = {"info": {"description": description, "real": True}, "images": images,
+                "annotations": annotations, "categories": CATEGORIES}
+    tmp = folder / "annotations.json.tmp"
+    tmp.write_text(json.dumps(document))
+    tmp.replace(folder / "annotations.json")
+    counts = {"images": len(images), "doors": len(annotations)}
+    for status, cid in CATEGORY_ID.items():
+        counts[status] = sum(a["category_id"] == cid for a in annotations)
+    return counts
+
+
+def write_real_sets(source: "str | Path", out: "str | Path", status_file: "str | Path" = STATUS_FILE) -> dict:
+    """DoorDetect folder -> OUT/val and OUT/train COCO folders (module docstring); -> counts."""
+    out = Path(out)
+    if out.exists() and any(out.iterdir()):
+        raise LabelError(f"--out {out} is not empty; give a new folder")
+    statuses = read_statuses(status_file)
+    val, train, left_out = [], [], 0
+    (out / "backgrounds").mkdir(parents=True, exist_ok=True)
+    for image in read_doordetect(source):
+        if not image.doors:
+            shutil.copyfile(image.path, out / "backgrounds" / image.path.name)
+        labels = [statuses.get((image.name, k)) for k in range(len(image.doors))]
+        doors = [(box, label) for box, label in zip(image.doors, labels) if label != "not_door"]
+        if split_of(image.name) == "val" and image.doors:
+            if all(label in ("closed", "open") for _, label in doors) and doors:
+                val.append((image, doors))
+            else:
+                left_out += 1   # a door nobody could read: out of both sets
+            continue
+        train.append((image, [(box, label if label in ("closed", "open") else "unknown") for box, label in doors]))
+    return {"val": write_coco(out / "val", val, "DoorDetect validation split, statuses labelled by doorqual"),
+            "train": write_coco(out / "train", train, "DoorDetect training split"),
+            "val_images_left_out": left_out,
+            "backgrounds": sum(1 for _ in (out / "backgrounds").iterdir())}
+
+
+def status_sheet(folder: "str | Path", out: "str | Path", *, count: int = 48, columns: int = 8,
+                 tile: int = 160, seed: int = 0) -> Path:
+    """A PNG of `count` door crops drawn at random from a COCO folder, each framed in its
+    status's colour (closed red, open green, unknown grey): what the labels look like."""
+    folder = Path(folder)
+    document = json.loads((folder / "annotations.json").read_text())
+    files = {img["id"]: folder / img["file_name"] for img in document["images"]}
+    annotations = document["annotations"]
+    if not annotations:
+        raise LabelError(f"{folder} has no door to show on a sheet")
+    picked = np.random.default_rng(seed).choice(len(annotations), min(count, len(annotations)), replace=False)
+    colours = {0: (40, 40, 220), 1: (40, 180, 40), 2: (150, 150, 150)}   # BGR
+    rows = -(-len(picked) // columns)
+    sheet = np.full((rows * tile, columns * tile, 3), 255, np.uint8)
+    for n, k in enumerate(sorted(picked)):
+        ann = annotations[k]
+        image = cv2.imread(str(files[ann["image_id"]]))
+        x, y, w, h = ann["bbox"]
+        margin = 0.3 * max(w, h)
+        x0, y0 = int(max(0, x - margin)), int(max(0, y - 0.15 * h))
+        x1, y1 = int(min(image.shape[1], x + w + margin)), int(min(image.shape[0], y + 1.15 * h))
+        crop = image[y0:y1, x0:x1]
+        scale = (tile - 8) / max(crop.shape[:2])
+        crop = cv2.resize(crop, (max(1, int(crop.shape[1] * scale)), max(1, int(crop.shape[0] * scale))))
+        colour = colours[ann["category_id"]]
+        cv2.rectangle(crop, (int((x - x0) * scale), int((y - y0) * scale)),
+                      (int((x + w - x0) * scale) - 1, int((y + h - y0) * scale) - 1), colour, 2)
+        r, c = divmod(n, columns)
+        sheet[r * tile + 4:r * tile + 4 + crop.shape[0], c * tile + 4:c * tile + 4 + crop.shape[1]] = crop
+    out = Path(out)
+    cv2.imwrite(str(out), sheet)
+    return out
