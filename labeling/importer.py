@@ -7,6 +7,13 @@ quarter order (the same quarters whatever order the files are listed in), in bat
 image's boxes are checked against its size (from the header) before anything is written, and
 the store decodes every image fully before writing it, so a refused file leaves nothing behind
 while the rest of the import goes on.
+
+The same image bytes may come more than once (Roboflow puts copies in several splits). Copies
+whose boxes agree, or that have no label file, are one capture ("duplicates merged"). Copies
+whose boxes differ are a conflict, resolved by `on_conflict` before anything is stored:
+`first` keeps the labels of the first copy in split order (train, valid, val, test, then the
+rest by path), `skip` leaves the image out, `error` stops the import with nothing stored. Every
+conflict is listed by file in the summary.
 """
 from __future__ import annotations
 
@@ -15,7 +22,7 @@ from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from storage import Box, DoorStatus, NewCapture, Store, StoreError
+from storage import Box, DoorStatus, NewCapture, StaleVersion, Store, StoreError
 from storage.images import probe
 from storage.records import LIGHTING, box_problem
 
@@ -29,6 +36,8 @@ from labeling.voc import is_voc_layout, read_voc
 from labeling.yolo import find_yaml, read_yolo
 
 FORMATS = ("auto", "images", "coco", "voc", "yolo")
+ON_CONFLICT = ("first", "skip", "error")
+SPLIT_ORDER = ("train", "valid", "val", "test")  # whose labels `first` keeps
 AUTHOR = "import"
 BATCH = 32  # images added per store transaction (their files fsynced together)
 DECIMALS = 4  # coordinates are kept to 1/10000 px: exports round-trip exactly
@@ -50,6 +59,8 @@ class ImportSummary:
     skipped: list[dict] = field(default_factory=list)  # {"file", "reason"}
     notes: Counter = field(default_factory=Counter)  # messy cases handled: name -> count
     quarters: dict = field(default_factory=dict)  # the environment's captures per quarter
+    duplicates: int = 0  # copies of an image merged into its first copy (same bytes, same boxes)
+    conflicts: list[dict] = field(default_factory=list)  # {"files", "kept", "resolution"}
 
     def to_dict(self) -> dict:
         return {
@@ -59,6 +70,7 @@ class ImportSummary:
             "boxes": {"closed": self.boxes["closed"], "open": self.boxes["open"]},
             "ignored_boxes": self.ignored_boxes, "skipped": self.skipped,
             "notes": dict(self.notes), "quarters": self.quarters,
+            "duplicates": self.duplicates, "conflicts": self.conflicts,
         }
 
     def text(self) -> str:
@@ -73,6 +85,11 @@ class ImportSummary:
             "quarters: " + ", ".join(f"Q{q} {n}" for q, n in self.quarters.items()),
         ]
         lines += [f"note: {name}: {n}" for name, n in sorted(self.notes.items())]
+        if self.duplicates:
+            lines.append(f"duplicates merged: {self.duplicates} (the same image and boxes more than once)")
+        if self.conflicts:
+            lines.append(f"conflicts: {len(self.conflicts)} image(s) with different boxes in different copies:")
+            lines += [f"  {', '.join(c['files'])}: {c['resolution']}" for c in self.conflicts]
         if self.skipped:
             lines.append(f"skipped {len(self.skipped)}:")
             lines += [f"  {s['file']}: {s['reason']}" for s in self.skipped]
@@ -126,8 +143,11 @@ def import_path(
     fps: float = 1.0,
     pose_topic: str | None = None,
     robot: str | None = None,
+    on_conflict: str = "first",
 ) -> ImportSummary:
     """Import `path` into the environment `env_name` (which must exist); see the module doc."""
+    if on_conflict not in ON_CONFLICT:
+        raise LabelError(f"--on-conflict must be one of {', '.join(ON_CONFLICT)}, got {on_conflict!r}")
     path = Path(path)
     if not path.exists():
         raise LabelError(f"{path}: no such file or folder; check the path")
@@ -152,12 +172,75 @@ def import_path(
             hashed.append((item, hashlib.sha256(item.image.read_bytes()).hexdigest()))
         except OSError as error:
             summary.skipped.append({"file": _rel(item.image, read.root), "reason": f"cannot be read ({error.strerror})"})
+    hashed = _one_copy_each(hashed, mapping, on_conflict, summary, read.root)
     order = [hashed[i][0] for i in ingest_order(env.seed, [sha for _, sha in hashed])]
     known = {c.id for c in store.captures(env.id)}  # grows as the batches add captures
     for start in range(0, len(order), BATCH):
         _import_batch(store, env.id, order[start:start + BATCH], mapping, summary, read.root, robot, known)
     summary.quarters = {q: c.total for q, c in store.quarter_counts(env.id).items()}
     return summary
+
+
+def _split_rank(item: LabelledImage, root: Path) -> tuple[int, str]:
+    parts = [part.lower() for part in _rel(item.image, root).split("/")]
+    ranks = [SPLIT_ORDER.index(part) for part in parts[:-1] if part in SPLIT_ORDER]
+    return (ranks[0] if ranks else len(SPLIT_ORDER), _rel(item.image, root))
+
+
+def _label_key(item: LabelledImage, mapping: dict, root: Path):
+    """What a copy says about its image, comparable between copies: None (no label file) or its
+    boxes, sorted. Raises LabelError / StoreError / OSError for a copy that cannot be imported."""
+    if item.problem:
+        raise LabelError(f"{item.problem}; the image was not imported, fix the label file and import again")
+    if item.boxes is None:
+        return None
+    info = probe(item.image.read_bytes(), decode=False)
+    scratch = ImportSummary("", "", "")   # counts are made once, when the kept copy is stored
+    return tuple(sorted((b.x1, b.y1, b.x2, b.y2, int(b.status))
+                        for b in _boxes(item, info.width, info.height, mapping, scratch, root)))
+
+
+def _one_copy_each(hashed: list[tuple[LabelledImage, str]], mapping: dict, on_conflict: str,
+                   summary: ImportSummary, root: Path) -> list[tuple[LabelledImage, str]]:
+    """One item per image bytes: copies merged, conflicts resolved (module docstring)."""
+    groups: dict[str, list[LabelledImage]] = {}
+    for item, sha in hashed:
+        groups.setdefault(sha, []).append(item)
+    kept = []
+    for sha, copies in groups.items():
+        if len(copies) == 1:
+            kept.append((copies[0], sha))
+            continue
+        copies.sort(key=lambda item: _split_rank(item, root))
+        readable = []
+        for item in copies:
+            try:
+                readable.append((item, _label_key(item, mapping, root)))
+            except (StoreError, LabelError, OSError) as error:
+                blame = item.label_file if isinstance(error, LabelError) and item.label_file else item.image
+                summary.skipped.append({"file": _rel(blame, root), "reason": str(error)})
+        labelled = [(item, key) for item, key in readable if key is not None]
+        if len({key for _, key in labelled}) > 1:
+            files = [_rel(item.label_file or item.image, root) for item, _ in labelled]
+            first = labelled[0][0]
+            resolution = {"first": f"kept the boxes of {files[0]}", "skip": "image left out",
+                          "error": "import stopped"}[on_conflict]
+            summary.conflicts.append({"files": files, "kept": files[0] if on_conflict == "first" else None,
+                                      "resolution": resolution})
+            if on_conflict == "first":
+                kept.append((first, sha))
+            summary.duplicates += len(readable) - len(labelled)
+            continue
+        if readable:
+            chosen = labelled[0][0] if labelled else readable[0][0]
+            kept.append((chosen, sha))
+            summary.duplicates += len(readable) - 1
+    if on_conflict == "error" and summary.conflicts:
+        first = summary.conflicts[0]["files"]
+        raise LabelError(f"{len(summary.conflicts)} image(s) come more than once with different boxes "
+                         f"(first: {' vs '.join(first)}); nothing was imported: choose "
+                         "--on-conflict first (keep the first copy's boxes) or skip (leave such images out)")
+    return kept
 
 
 def _import_batch(store: Store, env_id: int, items: list[LabelledImage], mapping: dict,
@@ -217,7 +300,13 @@ def _store_labels(store: Store, capture, item: LabelledImage, boxes: list[Box] |
                                     "reason": f"capture {capture.id} is already {capture.state} in the "
                                     "store with other boxes; kept the stored labels"})
         return
-    capture = store.save_boxes(capture.id, boxes, author=AUTHOR, base_version=capture.version)
+    try:
+        capture = store.save_boxes(capture.id, boxes, author=AUTHOR, base_version=capture.version)
+    except StaleVersion:   # a technician labelled it while the import ran: theirs stays
+        summary.skipped.append({"file": _rel(item.label_file or item.image, root),
+                                "reason": f"capture {capture.id} was labelled in the store while importing; "
+                                          "kept the stored labels"})
+        return
     summary.labelled += 1
     for box in boxes:
         summary.boxes[box.status.name.lower()] += 1

@@ -405,3 +405,71 @@ def test_voc_file_names_cannot_leave_the_dataset(store, env, tmp_path):
     summary = import_path(store, tmp_path / "d", env.name)
     assert summary.added == 1 and summary.labelled == 0  # only in.jpg, unlabelled
     assert "a.xml" in by_file(summary)
+
+
+def duplicated_export(root: Path) -> Path:
+    """A Roboflow-style export where the same bytes come in several splits: with equal boxes,
+    with different boxes, with no label file, plus the quirks `yolo_tree` already has. More
+    copies than a store batch holds, so copies meet inside one batch and across batches."""
+    yolo_tree(root)
+    same = encode_image(120, 90, seed=20)
+    write(root / "train/images/same.jpg", same)
+    write(root / "train/labels/same.txt", "0 0.5 0.5 0.2 0.5\n")
+    write(root / "test/images/same-copy.jpg", same)
+    write(root / "test/labels/same-copy.txt", "0 0.5 0.5 0.2 0.5\n")
+    write(root / "valid/images/same-unlabelled.jpg", same)        # no label file: no opinion
+    differ = encode_image(120, 90, seed=21)
+    write(root / "test/images/differ.jpg", differ)                # test first by name, valid first by split
+    write(root / "test/labels/differ.txt", "1 0.3 0.5 0.2 0.5\n")
+    write(root / "valid/images/differ.jpg", differ)
+    write(root / "valid/labels/differ.txt", "0 0.5 0.5 0.2 0.5\n")
+    for k in range(40):                                           # 40 images x 2 splits, equal boxes
+        image = encode_image(64, 48, seed=100 + k)
+        for split in ("train", "valid"):
+            write(root / f"{split}/images/many{k}.jpg", image)
+            write(root / f"{split}/labels/many{k}.txt", "1 0.5 0.5 0.3 0.6\n")
+    return root
+
+
+def test_duplicates_across_splits_are_merged_and_conflicts_keep_the_first_split(store, env, tmp_path):
+    root = duplicated_export(tmp_path / "dup")
+    summary = import_path(store, root, env.name)
+    # yolo_tree's 4 images + same + differ + 40 many: every one stored once.
+    assert summary.added == 4 + 1 + 1 + 40
+    assert summary.duplicates == 2 + 40     # same-copy, same-unlabelled, and one copy of each many{k}
+    assert summary.conflicts == [{"files": ["valid/labels/differ.txt", "test/labels/differ.txt"],
+                                  "kept": "valid/labels/differ.txt",
+                                  "resolution": "kept the boxes of valid/labels/differ.txt"}]
+    differ = next(c for c in store.captures(env.id) if store.boxes(c.id) and
+                  store.image(c.id).shape[:2] == (90, 120) and store.boxes(c.id)[0].status == 0)
+    assert [b.status.name for b in store.boxes(differ.id)] == ["CLOSED"]     # valid's label, not test's
+    assert "conflicts: 1 image(s)" in summary.text() and "test/labels/differ.txt" in summary.text()
+    assert_consistent(store, env)
+    again = import_path(store, root, env.name)        # idempotent, and finishes too
+    assert (again.added, again.existing) == (0, summary.added)
+
+
+def test_on_conflict_skip_leaves_the_image_out_and_error_stores_nothing(store, env, tmp_path):
+    root = duplicated_export(tmp_path / "dup")
+    with pytest.raises(LabelError, match=r"1 image\(s\) come more than once with different boxes.*nothing was imported"):
+        import_path(store, root, env.name, on_conflict="error")
+    assert store.captures(env.id) == [] and stored_files(store) == []
+    summary = import_path(store, root, env.name, on_conflict="skip")
+    assert summary.added == 4 + 1 + 40
+    assert summary.conflicts[0]["kept"] is None and summary.conflicts[0]["resolution"] == "image left out"
+    with pytest.raises(LabelError, match="--on-conflict must be one of first, skip, error"):
+        import_path(store, root, env.name, on_conflict="last")
+
+
+def test_cli_on_conflict_in_json(tmp_path, capsys):
+    from app.cli import main
+
+    root = duplicated_export(tmp_path / "dup")
+    data = str(tmp_path / "data")
+    assert main(["env", "create", "real", "--data", data]) == 0
+    capsys.readouterr()
+    assert main(["import", str(root), "--env", "real", "--data", data, "--json"]) == 0
+    document = json.loads(capsys.readouterr().out)
+    assert document["duplicates"] == 42 and len(document["conflicts"]) == 1
+    assert main(["import", str(root), "--env", "real", "--data", data, "--on-conflict", "error"]) == 2
+    assert "nothing was imported" in capsys.readouterr().err

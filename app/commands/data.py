@@ -30,6 +30,10 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     importer.add_argument("--classes", metavar="MAP",
                           help='class names to statuses, e.g. "closed=closed,open=open,semi=closed" '
                                "(targets: closed, open, ignore)")
+    importer.add_argument("--on-conflict", choices=["first", "skip", "error"], default="first",
+                          help="the same image twice with different boxes (Roboflow's split copies): keep the "
+                               "first copy's boxes in split order train, valid, test (default), leave the image "
+                               "out, or stop with nothing imported")
     importer.add_argument("--topic", metavar="T", help="ROS bag: the image topic")
     importer.add_argument("--fps", type=float, default=1.0, metavar="F", help="ROS bag: frames per second (1)")
     importer.add_argument("--pose-topic", metavar="T", help="ROS bag: the pose topic (default: found)")
@@ -94,7 +98,8 @@ def import_command(args) -> None:
         raise UsageError(f"--fps must be a positive number, got {args.fps}")
     with _store(args) as store:
         summary = import_path(store, args.path, args.env, fmt=args.format, classes=args.classes,
-                              topic=args.topic, fps=args.fps, pose_topic=args.pose_topic, robot=args.robot)
+                              topic=args.topic, fps=args.fps, pose_topic=args.pose_topic, robot=args.robot,
+                              on_conflict=args.on_conflict)
     emit(args, summary.to_dict(), summary.text())
 
 
