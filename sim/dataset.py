@@ -26,6 +26,7 @@ from sim.lighting import draw_lighting
 from sim.navgraph import build_navgraph
 from sim.occupancy import occupancy_from_scene
 from sim.poses import DEFAULT_HEIGHTS, poses_at, sample_positions
+from sim.randomise import Look, Randomisation, composite
 from sim.render import DoorView, SceneRenderer
 from sim.scene import LINING, build_scene
 from sim.sensor import SensorModel
@@ -61,13 +62,15 @@ class CaptureConfig:
     # Fixed opening angles (degrees, 0 closed) per session and door, instead of drawn ones:
     # to replay a building's known states.
     door_angles: tuple[tuple[float, ...], ...] | None = None
+    # Domain randomisation (sim/randomise.py); None renders the building's own plausible look.
+    randomise: Randomisation | None = None
 
 
 def door_states(building: Building, config: CaptureConfig, rng: np.random.Generator) -> np.ndarray:
     """One session's opening angle per door, degrees (0 closed, else within open_angles)."""
     n = len(building.doors)
     is_open = rng.random(n) < config.open_share
-    angles = rng.uniform(*config.open_angles, n)
+    angles = rng.uniform(*(config.randomise.open_angles if config.randomise else config.open_angles), n)
     return np.where(is_open, np.round(angles, 1), 0.0)
 
 
@@ -161,7 +164,8 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
     for old in (folder / "images").glob("*.jpg"):
         if IMAGE_NAME.fullmatch(old.name):
             old.unlink()
-    scene = build_scene(building)
+    look = Look(config.randomise, np.random.default_rng([*seed, 99])) if config.randomise else None
+    scene = build_scene(building, look)
     grid = occupancy_from_scene(scene)
     grid.save(folder)
     nav = build_navgraph(grid, clearance=config.clearance, prune=config.prune)
@@ -199,11 +203,14 @@ def capture_building(building: Building, folder: Path, config: CaptureConfig,
                 ahead = renderer.forward_clearance(pose)
                 if ahead < config.min_forward:
                     continue
-                views = renderer.door_views(pose) if maybe else []
+                views, door_ids = renderer.door_pixels(pose) if maybe else ([], None)
                 kept = labelled_views(building, views, pose, config)
                 if not kept and (not keep_if_empty or ahead < config.min_forward_empty):
                     continue
                 rgb = renderer.image(pose)   # drawn only for views that are kept
+                if look and look.photos and kept and img_rng.random() < config.randomise.composite_share:
+                    doors = np.isin(door_ids, [v.door_id for v in kept])
+                    rgb = composite(rgb, doors, look.photos[int(img_rng.integers(len(look.photos)))], img_rng)
                 image_id = len(images)
                 file_name = f"{lighting_name}{session}_{index:05d}.jpg"
                 (folder / "images" / file_name).write_bytes(

@@ -102,6 +102,11 @@ class SceneRenderer:
 
     def door_views(self, pose: Pose) -> list[DoorView]:
         """Every door visible from `pose`: one segmentation pass, two when an open doorway shows."""
+        return self.door_pixels(pose)[0]
+
+    def door_pixels(self, pose: Pose) -> tuple[list[DoorView], np.ndarray]:
+        """`door_views` and the door id of every pixel [H, W] (-1 where no door): its panel,
+        frame or doorway, what a composite pastes."""
         self._place_camera(pose)
         r = self.renderer
         r.enable_segmentation_rendering()
@@ -119,7 +124,7 @@ class SceneRenderer:
                 seen = through
         finally:
             r.disable_segmentation_rendering()
-        return self._door_views(seen, through)
+        return self._door_views(seen, through), np.where(seen >= 0, seen, through)
 
     @staticmethod
     def _lookup(seg: np.ndarray, table: np.ndarray) -> np.ndarray:

@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from sim.building import Building, Door, Furniture, Opening, WallLine
+from sim.randomise import Look
 
 FILL_GROUP = 3
 PANEL_THICKNESS = 0.04
@@ -60,9 +61,10 @@ class Scene:
 class _Writer:
     """Appends geoms to an MJCF worldbody; one method per building part."""
 
-    def __init__(self, building: Building):
+    def __init__(self, building: Building, look: Look | None = None):
         self.b = building
         self.style = building.style
+        self.look = look
         self.root = ET.Element("mujoco", model=building.name)
         ET.SubElement(self.root, "compiler", angle="radian")
         ET.SubElement(self.root, "statistic", extent="1", center="0 0 1")
@@ -77,10 +79,21 @@ class _Writer:
         self.world = ET.SubElement(self.root, "worldbody")
         self._materials()
 
+    def paint(self, key: str, rgb) -> dict:
+        """A surface's box attributes: its colour, or what the randomised look draws for it."""
+        return self.look.surface(self.asset, key, rgb) if self.look else {"rgb": rgb}
+
     def _materials(self) -> None:
         s = self.style
         a = self.asset
         f1, f2 = s.floor_rgb
+        self.floor_material = "floor"
+        if self.look:
+            drawn = self.paint("floor", f1)
+            if "material" in drawn:
+                self.floor_material = drawn["material"]
+            else:
+                f1 = drawn["rgb"]
         builtin = "flat" if s.floor_pattern == "flat" else "checker"
         ET.SubElement(a, "texture", name="floor", type="2d", builtin=builtin, rgb1=_fmt(f1),
                       rgb2=_fmt(f2), width="256", height="256", mark="random", random="0.04",
@@ -97,6 +110,13 @@ class _Writer:
                 self.paints.append(rgb)
         for k, rgb in enumerate(self.paints):
             finish = s.wall_finishes[k] if k < len(s.wall_finishes) else "paint"
+            if self.look:
+                drawn = self.paint(f"wall{k}", rgb)
+                if "material" in drawn:
+                    ET.SubElement(a, "material", name=f"wall{k}", texture=drawn["material"],
+                                  texuniform="false", texrepeat="1 1", specular="0.15", shininess="0.3")
+                    continue
+                rgb = drawn["rgb"]
             if finish == "paint":
                 ET.SubElement(a, "material", name=f"wall{k}", rgba=_rgba(rgb), specular="0.15",
                               shininess="0.3")
@@ -135,10 +155,11 @@ class _Writer:
         cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
         hx, hy = (x1 - x0) / 2 + 0.5, (y1 - y0) / 2 + 0.5
         ET.SubElement(self.world, "geom", name="floor", type="plane", pos=_fmt((cx, cy, 0)),
-                      size=_fmt((hx, hy, 0.1)), material="floor", contype="0", conaffinity="0")
+                      size=_fmt((hx, hy, 0.1)), material=self.floor_material, contype="0",
+                      conaffinity="0")
         h = self.style.ceiling_height
         self.box(self.world, "ceiling", (cx, cy, h + 0.05), (hx, hy, 0.05),
-                 rgb=self.style.ceiling_rgb)
+                 **self.paint("ceiling", self.style.ceiling_rgb))
 
     def walls(self) -> None:
         h = self.style.ceiling_height
@@ -159,7 +180,7 @@ class _Writer:
                     continue
                 self.painted(f"wall{i}_{k}", line, a, b, 0.0, h)
                 self.wall_box(f"wall{i}_skirt{k}", line.axis, line.coord, a, b, 0.0, SKIRTING,
-                              line.thickness + 0.02, rgb=self.style.skirting_rgb)
+                              line.thickness + 0.02, **self.paint("skirting", self.style.skirting_rgb))
 
     def painted(self, name: str, line: WallLine, a: float, b: float, z0: float, z1: float) -> None:
         """A wall piece as two half-thickness boxes, each in the paint of the space it faces;
@@ -185,7 +206,7 @@ class _Writer:
         t = _thickness_at(self.b, o)
         h, cw = o.height, model.casing_width
         name = f"door{door.id}"
-        frame = dict(rgb=model.frame_rgb)
+        frame = self.paint(f"frame{door.model}", model.frame_rgb)
         # Casing on both faces (one box through the wall, a little proud of each face).
         ct = t + 0.03
         self.wall_box(f"{name}_frame0", o.axis, o.coord, o.lo - cw, o.lo, 0.0, h + cw, ct, **frame)
@@ -210,14 +231,14 @@ class _Writer:
                       damping="1")
         pw = o.width - 2 * LINING - 0.006
         ph = h - LINING - 0.012
-        self._panel(body, name, model, pw, ph, d, s_local)
+        self._panel(body, name, model, pw, ph, d, s_local, self.paint(f"panel{door.model}", model.panel_rgb))
         return f"{name}_hinge", s_local * d
 
-    def _panel(self, body, name: str, model, pw: float, ph: float, d: int, s: int) -> None:
+    def _panel(self, body, name: str, model, pw: float, ph: float, d: int, s: int, leaf: dict) -> None:
         pt = PANEL_THICKNESS
         cx, cy, cz = d * (0.003 + pw / 2), -s * pt / 2, 0.01 + ph / 2
-        rgb = model.panel_rgb
-        parts = [((cx, cy, cz), (pw / 2, pt / 2, ph / 2), rgb)]
+        rgb = leaf.get("rgb", model.panel_rgb)
+        parts = [((cx, cy, cz), (pw / 2, pt / 2, ph / 2), leaf)]
         dark = _shade(rgb, 0.78)
         faces = (cy - pt / 2 - 0.003, cy + pt / 2 + 0.003)
         if model.panel_style == "panels":
@@ -244,7 +265,7 @@ class _Writer:
             else:
                 parts.append(((ux, fy, 1.05), (0.012, 0.012, 0.2), model.handle_rgb))
         for k, (pos, half, colour) in enumerate(parts):
-            self.box(body, f"{name}_panel{k}", pos, half, rgb=colour)
+            self.box(body, f"{name}_panel{k}", pos, half, **(colour if isinstance(colour, dict) else {"rgb": colour}))
 
     # -- furniture
     def furniture(self, i: int, f: Furniture) -> None:
@@ -253,6 +274,8 @@ class _Writer:
         body = ET.SubElement(self.world, "body", name=name, pos=_fmt((f.x, f.y, 0.0)),
                              euler=_fmt((0, 0, f.yaw - math.pi / 2)))
         w, dp, h, rgb = f.width, f.depth, f.height, f.rgb
+        if self.look:
+            rgb = self.paint(f"furn{i}", rgb).get("rgb", rgb)   # furniture: colours only
         dark, light = _shade(rgb, 0.7), _shade(rgb, 1.15)
         metal = (0.7, 0.7, 0.72)
         parts: list[tuple] = []
@@ -320,9 +343,10 @@ class _Writer:
                 x = s.x0 + t * s.width if long_x else (s.x0 + s.x1) / 2
                 y = (s.y0 + s.y1) / 2 if long_x else s.y0 + t * s.depth
                 name = f"light_{s.name}_{k}"
+                colour = self.look.light_colour(self.style.light_rgb) if self.look else self.style.light_rgb
                 ET.SubElement(self.world, "light", name=name, type="point",
                               pos=_fmt((x, y, h - 0.05)), dir="0 0 -1",
-                              diffuse=_fmt(self.style.light_rgb),
+                              diffuse=_fmt(colour),
                               specular="0.1 0.1 0.1", attenuation="1 0.06 0.06",
                               castshadow="false")
                 self.box(self.world, f"lamp_{s.name}_{k}", (x, y, h - 0.01), (0.25, 0.25, 0.01),
@@ -330,6 +354,16 @@ class _Writer:
                 out.append((name, (x, y, h - 0.05), s.name))
         ET.SubElement(self.world, "camera", name="robot", pos="0 0 0.7", fovy="46")
         return out
+
+    def distractors(self) -> None:
+        """The look's floating shapes, space by space (not door parts: they never get a box)."""
+        k = 0
+        for space in self.b.spaces:
+            for shape in self.look.distractors((space.x0, space.y0, space.x1, space.y1), self.style.ceiling_height):
+                ET.SubElement(self.world, "geom", name=f"distractor{k}", type=shape["type"], pos=_fmt(shape["pos"]),
+                              size=_fmt(shape["size"]), euler=_fmt(shape["euler"]), rgba=_rgba(shape["rgb"]),
+                              contype="0", conaffinity="0")
+                k += 1
 
 
 def _on_line(o: Opening, line: WallLine) -> bool:
@@ -341,17 +375,20 @@ def _thickness_at(b: Building, o: Opening) -> float:
     return next((w.thickness for w in b.walls if _on_line(o, w)), b.style.wall_thickness)
 
 
-def build_scene(building: Building) -> Scene:
-    """Compile `building` into a MuJoCo model with its door and light maps."""
-    w = _Writer(building)
+def build_scene(building: Building, look: Look | None = None) -> Scene:
+    """Compile `building` into a MuJoCo model with its door and light maps; `look`, when given,
+    randomises every surface, the lights and adds distractors (sim/randomise.py)."""
+    w = _Writer(building, look)
     w.shell()
     w.walls()
     joints = [w.door(d) for d in building.doors]
     for i, f in enumerate(building.furniture):
         w.furniture(i, f)
     lights = w.lights()
+    if look:
+        w.distractors()
     xml = ET.tostring(w.root, encoding="unicode")
-    model = mujoco.MjModel.from_xml_string(xml)
+    model = mujoco.MjModel.from_xml_string(xml, look.assets if look else {})
 
     geom_door = np.full(model.ngeom, -1, dtype=np.int32)
     geom_fill = np.full(model.ngeom, -1, dtype=np.int32)

@@ -37,6 +37,12 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                      help="also write preview.png contact sheets (open green, closed red)")
     sim.add_argument("--workers", type=int, default=None, metavar="P",
                      help="rendering processes (default: 2 or the cores there are)")
+    sim.add_argument("--randomise", action="store_true",
+                     help="domain randomisation: textures, any colours, tinted lights, floating distractors, "
+                          "doors open from 20 degrees (for detectors that must work on real cameras)")
+    sim.add_argument("--photos", metavar="DIR",
+                     help="with --randomise: door-free photos for textures and for pasting doors onto "
+                          "(doorqual prepare-real writes backgrounds/)")
     sim.set_defaults(func=simulate_command)
 
     plan = subparsers.add_parser("plan-poses", parents=[common],
@@ -61,6 +67,16 @@ def simulate_command(args) -> None:
 
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    if args.photos and not args.randomise:
+        raise UsageError("--photos are textures for --randomise: add --randomise or drop --photos")
+    config = None
+    if args.randomise:
+        from sim.dataset import CaptureConfig
+        from sim.randomise import Randomisation
+
+        randomisation = Randomisation(photos=str(Path(args.photos).resolve()) if args.photos else None)
+        randomisation.photo_files()  # a wrong folder fails here, not in a worker
+        config = CaptureConfig(randomise=randomisation)
 
     def progress(summary: dict) -> None:
         if not args.json:
@@ -70,7 +86,8 @@ def simulate_command(args) -> None:
 
     folders = simulate(args.out, buildings=args.buildings, seed=args.seed, spacing=args.spacing,
                        heights=args.heights, lighting=args.lighting, preview=args.preview,
-                       first_building=args.first_building, workers=args.workers, progress=progress)
+                       first_building=args.first_building, workers=args.workers, config=config,
+                       progress=progress)
     report = json.loads((Path(args.out) / "simulate.json").read_text())
     report["folders"] = [str(f) for f in folders]
     emit(args, report, f"{report['images']} images, {report['boxes']} boxes in {len(folders)} "
