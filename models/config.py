@@ -14,6 +14,9 @@ class ModelError(Exception):
     """Bad input to `models` (a wrong checkpoint, config name or sample): the message says how to fix it."""
 
 
+LEGACY_POSITION_OFFSET = -0.5
+
+
 @dataclass(frozen=True)
 class DetrConfig:
     name: str = "r50"
@@ -40,6 +43,9 @@ class DetrConfig:
     anchor_queries: bool = False
     # Training-only dense auxiliary loss on the encoder tokens (models/dense.py).
     dense_aux: bool = False
+    # Sine position encoding: added to each cell's index before normalising. 0 is the official
+    # DETR (r50 must equal it); the small detectors were trained with -0.5 (Deformable DETR's).
+    position_offset: float = 0.0
     # Input: the shorter image side the detector resizes to at inference (and the longest cap).
     input_short: int = 480
     input_max: int = 800
@@ -54,6 +60,8 @@ class DetrConfig:
         if unknown:
             raise ModelError(f"unknown model config fields {unknown}; this checkpoint is from a newer doorqual")
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        # Checkpoints from before the field existed were all computed with -0.5.
+        values.setdefault("position_offset", LEGACY_POSITION_OFFSET)
         return cls(**values)
 
     def with_(self, **changes: Any) -> "DetrConfig":
@@ -75,6 +83,7 @@ CONFIGS: dict[str, DetrConfig] = {
         name="small", block="basic", depths=(1, 1, 2, 1), widths=(32, 64, 128, 256), norm="bn",
         hidden_dim=128, nheads=4, enc_layers=2, dec_layers=2, dim_feedforward=512, dropout=0.0,
         num_queries=10, num_groups=4, anchor_queries=False, dense_aux=True, input_short=240, input_max=320,
+        position_offset=LEGACY_POSITION_OFFSET,
     ),
 }
 

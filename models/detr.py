@@ -33,7 +33,7 @@ class DETR(nn.Module):
         self.config = config
         self.num_queries = config.num_queries
         self.num_groups = config.num_groups
-        self.backbone = Joiner(Backbone(config), PositionEmbeddingSine(d // 2))
+        self.backbone = Joiner(Backbone(config), PositionEmbeddingSine(d // 2, offset=config.position_offset))
         self.transformer = Transformer(d, config.nheads, config.enc_layers, config.dec_layers,
                                        config.dim_feedforward, config.dropout, config.anchor_queries)
         self.class_embed = nn.Linear(d, config.num_classes + 1)

@@ -11,12 +11,15 @@ class PositionEmbeddingSine(nn.Module):
     """The "Attention is all you need" encoding, normalised to the image and applied per axis.
 
     No parameters: it is a function of the feature map's size (and of the padding mask).
+    `offset` is added to each cell's 1-based index before normalising: 0 in the official DETR,
+    -0.5 (the cell centre) in Deformable DETR's variant.
     """
 
-    def __init__(self, num_pos_feats: int = 128, temperature: float = 10000.0):
+    def __init__(self, num_pos_feats: int = 128, temperature: float = 10000.0, offset: float = 0.0):
         super().__init__()
         self.num_pos_feats = num_pos_feats
         self.temperature = temperature
+        self.offset = offset
         self.scale = 2 * math.pi
 
     def forward(self, mask: Tensor) -> Tensor:
@@ -25,8 +28,8 @@ class PositionEmbeddingSine(nn.Module):
         y_embed = not_mask.cumsum(1, dtype=torch.float32)
         x_embed = not_mask.cumsum(2, dtype=torch.float32)
         eps = 1e-6
-        y_embed = (y_embed - 0.5) / (y_embed[:, -1:, :] + eps) * self.scale
-        x_embed = (x_embed - 0.5) / (x_embed[:, :, -1:] + eps) * self.scale
+        y_embed = (y_embed + self.offset) / (y_embed[:, -1:, :] + eps) * self.scale
+        x_embed = (x_embed + self.offset) / (x_embed[:, :, -1:] + eps) * self.scale
         dim_t = torch.arange(self.num_pos_feats, dtype=torch.float32, device=mask.device)
         dim_t = self.temperature ** (2 * torch.div(dim_t, 2, rounding_mode="floor") / self.num_pos_feats)
         pos_x = x_embed[:, :, :, None] / dim_t

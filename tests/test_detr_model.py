@@ -177,3 +177,40 @@ def test_groups_multiply_the_supervision():
     single = build_criterion(2, 10)({k: v[:, :10] for k, v in shifted.items()}, targets)["loss"]
     grouped = build_criterion(2, 10)(shifted, targets)["loss"]
     assert grouped.item() == pytest.approx(3 * single.item(), rel=1e-5)
+
+
+def official_sine(mask: torch.Tensor, num_pos_feats: int, offset: float) -> torch.Tensor:
+    """facebookresearch/detr's PositionEmbeddingSine(normalize=True), written out here on its
+    own (offset 0 is that code; -0.5 is Deformable DETR's variant)."""
+    not_mask = ~mask
+    y = not_mask.cumsum(1, dtype=torch.float32)
+    x = not_mask.cumsum(2, dtype=torch.float32)
+    y = (y + offset) / (y[:, -1:, :] + 1e-6) * 2 * torch.pi
+    x = (x + offset) / (x[:, :, -1:] + 1e-6) * 2 * torch.pi
+    k = torch.arange(num_pos_feats, dtype=torch.float32)
+    dim_t = 10000 ** (2 * (k // 2) / num_pos_feats)
+    px, py = x[..., None] / dim_t, y[..., None] / dim_t
+    px = torch.stack((px[..., 0::2].sin(), px[..., 1::2].cos()), dim=4).flatten(3)
+    py = torch.stack((py[..., 0::2].sin(), py[..., 1::2].cos()), dim=4).flatten(3)
+    return torch.cat((py, px), dim=3).permute(0, 3, 1, 2)
+
+
+@pytest.mark.parametrize("name,offset", [("r50", 0.0), ("small", -0.5)])
+def test_position_encoding_is_the_official_formula(name, offset):
+    mask = torch.zeros(2, 7, 9, dtype=torch.bool)
+    mask[1, 5:, :] = True            # the second image is padded below and on the right
+    mask[1, :, 6:] = True
+    model = build(get_config(name))
+    ours = model.backbone[1](mask)
+    assert torch.allclose(ours, official_sine(mask, model.config.hidden_dim // 2, offset), atol=1e-6)
+    # The other convention is not within float precision: the test tells them apart.
+    assert (ours - official_sine(mask, model.config.hidden_dim // 2, -0.5 - offset)).abs().max() > 1e-2
+
+
+def test_checkpoints_from_before_the_offset_field_keep_their_encoding():
+    from models.config import DetrConfig
+
+    legacy = CONFIGS["r50"].to_dict()
+    del legacy["position_offset"]
+    assert DetrConfig.from_dict(legacy).position_offset == -0.5
+    assert DetrConfig.from_dict(CONFIGS["r50"].to_dict()).position_offset == 0.0
