@@ -145,16 +145,38 @@ def test_login_page_rate_limit_and_redirects(server):
 
 
 def test_local_mode_needs_no_login_only_on_loopback_without_accounts(tmp_path):
-    app = create_app(tmp_path / "data")
+    app = create_app(tmp_path / "data", local_mode=True)
     app.state.store.create_environment("lab")
     with TestClient(app, client=("127.0.0.1", 50000)) as local:
         assert local.get("/api/v1/environments").status_code == 200
         assert upload(local, "lab", jpeg(6)).status_code == 201
+        assert local.get("/api/v1/health").json()["login_required"] is False
     with TestClient(app, client=("192.0.2.7", 50000)) as remote:
         assert remote.get("/api/v1/environments").status_code == 401
     Accounts(app.state.store).add_user("ana", "correct horse")
     with TestClient(app, client=("127.0.0.1", 50000)) as local:
         assert local.get("/api/v1/environments").status_code == 401
+
+
+@pytest.mark.parametrize("header", [{"X-Real-IP": "203.0.113.9"}, {"X-Forwarded-For": "203.0.113.9"},
+                                    {"X-Forwarded-Proto": "https"}, {"Forwarded": "for=203.0.113.9"},
+                                    {"Via": "1.1 proxy"}])
+def test_local_mode_refuses_requests_a_proxy_forwarded(tmp_path, header):
+    """A same-host reverse proxy makes every request come from loopback: those that say they
+    were forwarded must log in, even in local mode."""
+    app = create_app(tmp_path / "data", local_mode=True)
+    with TestClient(app, client=("127.0.0.1", 50000)) as local:
+        answer = local.get("/api/v1/environments", headers=header)
+        assert answer.status_code == 401 and "through a proxy" in answer.json()["error"]
+        assert local.get("/", headers={**header, "Accept": "application/json"}).status_code == 401
+        assert local.get("/api/v1/environments").status_code == 200
+
+
+def test_without_local_mode_loopback_must_log_in_too(tmp_path):
+    app = create_app(tmp_path / "data")
+    with TestClient(app, client=("127.0.0.1", 50000)) as local:
+        assert local.get("/api/v1/environments").status_code == 401
+        assert local.get("/api/v1/health").json()["login_required"] is True
 
 
 def test_unknown_api_path_and_openapi_document(server):

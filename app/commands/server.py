@@ -19,7 +19,11 @@ WORKER_STOP_TIMEOUT_S = 15
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
     serve = subparsers.add_parser("serve", parents=[common], help="run the API, the labelling UI and a worker")
-    serve.add_argument("--demo", action="store_true", help="add the demo building first (simulated once)")
+    serve.add_argument("--demo", action="store_true",
+                       help="add the demo building first (simulated once); implies --no-login")
+    serve.add_argument("--no-login", action="store_true",
+                       help="while no account exists, requests from this machine need no login "
+                            "(never those through a proxy)")
     serve.add_argument("--host", default=DEFAULT_HOST,
                        help="address to listen on (default 127.0.0.1; any other needs a `doorqual user add` account)")
     serve.add_argument("--port", type=int, default=DEFAULT_PORT, help="port (default 8080)")
@@ -159,15 +163,17 @@ def _optional(module: str, what: str):
     return importlib.import_module(module)
 
 
-def check_bind(host: str, has_users: bool) -> None:
-    """Refuse to listen beyond loopback without a login account (DESIGN: 'Processes and ports')."""
+def check_bind(host: str, has_users: bool, local_mode: bool) -> None:
+    """Refuse to listen beyond loopback without a login account, and to serve with no way in."""
     from app.server.auth import is_loopback
 
-    if host == "localhost" or is_loopback(host):
-        return
-    if not has_users:
-        raise UsageError(f"listening on {host} needs a technician account first: run `doorqual user add NAME`, "
-                         "or serve on 127.0.0.1")
+    if not (host == "localhost" or is_loopback(host)):
+        if not has_users:
+            raise UsageError(f"listening on {host} needs a technician account first: run `doorqual user add NAME`, "
+                             "or serve on 127.0.0.1")
+    elif not has_users and not local_mode:
+        raise UsageError("no technician account yet, so nobody could log in: run `doorqual user add NAME`, or "
+                         "`doorqual serve --no-login` to label on this machine without one")
 
 
 def _start_worker(data: str) -> subprocess.Popen | None:
@@ -202,7 +208,9 @@ def serve_command(args) -> None:
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port {args.port} is not a TCP port (0-65535)")
     store = Store.open(args.data)
-    check_bind(args.host, Accounts(store).has_users())
+    local_mode = args.demo or args.no_login
+    has_users = Accounts(store).has_users()
+    check_bind(args.host, has_users, local_mode)
     try:  # bound first, so a busy port is one clear line before anything starts
         sock = socket.create_server((args.host, args.port), family=_family(args.host))
     except OSError as error:
@@ -222,10 +230,13 @@ def serve_command(args) -> None:
         if ui_module is not None:
             ui = ui_module.start_ui(Path(args.data), port=0)
         worker = None if args.no_worker else _start_worker(args.data)
-        app = create_app(args.data, ui_port=ui.port if ui is not None else None)
+        app = create_app(args.data, ui_port=ui.port if ui is not None else None, local_mode=local_mode)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", proxy_headers=True))
         shown = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
         shown = f"[{shown}]" if ":" in shown else shown
+        if local_mode and not has_users:
+            sys.stderr.write("doorqual serve: no login for requests from this machine (--demo / --no-login); "
+                             "requests through a proxy or from elsewhere must log in\n")
         sys.stdout.write(f"doorqual is serving {args.data}: open http://{shown}:{sock.getsockname()[1]}/\n")
         sys.stdout.flush()
         server.run(sockets=[sock])  # returns after Ctrl+C / SIGTERM (uvicorn handles both)

@@ -88,9 +88,10 @@ def _openapi_with_error_bodies(app: FastAPI):
     app.openapi = openapi
 
 
-def create_app(data_dir: str | Path, *, ui_port: int | None = None) -> FastAPI:
+def create_app(data_dir: str | Path, *, ui_port: int | None = None, local_mode: bool = False) -> FastAPI:
     """The server for `data_dir`; `ui_port` is the loopback port of the viser UI to proxy to
-    (None: the UI paths answer 503)."""
+    (None: the UI paths answer 503); `local_mode`: loopback requests need no login while there
+    is no account (app/server/auth.py)."""
     store = Store.open(data_dir)
     proxy = ViserProxy(ui_port)
 
@@ -109,6 +110,7 @@ def create_app(data_dir: str | Path, *, ui_port: int | None = None) -> FastAPI:
     )
     app.state.store = store
     app.state.accounts = Accounts(store)
+    app.state.local_mode = local_mode
     app.state.proxy = proxy
     app.add_middleware(BodyLimit, limit=MAX_BODY_BYTES)
 

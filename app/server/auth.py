@@ -1,9 +1,12 @@
 """Who is asking: a robot (bearer token), a technician (session cookie), or the local user.
 
-The local user exists only while no technician account does and the request comes from
-loopback: that is `make serve` on a laptop (DESIGN.md: the embedded default needs no login).
-`doorqual serve` refuses to bind anything but loopback without an account, so a remote client
-never gets the local user.
+The local user — every right, no login — exists only when the person who started the server
+chose it (`doorqual serve --demo` or `--no-login`), no technician account exists, the request
+comes from loopback, and it carries no forwarding header. The last rule is for a reverse
+proxy on the same host: every request it passes on comes from loopback, and even nginx's
+plain `proxy_pass` (no X-Forwarded-For) sends other headers that a browser never sends
+directly, such as X-Real-IP when configured; a request that says it was forwarded must log in.
+`doorqual serve` refuses to bind anything but loopback without an account.
 """
 from __future__ import annotations
 
@@ -15,6 +18,12 @@ from fastapi import HTTPException, Request
 from storage.accounts import Accounts, RobotToken, User
 
 SESSION_COOKIE = "doorqual_session"
+FORWARDING_HEADERS = ("forwarded", "x-real-ip", "via")   # and every x-forwarded-* header
+
+
+def was_forwarded(headers) -> bool:
+    """True when a proxy says it passed this request on."""
+    return any(name.lower() in FORWARDING_HEADERS or name.lower().startswith("x-forwarded-") for name in headers.keys())
 
 
 @dataclass(frozen=True)
@@ -45,7 +54,8 @@ def session_user(accounts: Accounts, request_cookies: dict) -> User | None:
     return accounts.session_user(request_cookies.get(SESSION_COOKIE))
 
 
-def identify(accounts: Accounts, headers, cookies: dict, client_host: str | None) -> Principal:
+def identify(accounts: Accounts, headers, cookies: dict, client_host: str | None,
+             local_mode: bool = False) -> Principal:
     """The caller of a request (HTTP or websocket); HTTPException 401 when there is none.
 
     A bearer token that is present but wrong is refused even when a cookie would do: a robot
@@ -66,8 +76,12 @@ def identify(accounts: Accounts, headers, cookies: dict, client_host: str | None
     user = session_user(accounts, cookies)
     if user is not None:
         return Principal("technician", user.name)
-    if SESSION_COOKIE not in cookies and is_loopback(client_host) and not accounts.has_users():
+    if (local_mode and SESSION_COOKIE not in cookies and is_loopback(client_host)
+            and not was_forwarded(headers) and not accounts.has_users()):
         return Principal("local", "local")
+    if local_mode and is_loopback(client_host) and was_forwarded(headers) and not accounts.has_users():
+        raise HTTPException(401, "this request came through a proxy, and the no-login mode is for this machine "
+                                 "only: add an account (`doorqual user add NAME`) and log in at /login")
     if SESSION_COOKIE in cookies:
         raise HTTPException(401, "your session has expired or was ended: log in again at /login")
     raise HTTPException(401, "not logged in: log in at /login, or send a robot token as `Authorization: Bearer <token>`")
@@ -79,11 +93,16 @@ def require_technician(principal: Principal) -> Principal:
     return principal
 
 
+def caller(connection) -> Principal:
+    """The caller of an HTTP request or a websocket, by the rules of its app."""
+    state = connection.app.state
+    host = connection.client.host if connection.client else None
+    return identify(state.accounts, connection.headers, connection.cookies, host, state.local_mode)
+
+
 def current(request: Request) -> Principal:
     """FastAPI dependency: the caller of this HTTP request."""
-    accounts: Accounts = request.app.state.accounts
-    host = request.client.host if request.client else None
-    return identify(accounts, request.headers, request.cookies, host)
+    return caller(request)
 
 
 def technician(request: Request) -> Principal:

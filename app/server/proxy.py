@@ -18,7 +18,7 @@ from fastapi import HTTPException, Request, WebSocket
 from fastapi.responses import JSONResponse, RedirectResponse, Response
 from starlette.websockets import WebSocketDisconnect
 
-from app.server.auth import identify, require_technician
+from app.server.auth import caller, require_technician
 
 # Client -> server viser messages that would expose the UI to the internet.
 DROPPED_MESSAGES = frozenset({"ShareUrlRequest", "ShareUrlDisconnect"})
@@ -54,10 +54,8 @@ class ViserProxy:
         return self.port
 
     async def http(self, request: Request, path: str) -> Response:
-        accounts = request.app.state.accounts
         try:
-            host = request.client.host if request.client else None
-            require_technician(identify(accounts, request.headers, request.cookies, host))
+            require_technician(caller(request))
         except HTTPException as refusal:
             if "text/html" in request.headers.get("accept", "") and request.method == "GET":
                 target = "/" + path + (f"?{request.url.query}" if request.url.query else "")
@@ -79,10 +77,8 @@ class ViserProxy:
         return Response(upstream.content, status_code=upstream.status_code, headers=out_headers)
 
     async def websocket(self, websocket: WebSocket, path: str) -> None:
-        accounts = websocket.app.state.accounts
-        host = websocket.client.host if websocket.client else None
         try:
-            require_technician(identify(accounts, websocket.headers, websocket.cookies, host))
+            require_technician(caller(websocket))
             _check_origin(websocket)
         except HTTPException:
             await websocket.close(code=1008)  # before accept: the handshake is refused with 403

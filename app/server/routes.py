@@ -97,7 +97,8 @@ def _capture_out(store: Store, capture, env_name: str) -> CaptureOut:
 
 @router.get("/health", response_model=Health, responses={})
 def health(request: Request) -> Health:
-    return Health(status="ok", version=VERSION, login_required=request.app.state.accounts.has_users())
+    return Health(status="ok", version=VERSION, login_required=not request.app.state.local_mode
+                  or request.app.state.accounts.has_users())
 
 
 @router.post("/login", response_model=LoginAnswer)

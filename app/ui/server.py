@@ -1,6 +1,8 @@
 """The viser server of the labelling UI: one per data directory, one `ClientView` per tab."""
 from __future__ import annotations
 
+import contextlib
+import io
 import logging
 import threading
 from concurrent.futures import ThreadPoolExecutor
@@ -40,7 +42,10 @@ class UI:
         (default: the shipped general detector); `on_the_fly=False` shows only the pre-labels
         that `prelabel` jobs stored (no model runs in the UI); `suggestions=False` shows none."""
         store = Store.open(data_dir)
-        server = viser.ViserServer(host=host, port=port, verbose=False)
+        # viser prints a banner with its own address even when not verbose; that port is the
+        # unauthenticated back door behind `doorqual serve`'s proxy, so nobody should see it.
+        with contextlib.redirect_stdout(io.StringIO()):
+            server = viser.ViserServer(host=host, port=port, verbose=False)
         server.scene.set_up_direction("-y")
         server.scene.world_axes.visible = False
         ui = cls(server, store, Suggester(store, model_path, enabled=suggestions, on_the_fly=on_the_fly), environment)
@@ -66,7 +71,8 @@ class UI:
             view.close()
         self.writer.shutdown(wait=True)  # the last saves and label times reach the store
         self.suggester.close()
-        self.server.stop()
+        with contextlib.redirect_stdout(io.StringIO()):   # "(viser) Server stopped"
+            self.server.stop()
 
     def _connect(self, client: viser.ClientHandle) -> None:
         view = ClientView(self, client)
