@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import sqlite_utils
 
+from storage import filesystems
 from storage.errors import StaleVersion, StoreError
 from storage.images import ImageFiles, ImageInfo, decode_rgb, probe
 from storage.quarters import QUARTERS, pick_quarter, quarter_key
@@ -70,6 +71,11 @@ class Store:
             (path / "images").mkdir(parents=True, exist_ok=True)
         except OSError as error:
             raise StoreError(f"cannot create data directory {path}: {error.strerror}") from None
+        remote = filesystems.network_filesystem(path)
+        if remote:
+            raise StoreError(f"data directory {path} is on a network file system ({remote}): SQLite's WAL mode "
+                             "needs memory shared on one machine and corrupts or locks over the network; keep it on "
+                             "a local disk and run every doorqual process on that machine")
         store = cls(path)
         store.db  # connect and migrate now, so a bad directory fails here
         return store

@@ -282,3 +282,21 @@ def test_a_failed_batch_write_leaves_no_file_and_no_row(store, env, jpeg):
         store.add_captures(env.id, [NewCapture(jpeg(seed=i)) for i in range(4)])
     blocker.unlink()
     assert store.captures(env.id) == [] and image_files(store) == []
+
+
+def test_a_data_directory_on_a_network_file_system_is_refused(tmp_path, monkeypatch):
+    from storage import filesystems
+
+    data = tmp_path / "on-nfs"
+    data.mkdir()
+    mounts = tmp_path / "mounts"
+    mounts.write_text(f"/dev/vda / ext4 rw 0 0\nserver:/export {tmp_path}/on-nfs nfs4 rw,relatime 0 0\n"
+                      f"//nas/share {tmp_path}/with\\040space cifs rw 0 0\n")
+    monkeypatch.setattr(filesystems, "MOUNTS", mounts)
+    with pytest.raises(StoreError, match=r"network file system \(nfs4\).*local disk"):
+        Store.open(data)
+    assert not (data / "doorqual.db").exists()
+    assert filesystems.network_filesystem(tmp_path / "with space" / "sub", mounts) == "cifs"
+    assert filesystems.network_filesystem(tmp_path / "local", mounts) is None
+    assert filesystems.filesystem_of(tmp_path / "local", mounts) == "ext4"
+    assert filesystems.filesystem_of(tmp_path, tmp_path / "missing") is None
