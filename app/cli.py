@@ -12,6 +12,7 @@ import importlib
 import json
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from app.errors import user_error_types
@@ -32,19 +33,20 @@ class _Parser(argparse.ArgumentParser):
     """argparse, but bad usage is one line and exit status 2 (argparse prints the whole usage)."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
-        sys.stderr.write(f"doorqual {self.prog.split(' ', 1)[-1]}: {message} (see --help)\n")
+        command = self.prog.split(" ", 1)[1] + ": " if " " in self.prog else ""
+        sys.stderr.write(f"doorqual: {command}{message} (see --help)\n" if not command else
+                         f"doorqual {command}{message} (see --help)\n")
         raise SystemExit(2)
 
 
 def build_parser() -> argparse.ArgumentParser:
     common = argparse.ArgumentParser(add_help=False)
-    common.add_argument(
-        "--data",
-        default=os.environ.get("DOORQUAL_DATA", DEFAULT_DATA),
-        help="data directory (default: $DOORQUAL_DATA or ./doorqual-data)",
-    )
+    # --data goes before or after the command's name (as `git -C`); resolved in `parse`.
+    common.add_argument("--data", default=None, help="data directory (default: $DOORQUAL_DATA or ./doorqual-data)")
     common.add_argument("--json", action="store_true", help="print one JSON document on stdout")
     parser = _Parser(prog="doorqual", description=__doc__.splitlines()[0])
+    parser.add_argument("--data", dest="data_before", default=None, metavar="DATA",
+                        help="data directory, for every command (default: $DOORQUAL_DATA or ./doorqual-data)")
     subparsers = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
         try:
@@ -66,8 +68,19 @@ def emit(args: argparse.Namespace, document: Any, text: str) -> None:
         sys.stdout.write(text.rstrip("\n") + "\n")
 
 
+def parse(argv: list[str] | None = None) -> argparse.Namespace:
+    """The parsed command line, with `args.data` from wherever --data was given."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    before, after = args.data_before, getattr(args, "data", None)
+    if before and after and Path(before) != Path(after):
+        parser.error(f"--data is given twice ({before} and {after}); give it once")
+    args.data = after or before or os.environ.get("DOORQUAL_DATA", DEFAULT_DATA)
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    args = parse(argv)
     try:
         status = args.func(args)
     except user_error_types() as error:
