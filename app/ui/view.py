@@ -71,10 +71,13 @@ class ClientView:
             self.client.gui.add_markdown(
                 "Your name is recorded as the author of your labels (asked once per browser)."
                 + (f"\n\n**{html.escape(problem)}**" if problem else ""))
-            field = self.client.gui.add_text("Name", initial_value="")
-            button = self.client.gui.add_button("Start labelling")
+            # A form, so that Enter in the name field starts labelling as the button does.
+            with self.client.gui.add_form(None) as form:
+                field = self.client.gui.add_text("Name", initial_value="")
+                button = self.client.gui.add_button("Start labelling")
+        button.on_click(lambda _event: form.submit())
 
-        @button.on_click
+        @form.on_submit
         def _(_event) -> None:
             name = field.value.strip()
             modal.close()

@@ -83,11 +83,14 @@ class Technician:
         raise AssertionError(f"page never showed {pattern!r}; it shows: "
                              f"{self.page.inner_text('body')[:600]!r}")
 
-    def sign_in(self, name: str) -> None:
-        """Answer the name prompt (asked once per browser)."""
+    def sign_in(self, name: str, by: str = "button") -> None:
+        """Answer the name prompt (asked once per browser), with its button or with Enter."""
         dialog = self.page.get_by_role("dialog")
         dialog.locator("input").first.fill(name)
-        dialog.get_by_role("button", name="Start labelling").click()
+        if by == "enter":
+            dialog.locator("input").first.press("Enter")
+        else:
+            dialog.get_by_role("button", name="Start labelling").click()
 
     def shot(self, name: str) -> Path:
         ARTIFACTS.mkdir(exist_ok=True)

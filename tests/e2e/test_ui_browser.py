@@ -40,7 +40,7 @@ def test_draw_two_boxes_set_status_next_reload_and_find_them_in_sqlite(ui, label
     store = labelled_store
     cap = first_capture(store)
     with browser_page(ui.url) as tech:
-        tech.sign_in("ana")
+        tech.sign_in("ana", by="enter")   # Enter in the name field starts labelling
         tech.wait_text(rf"Capture 1 / 8\S* · id {cap.id}\b")
         tech.shot("01-start")
         clicked = []
