@@ -190,3 +190,23 @@ def test_bad_input_is_one_line_and_status_2(setup, tmp_path, capsys, argv, says)
     status, out, err = run(capsys, *argv, "--data", tmp_path / "d")
     assert status == 2 and out == ""
     assert says in err and err.count("\n") == 1 and "Traceback" not in err
+
+
+def test_qualify_keys_its_checkpoints_by_the_data_not_the_folder(setup, capsys, tmp_path):
+    """Two buildings with one folder name never share checkpoints; one building copied elsewhere
+    resumes its own."""
+    import shutil
+
+    root, building, model = setup
+    data = tmp_path / "data"
+    a = write_building(tmp_path / "sims-a" / "building_00", seed=11)
+    b = write_building(tmp_path / "sims-b" / "building_00", seed=12)
+    shutil.copytree(a, tmp_path / "copy" / "building_00")
+    workdirs = []
+    for folder in (a, b, tmp_path / "copy" / "building_00"):
+        status, out, err = run(capsys, "qualify", "--dataset", folder, "--model", model, "--epochs", "1",
+                               "--threads", "1", "--json", "--data", data)
+        assert status == 0, err
+        workdirs.append(json.loads(out)["workdir"])
+    assert workdirs[0] != workdirs[1]           # before: b stopped with "belongs to another run"
+    assert workdirs[0] == workdirs[2]           # the copy resumes a's finished checkpoints

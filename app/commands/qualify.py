@@ -229,6 +229,7 @@ def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name:
     """models.protocol.qualify on one environment's quarters, with progress on stderr."""
     from models.protocol import qualify, ready_rows
     from models.recipes import qualified_recipe
+    from models.train import samples_digest
 
     rows = ROWS if args.full else ROWS[:4]
     # Leave out rows whose training quarters have no labelled image yet (an environment being
@@ -241,7 +242,10 @@ def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name:
     if args.epochs:
         recipe = recipe.with_(epochs=args.epochs)
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", name)
-    default = data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}-{model_tag}"
+    # Keyed by the data's content too: two buildings never share checkpoints (even with the
+    # same folder name) and the same building copied elsewhere resumes.
+    data_tag = samples_digest([s for q in sorted(quarters) for s in quarters[q]]).hexdigest()[:10]
+    default = data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}-{model_tag}-{data_tag}"
     workdir = Path(args.workdir) if args.workdir else default
 
     def report(row: str, progress) -> None:
