@@ -49,13 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
                         help="data directory, for every command (default: $DOORQUAL_DATA or ./doorqual-data)")
     subparsers = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for name in COMMAND_MODULES:
-        try:
-            module = importlib.import_module(name)
-        except ModuleNotFoundError as missing:
-            if missing.name != name:  # a real import error inside the module
-                raise
-            continue
-        module.register(subparsers, common)
+        importlib.import_module(name).register(subparsers, common)
     return parser
 
 

@@ -12,16 +12,11 @@ class UsageError(Exception):
 
 
 def user_error_types() -> tuple[type[BaseException], ...]:
-    """Every package's bad-input error, collected lazily so `doorqual --help` stays fast."""
-    types: list[type[BaseException]] = [UsageError]
-    for module, name in (
-        ("storage", "StoreError"),
-        ("labeling", "LabelError"),
-        ("models", "ModelError"),
-        ("sim", "SimError"),
-    ):
-        try:
-            types.append(getattr(__import__(module), name))
-        except (ImportError, AttributeError):
-            pass
-    return tuple(types)
+    """Every package's bad-input error, imported only when an error is being reported, so that
+    `doorqual --help` does not load torch and MuJoCo."""
+    from labeling import LabelError
+    from models import ModelError
+    from sim import SimError
+    from storage import StoreError
+
+    return (UsageError, StoreError, LabelError, ModelError, SimError)

@@ -342,11 +342,9 @@ def _boxes(item: LabelledImage, width: int, height: int, mapping: dict,
 
 
 def _bag_reader(path: Path):
-    """labeling.bags.read_bag when `path` is a ROS bag (and the bag reader is installed)."""
-    try:
-        from labeling import bags
-    except ImportError:
-        return None
+    """labeling.bags.read_bag when `path` is a ROS bag, else None."""
+    from labeling import bags
+
     return bags.read_bag if bags.is_bag(path) else None
 
 

@@ -21,7 +21,7 @@ from typing import Callable
 import numpy as np
 import torch
 
-from models import checkpoint
+from models import checkpoint, metrics
 from models.backbone import freeze_stem
 from models.classes import UNKNOWN_STATUS
 from models.config import ModelError
@@ -91,7 +91,7 @@ def make_batch(samples: list[Sample], recipe: Recipe, rng: np.random.Generator |
 
 @torch.no_grad()
 def validate(detector: Detector, samples: list[Sample], criterion, batch_size: int) -> dict:
-    """Held-out loss (final layer, group 0) and, when models.metrics exists, AP@0.5 (standard)."""
+    """Held-out loss (final layer, group 0) and AP@0.5 in both modes ("ap50", "ap50_paper")."""
     model, cfg = detector.model.eval(), detector.config
     losses, predictions, truth = [], {}, {}
     for i in range(0, len(samples), batch_size):
@@ -102,14 +102,11 @@ def validate(detector: Detector, samples: list[Sample], criterion, batch_size: i
         outputs = model(x, mask)
         losses.append(float(criterion(outputs, targets)["loss"]) * len(chunk))
         sizes = [im.shape[:2] for im in images]
-        for sample, found in zip(chunk, detector.detections(outputs, sizes)):
-            predictions[sample.image_id] = [(d.x1, d.y1, d.x2, d.y2, d.status, d.score) for d in found]
-            truth[sample.image_id] = [(*map(float, b), int(l)) for b, l in zip(sample.boxes, sample.labels)]
+        # Keyed by position: image ids repeat across folders.
+        for k, (sample, found) in enumerate(zip(chunk, detector.detections(outputs, sizes)), start=i):
+            predictions[k] = [(d.x1, d.y1, d.x2, d.y2, d.status, d.score) for d in found]
+            truth[k] = [(*map(float, b), int(l)) for b, l in zip(sample.boxes, sample.labels)]
     result = {"loss": sum(losses) / max(1, len(samples))}
-    try:
-        from models import metrics  # written alongside (the evaluation part); optional here
-    except ImportError:
-        return result
     for key, mode in (("ap50", "standard"), ("ap50_paper", "paper")):
         scores = metrics.evaluate(predictions, truth, mode=mode, iou=0.5, rho_c=0.75)
         result[key] = {k: (None if v is None else float(v)) for k, v in scores["ap"].items()}
@@ -118,11 +115,8 @@ def validate(detector: Detector, samples: list[Sample], criterion, batch_size: i
 
 def best_score(val: dict) -> float:
     """What `best.pt` keeps the maximum of: mean standard AP@0.5 over the statuses (a status
-    with no held-out door counts 0); without metrics, minus the held-out loss."""
-    aps = val.get("ap50")
-    if not aps:
-        return -val["loss"]
-    return float(np.mean([ap or 0.0 for ap in aps.values()]))
+    with no held-out door counts 0)."""
+    return float(np.mean([ap or 0.0 for ap in val["ap50"].values()]))
 
 
 def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir: "str | Path",

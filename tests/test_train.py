@@ -155,6 +155,16 @@ def test_recipes_are_plain_data_with_the_papers_defaults():
         Recipe.from_dict({"learning_rate": 1})
 
 
+def test_a_new_model_config_must_name_its_recipes():
+    from models.config import get_config
+
+    wide = get_config("small").with_(name="wide", hidden_dim=192)
+    with pytest.raises(ModelError, match="has no recipes; add its"):
+        general_recipe(wide)
+    with pytest.raises(ModelError, match="has no recipes"):
+        qualified_recipe(wide)
+
+
 def test_no_samples_is_a_model_error(tmp_path):
     with pytest.raises(ModelError, match="no training samples"):
         train(tiny_detector(), [], TINY, workdir=tmp_path)
@@ -185,8 +195,7 @@ def test_best_epoch_is_kept_by_held_out_ap_and_survives_a_resume(tmp_path):
     assert same == (want == 4)  # kept weights are the last epoch's only when it was the best
 
 
-def test_best_score_is_mean_standard_ap_else_minus_loss():
+def test_best_score_is_mean_standard_ap():
     from models.train import best_score
 
     assert best_score({"loss": 2.0, "ap50": {"closed": 0.6, "open": None}}) == pytest.approx(0.3)
-    assert best_score({"loss": 2.0}) == -2.0

@@ -1,9 +1,8 @@
-"""Server commands: serve, token create/revoke/list, user add, upload (issue 7)."""
+"""Server commands: serve, token create/revoke/list, user add, upload."""
 from __future__ import annotations
 
 import argparse
 import getpass
-import importlib.util
 import os
 import signal
 import socket
@@ -154,15 +153,6 @@ def upload_command(args) -> int:
 
 # --- serve -------------------------------------------------------------------------------------
 
-def _optional(module: str, what: str):
-    """Import a part that may not be installed yet; None (with a note on stderr) when missing."""
-    if importlib.util.find_spec(module) is None:
-        sys.stderr.write(f"doorqual serve: {what} is not part of this installation ({module} missing); "
-                         "running without it\n")
-        return None
-    return importlib.import_module(module)
-
-
 def check_bind(host: str, has_users: bool, local_mode: bool) -> None:
     """Refuse to listen beyond loopback without a login account, and to serve with no way in."""
     from app.server.auth import is_loopback
@@ -176,10 +166,7 @@ def check_bind(host: str, has_users: bool, local_mode: bool) -> None:
                          "`doorqual serve --no-login` to label on this machine without one")
 
 
-def _start_worker(data: str) -> subprocess.Popen | None:
-    if importlib.util.find_spec("app.worker") is None:
-        sys.stderr.write("doorqual serve: the worker is not part of this installation; no training will run\n")
-        return None
+def _start_worker(data: str) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", "--data", data])
 
 
@@ -201,7 +188,9 @@ def _family(host: str) -> socket.AddressFamily:
 def serve_command(args) -> None:
     import uvicorn
 
+    from app.demo import ensure_demo
     from app.server import create_app
+    from app.ui import start_ui
     from storage import Store
     from storage.accounts import Accounts
 
@@ -222,15 +211,11 @@ def serve_command(args) -> None:
     ui = worker = None
     try:
         if args.demo:
-            demo = _optional("app.demo", "the demo building")
-            if demo is not None:
-                env = demo.ensure_demo(store)
-                sys.stderr.write(f"doorqual serve: demo environment {env.name!r} ready\n")
-        ui_module = _optional("app.ui", "the labelling UI")
-        if ui_module is not None:
-            ui = ui_module.start_ui(Path(args.data), port=0)
+            env = ensure_demo(store)
+            sys.stderr.write(f"doorqual serve: demo environment {env.name!r} ready\n")
+        ui = start_ui(Path(args.data), port=0)
         worker = None if args.no_worker else _start_worker(args.data)
-        app = create_app(args.data, ui_port=ui.port if ui is not None else None, local_mode=local_mode)
+        app = create_app(args.data, ui_port=ui.port, local_mode=local_mode)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", proxy_headers=True))
         shown = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
         shown = f"[{shown}]" if ":" in shown else shown

@@ -23,12 +23,10 @@ MIN_SCORE = 0.5  # detections below this are noise to a technician, not a sugges
 
 
 def shipped_model_path() -> Path | None:
-    """The general detector shipped with the package, if it is installed."""
-    try:
-        from models import ModelError
-        from models.weights import shipped_general_path
-    except ImportError:
-        return None
+    """The general detector shipped with the package (None when its file is missing)."""
+    from models import ModelError
+    from models.weights import shipped_general_path
+
     try:
         path = Path(shipped_general_path())
     except ModelError:  # not trained yet: labelling works, without on-the-fly suggestions
