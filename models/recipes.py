@@ -87,13 +87,30 @@ SMALL_QUALIFIED = Recipe(
 )
 
 
+PAPER_GENERAL = Recipe()
+PAPER_QUALIFIED = Recipe(name="paper-qd", epochs=40)
+
+# Each model configuration names its recipes: (general, qualified). A new configuration adds
+# its line here; nothing falls back to another configuration's recipe.
+RECIPES: dict[str, tuple[Recipe, Recipe]] = {
+    "r50": (PAPER_GENERAL, PAPER_QUALIFIED),
+    "small": (SMALL_GENERAL, SMALL_QUALIFIED),
+}
+
+
+def _recipes(config: "str | DetrConfig") -> tuple[Recipe, Recipe]:
+    name = get_config(config).name
+    if name not in RECIPES:
+        raise ModelError(f"model config {name!r} has no recipes; add its (general, qualified) pair to "
+                         f"models.recipes.RECIPES (known: {sorted(RECIPES)})")
+    return RECIPES[name]
+
+
 def general_recipe(config: "str | DetrConfig" = "small") -> Recipe:
-    """The recipe that trains a general detector for `config` (paper's for r50)."""
-    return SMALL_GENERAL if get_config(config).name == "small" else Recipe()
+    """The recipe that trains a general detector for `config`."""
+    return _recipes(config)[0]
 
 
 def qualified_recipe(config: "str | DetrConfig" = "small") -> Recipe:
-    """The recipe that fine-tunes a general detector on one environment (paper's for r50)."""
-    if get_config(config).name == "small":
-        return SMALL_QUALIFIED
-    return Recipe(name="paper-qd", epochs=40)
+    """The recipe that fine-tunes a general detector on one environment."""
+    return _recipes(config)[1]

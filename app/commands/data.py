@@ -10,6 +10,8 @@ from dataclasses import asdict
 from pathlib import Path
 
 from app.errors import UsageError
+from labeling.exporter import WRITERS
+from labeling.importer import FORMATS
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -26,7 +28,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                                      help="import images, a COCO/VOC/YOLO export or a ROS bag")
     importer.add_argument("path", metavar="PATH")
     importer.add_argument("--env", required=True, metavar="NAME", help="environment to import into")
-    importer.add_argument("--format", default="auto", choices=["auto", "images", "coco", "voc", "yolo"])
+    importer.add_argument("--format", default="auto", choices=FORMATS)
     importer.add_argument("--classes", metavar="MAP",
                           help='class names to statuses, e.g. "closed=closed,open=open,semi=closed" '
                                "(targets: closed, open, ignore)")
@@ -42,7 +44,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 
     exporter = subparsers.add_parser("export", parents=[common], help="export an environment's labels")
     exporter.add_argument("--env", required=True, metavar="NAME")
-    exporter.add_argument("--format", required=True, choices=["coco", "voc", "yolo"])
+    exporter.add_argument("--format", required=True, choices=list(WRITERS))
     exporter.add_argument("--out", required=True, metavar="DIR", help="a new or empty folder")
     exporter.set_defaults(func=export_command)
 

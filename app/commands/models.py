@@ -21,8 +21,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     train.add_argument("--dataset", nargs="+", required=True, metavar="DIR",
                        help="COCO folders, or folders of them (building_NN/annotations.json)")
     train.add_argument("--out", required=True, metavar="CKPT", help="where to write the trained checkpoint")
-    train.add_argument("--config", choices=["small", "r50"], default=None,
-                       help="model configuration for a fresh model (default small)")
+    train.add_argument("--config", default=None, metavar="NAME",
+                       help="model configuration for a fresh model: a name in models.config.CONFIGS (default small)")
     train.add_argument("--init", metavar="CKPT", help="start from our checkpoint or the official DETR .pth")
     train.add_argument("--epochs", type=int, help="override the recipe's number of epochs")
     train.add_argument("--recipe", metavar="JSON", default=None,
