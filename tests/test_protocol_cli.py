@@ -210,3 +210,19 @@ def test_qualify_keys_its_checkpoints_by_the_data_not_the_folder(setup, capsys, 
         workdirs.append(json.loads(out)["workdir"])
     assert workdirs[0] != workdirs[1]           # before: b stopped with "belongs to another run"
     assert workdirs[0] == workdirs[2]           # the copy resumes a's finished checkpoints
+
+
+def test_qualify_recipe_overrides_and_bad_json(setup, capsys, tmp_path):
+    root, building, model = setup
+    status, out, err = run(capsys, "qualify", "--dataset", building, "--model", model, "--epochs", "1",
+                           "--recipe", '{"p_crop": 0.5, "p_camera": 0.5}', "--threads", "1", "--json",
+                           "--data", tmp_path / "data")
+    assert status == 0, err
+    document = json.loads(out)
+    assert document["recipe"]["p_crop"] == 0.5 and document["recipe"]["epochs"] == 1
+    status, _, err = run(capsys, "qualify", "--dataset", building, "--model", model, "--recipe", '{"lr": ',
+                         "--data", tmp_path / "data")
+    assert status == 2 and "is not JSON" in err
+    status, _, err = run(capsys, "qualify", "--dataset", building, "--model", model, "--recipe", '{"rate": 1}',
+                         "--data", tmp_path / "data")
+    assert status == 2 and "unknown recipe fields ['rate']" in err

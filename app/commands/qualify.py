@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import re
 import sys
 from pathlib import Path
@@ -44,6 +45,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     qualify.add_argument("--seed", type=int, default=0,
                          help="--dataset: seed of the quarter split; both: training seed (default 0)")
     qualify.add_argument("--epochs", type=int, help="override the qualified recipe's epochs (paper: 40)")
+    qualify.add_argument("--recipe", metavar="JSON", default=None,
+                         help='override qualified-recipe fields, e.g. \'{"p_crop": 0.5}\' (models/recipes.py)')
     qualify.add_argument("--full", action="store_true",
                          help="also train QD100 on all four quarters (the deployed model; no honest test)")
     qualify.add_argument("--workdir", metavar="DIR",
@@ -231,6 +234,8 @@ def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name:
     from models.recipes import qualified_recipe
     from models.train import samples_digest
 
+    from app.commands.models import recipe_with
+
     rows = ROWS if args.full else ROWS[:4]
     # Leave out rows whose training quarters have no labelled image yet (an environment being
     # labelled); say so on stderr.
@@ -239,13 +244,17 @@ def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name:
         sys.stderr.write(f"skipping {', '.join(r for r in rows if r not in ready)}: "
                          "their quarters have no labelled image yet\n")
     recipe = qualified_recipe(general.config)
+    if args.recipe:
+        recipe = recipe_with(recipe, args.recipe)
     if args.epochs:
         recipe = recipe.with_(epochs=args.epochs)
     safe = re.sub(r"[^A-Za-z0-9_.-]+", "-", name)
-    # Keyed by the data's content too: two buildings never share checkpoints (even with the
-    # same folder name) and the same building copied elsewhere resumes.
+    # Keyed by the data's content and the recipe too: two buildings never share checkpoints
+    # (even with the same folder name), the same building copied elsewhere resumes, and
+    # another recipe starts afresh.
     data_tag = samples_digest([s for q in sorted(quarters) for s in quarters[q]]).hexdigest()[:10]
-    default = data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}-{model_tag}-{data_tag}"
+    recipe_tag = hashlib.sha256(json.dumps(recipe.to_dict(), sort_keys=True).encode()).hexdigest()[:6]
+    default = data_dir / "models" / "qualify" / f"{safe}-seed{args.seed}-{model_tag}-{data_tag}-{recipe_tag}"
     workdir = Path(args.workdir) if args.workdir else default
 
     def report(row: str, progress) -> None:
