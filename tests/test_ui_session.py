@@ -3,7 +3,8 @@ import cv2
 import numpy as np
 import pytest
 
-from app.ui.session import LabelSession, protocol_order
+from app.ui.saving import SaveQueue
+from app.ui.session import LabelSession, protocol_order, shown_suggestions
 from app.ui.timer import ActiveTimer
 from labeling import Box, DoorStatus
 from storage import Store, Suggestion
@@ -322,3 +323,87 @@ def test_going_back_to_a_capture_waits_for_its_queued_save(store):
     s.previous()  # reads the capture only after its save went through
     assert s.capture.id == first and s.boxes == [Box(10, 10, 100, 100, DoorStatus.CLOSED)]
     pool.shutdown(wait=True)
+
+
+# ---------------------------------------------------------------------- SaveQueue on its own
+def first_capture(store):
+    return store.captures(store.environments()[0].id)[0]
+
+
+def test_save_queue_chains_versions_and_reports_the_last_save_of_each_capture(store):
+    cap, other = store.captures(store.environments()[0].id)[:2]
+    writer = QueuedWriter()
+    saves = SaveQueue(store, "ana", writer)
+    saves.set_base(cap)
+    saves.set_base(other)
+    door = Box(10, 10, 100, 100, DoorStatus.CLOSED)
+    saves.save(cap.id, [door])
+    saves.save(cap.id, [door, Box(150, 20, 300, 220, DoorStatus.OPEN)])
+    saves.save(other.id, [])
+    assert store.boxes(cap.id) == [] and saves.take_finished() == ({}, {})  # nothing written yet
+    writer.run()
+    saved, refused = saves.take_finished()
+    assert refused == {} and set(saved) == {cap.id, other.id}
+    assert saved[cap.id] == store.capture(cap.id) and saved[cap.id].version == cap.version + 2
+    assert len(store.boxes(cap.id)) == 2 and store.capture(other.id).state == "labelled"
+    assert [h.replaced_by for h in store.history(cap.id)][-1] == "ana"
+    assert saves.take_finished() == ({}, {})  # each outcome is handed over once
+
+
+def test_save_queue_on_a_stale_version_keeps_theirs_and_voids_the_saves_queued_after(store):
+    cap = first_capture(store)
+    writer = QueuedWriter()
+    saves = SaveQueue(store, "bo", writer)
+    saves.set_base(cap)
+    theirs = [Box(150, 150, 170, 220, DoorStatus.OPEN)]
+    store.save_boxes(cap.id, theirs, author="ana", base_version=cap.version)  # ana saves first
+    mine = [Box(10, 10, 100, 100, DoorStatus.CLOSED)]
+    saves.save(cap.id, mine)
+    saves.save(cap.id, mine + [Box(200, 20, 300, 200, DoorStatus.CLOSED)])  # built on the first
+    writer.run()
+    saved, refused = saves.take_finished()
+    assert saved == {} and store.boxes(cap.id) == theirs  # neither save overwrote ana's
+    refusal = refused[cap.id]
+    assert refusal.mine == mine and refusal.theirs == theirs and refusal.now == store.capture(cap.id)
+    saves.save(cap.id, mine)  # a save queued after the refusal builds on ana's version
+    writer.run()
+    assert store.boxes(cap.id) == mine and saves.take_finished()[0][cap.id].version == refusal.now.version + 1
+
+
+def test_save_queue_writes_in_queue_order_and_waits_for_a_capture(store):
+    import threading
+
+    from concurrent.futures import ThreadPoolExecutor
+
+    cap = first_capture(store)
+    written = []
+    pool = ThreadPoolExecutor(1)
+    gate = threading.Event()
+    pool.submit(gate.wait)  # the writer is busy elsewhere
+
+    def run_write(write):
+        def logged():
+            write()
+            written.append(len(store.boxes(cap.id)))
+        return pool.submit(logged)
+
+    saves = SaveQueue(store, "ana", run_write)
+    saves.set_base(cap)
+    for n in (1, 2, 3):
+        saves.save(cap.id, [Box(10 + 60 * i, 10, 60 + 60 * i, 100, DoorStatus.CLOSED) for i in range(n)])
+    saves.record_label_time(cap.id, 4.5)
+    threading.Timer(0.2, gate.set).start()
+    saves.wait_for(cap.id)  # returns once the last save is in the store
+    assert len(store.boxes(cap.id)) == 3 and store.capture(cap.id).version == cap.version + 3
+    pool.shutdown(wait=True)
+    assert written == [1, 2, 3, 3]  # the label time went after the saves queued before it
+    row = store.db.execute("SELECT seconds, author FROM label_time WHERE capture_id = ?", [cap.id]).fetchone()
+    assert row == (pytest.approx(4.5), "ana")
+
+
+def test_a_suggestion_is_hidden_from_an_iou_of_0_7_with_a_labelled_box():
+    labelled = [Box(0, 0, 100, 100, DoorStatus.CLOSED)]
+    at = Suggestion(Box(0, 0, 100, 70, DoorStatus.CLOSED), 0.9, "gd")  # IoU 0.7 exactly
+    under = Suggestion(Box(0, 0, 100, 69, DoorStatus.CLOSED), 0.9, "gd")
+    assert shown_suggestions([at], labelled) == [] and shown_suggestions([under], labelled) == [under]
+    assert shown_suggestions([at, under], []) == [at]  # near-duplicates: one is shown

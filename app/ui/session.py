@@ -2,40 +2,35 @@
 
 The UI turns browser events into calls on `LabelSession` (a click at pixel (u, v), a key) and
 redraws from its fields; everything a technician can do is here, so it is unit-tested with a
-real Store and no browser. Every change is saved at once through `Store.save_boxes` with the
-capture's version (optimistic concurrency); a refused save reloads the other technician's boxes
-and keeps ours one undo step away, so nothing is lost silently.
+real Store and no browser. Every change is saved at once, through a `SaveQueue` that checks
+the capture's version (optimistic concurrency); a refused save reloads the other technician's
+boxes and keeps ours one undo step away, so nothing is lost silently.
 """
 from __future__ import annotations
 
 import threading
-from concurrent.futures import Future
 from dataclasses import dataclass, field, replace
 from typing import Callable, Sequence
+
+import numpy as np
 
 from labeling import Box, DoorStatus
 from labeling.edits import BoxEdits
 from labeling.quarters import LABEL_ORDER
-from storage import StaleVersion, Store
+from models.metrics import box_iou
+from storage import Store
 from storage.records import Capture, Suggestion
 
 from app.ui import geometry
 from app.ui.geometry import ImagePlane
+from app.ui.saving import SaveQueue, WriteFn, write_now
 from app.ui.timer import ActiveTimer
 
-# The protocol's labelling order (DESIGN.md): the test quarter first, then quarters 1, 2, 3.
+# The protocol's labelling order: the test quarter first (the general detector's baseline row is
+# evaluated on it), then training quarters 1, 2, 3.
 QUARTER_ORDER = tuple(LABEL_ORDER)
 
 SuggestFn = Callable[[Capture], "tuple[str | None, list[Suggestion]]"]
-WriteFn = Callable[[Callable[[], None]], Future]
-
-
-def write_now(write: Callable[[], None]) -> Future:
-    """Run a store write at once (tests, scripts); the UI passes a background writer instead."""
-    done: Future = Future()
-    write()
-    done.set_result(None)
-    return done
 
 
 def protocol_order(captures: Sequence[Capture]) -> list[Capture]:
@@ -97,15 +92,7 @@ class LabelSession:
         self.default_status = DoorStatus.CLOSED
         self.notices: list[str] = []
         self.counters = SessionCounters()
-        self._versions: dict[int, int] = {}  # capture id -> version the next save builds on
-        self._generation: dict[int, int] = {}  # bumped by a conflict: queued saves are void
-        self._pending: dict[int, Future] = {}  # capture id -> its last queued write
-        # Writes run on the writer thread and take only this lock (never `self.lock`, which the
-        # UI thread may hold while it waits for a write); a refused save leaves the other
-        # technician's boxes in `_refused` for the UI thread to show (`apply_writes`).
-        self._write_lock = threading.Lock()
-        self._refused: dict[int, tuple[list[Box], list[Box], Capture]] = {}
-        self._saved: dict[int, Capture] = {}
+        self.saves = SaveQueue(self.store, self.author, self.run_write)
 
     # ------------------------------------------------------------------ navigation
     @property
@@ -135,13 +122,10 @@ class LabelSession:
             position = min(max(position, 0), len(self.order) - 1)
             self.leave()
             self.position = position
-            pending = self._pending.get(self.order[position])
-            if pending is not None:
-                pending.result()  # back to a capture whose save is still queued: read after it
+            self.saves.wait_for(self.order[position])  # its save may still be queued: read after it
             self.apply_writes()
             self.capture = self.store.capture(self.order[position])
-            with self._write_lock:
-                self._versions[self.capture.id] = self.capture.version
+            self.saves.set_base(self.capture)
             self.plane = ImagePlane.for_image(self.capture.width, self.capture.height)
             self.history = BoxEdits(self.store.boxes(self.capture.id), width=self.capture.width,
                                     height=self.capture.height, image=f"capture {self.capture.id}")
@@ -180,8 +164,7 @@ class LabelSession:
             self._save()
         seconds = self.timer.stop()
         if seconds > 0:
-            cid = self.capture.id
-            self.run_write(lambda: self.store.record_label_time(cid, seconds, author=self.author))
+            self.saves.record_label_time(self.capture.id, seconds)
 
     # ------------------------------------------------------------------ suggestions
     def set_suggestions(self, model: str | None, suggestions: Sequence[Suggestion]) -> None:
@@ -410,7 +393,7 @@ class LabelSession:
             self._save()
         self.open(self.position + 1)
 
-    # ------------------------------------------------------------------ saving
+    # ------------------------------------------------------------------ after each action
     def _key(self) -> None:
         self.counters.keys += 1
         self.timer.tick()
@@ -423,55 +406,32 @@ class LabelSession:
             self._save()
 
     def _save(self) -> None:
-        """Queue a save of the current box list with the version check; on a conflict the other
-        technician's boxes are shown and ours stay one undo away."""
+        """Queue a save of the current box list; a refusal comes back through `apply_writes`."""
         if self.capture is None:
             return
-        cid, mine = self.capture.id, self.boxes
-        with self._write_lock:
-            generation = self._generation.get(cid, 0)
+        mine = self.boxes
         self.history.mark_saved()
-
-        def write() -> None:  # on the writer thread
-            with self._write_lock:
-                if self._generation.get(cid, 0) != generation:
-                    return  # built on a version a conflict replaced: it would overwrite theirs
-                base = self._versions[cid]
-            try:
-                saved = self.store.save_boxes(cid, mine, author=self.author, base_version=base)
-            except StaleVersion:
-                theirs, now = self.store.boxes(cid), self.store.capture(cid)
-                with self._write_lock:
-                    self._versions[cid] = now.version
-                    self._generation[cid] = self._generation.get(cid, 0) + 1
-                    self._refused[cid] = (mine, theirs, now)
-                return
-            with self._write_lock:
-                self._versions[cid] = saved.version
-                self._saved[cid] = saved
-
-        self._pending[cid] = self.run_write(write)
+        self.saves.save(self.capture.id, mine)
         self.apply_writes()
 
     def apply_writes(self) -> None:
-        """Show what finished writes found (new versions, refused saves); UI thread only."""
+        """Show what finished writes found (new versions, refused saves); UI thread only. On a
+        refusal the other technician's boxes are shown and ours stay one undo away."""
         with self.lock:
-            with self._write_lock:
-                saved, self._saved = self._saved, {}
-                refused, self._refused = self._refused, {}
+            saved, refused = self.saves.take_finished()
             self.counters.saves += len(saved)
             if self.capture is not None and self.capture.id in saved:
                 self.capture = saved[self.capture.id]
-            for cid, (mine, theirs, now) in refused.items():
+            for cid, refusal in refused.items():
                 self.counters.conflicts += 1
                 if self.capture is not None and self.capture.id == cid:
-                    self.capture = now
-                    self.history.replace_all(theirs)  # ours stays one Ctrl+Z away
+                    self.capture = refusal.now
+                    self.history.replace_all(refusal.theirs)  # ours stays one Ctrl+Z away
                     self.history.mark_saved()
                     self.selected = None
                 self.notices.append(
-                    f"Someone else saved capture {cid} meanwhile: their {len(theirs)} box(es) "
-                    f"are shown; your {len(mine)} box(es) are one undo (Ctrl+Z) away.")
+                    f"Someone else saved capture {cid} meanwhile: their {len(refusal.theirs)} "
+                    f"box(es) are shown; your {len(refusal.mine)} box(es) are one undo (Ctrl+Z) away.")
 
 
 def shown_suggestions(suggestions: Sequence[Suggestion], boxes: Sequence[Box]) -> list[Suggestion]:
@@ -499,12 +459,10 @@ def _fit(box: Box, plane: ImagePlane) -> Box | None:
 
 
 def _covered(candidate: Box, boxes: Sequence[Box], iou: float = 0.7) -> bool:
-    """Whether a box already labelled sits where `candidate` is (no need to suggest it)."""
-    for b in boxes:
-        ix = max(0.0, min(b.x2, candidate.x2) - max(b.x1, candidate.x1))
-        iy = max(0.0, min(b.y2, candidate.y2) - max(b.y1, candidate.y1))
-        inter = ix * iy
-        union = b.width * b.height + candidate.width * candidate.height - inter
-        if union > 0 and inter / union >= iou:
-            return True
-    return False
+    """Whether a box already labelled sits where `candidate` is (no need to suggest it):
+    continuous IoU, as the standard evaluation measures it, of at least `iou`."""
+    if not boxes:
+        return False
+    labelled = np.array([(b.x1, b.y1, b.x2, b.y2) for b in boxes], dtype=float)
+    proposed = np.array([candidate.x1, candidate.y1, candidate.x2, candidate.y2], dtype=float)
+    return bool((box_iou(labelled, proposed, paper=False) >= iou).any())
