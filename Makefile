@@ -34,7 +34,7 @@ test: setup
 	$(BIN)/python -m pytest -q
 
 bench: setup $(VENV)/.bench-installed
-	@for b in bench/[!_]*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+	@for b in bench/[!_]*.py; do m=bench.$$(basename $$b .py); echo "== python -m $$m"; $(BIN)/python -m $$m || exit 1; done
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,6 +1,6 @@
 """Benchmark: our DETR against HuggingFace `transformers`' DetrForObjectDetection, same machine, same run.
 
-    .venv/bin/python bench/detr.py [--repeats N] [--threads T] [--qd-epochs E]
+    .venv/bin/python -m bench.detr [--repeats N] [--threads T] [--qd-epochs E]
 
 1. `r50` (the paper's configuration) vs `DetrForObjectDetection` built with the same numbers
    (ResNet-50 bottleneck backbone with frozen BN, layer2-4 trained, d 256, 6+6 layers, 8 heads,
@@ -17,23 +17,18 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import sys
 import tempfile
 import time
-from pathlib import Path
 
 import numpy as np
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
-
-from models import Detector, Sample  # noqa: E402
-from models.config import CONFIGS  # noqa: E402
-from models.backbone import freeze_stem  # noqa: E402
-from models.criterion import build_criterion  # noqa: E402
-from models.recipes import qualified_recipe  # noqa: E402
-from models.train import train  # noqa: E402
-from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
+from bench._common import machine
+from models import Detector, Sample
+from models.backbone import freeze_stem
+from models.criterion import build_criterion
+from models.recipes import qualified_recipe
+from models.train import train
 
 
 def hf_detr():

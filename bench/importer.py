@@ -1,6 +1,6 @@
 """Benchmark: `doorqual import` of a Roboflow-sized YOLO export, against copying its files.
 
-Run: .venv/bin/python bench/importer.py [--images 3700] [--dir DIR]
+Run: .venv/bin/python -m bench.importer [--images 3700] [--dir DIR]
 
 The export is written here the way Roboflow writes them: `data.yaml`, `train/ valid/ test/`
 with `images/` and `labels/`, 320x240 JPEGs, and the same image bytes in two splits for one
@@ -17,18 +17,15 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import yaml
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _common import jpegs, machine  # noqa: E402  (bench/ is on sys.path when run as a script)
-
-from labeling.importer import import_path  # noqa: E402
-from storage import Store  # noqa: E402
+from bench._common import jpegs, machine
+from labeling.importer import import_path
+from storage import Store
 
 SPLITS = ("train", "valid", "test")
 

@@ -1,6 +1,6 @@
 """Benchmark: models.metrics.evaluate against pycocotools' COCOeval on the same detections.
 
-Run: .venv/bin/python bench/metrics.py [--images 150 1500 5000] [--repeat 5]
+Run: .venv/bin/python -m bench.metrics [--images 150 1500 5000] [--repeat 5]
 (pycocotools is a bench extra: `make bench` installs requirements-bench.lock.)
 
 Both evaluators get the same random DETR-like output (10 detections per image, 0-4 doors, two
@@ -20,20 +20,17 @@ import contextlib
 import io
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from models import metrics  # noqa: E402
-from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
+from bench._common import machine
+from models import metrics
 
 try:
     from pycocotools.coco import COCO
     from pycocotools.cocoeval import COCOeval
 except ImportError:  # pragma: no cover - a bench extra
-    sys.exit("bench/metrics.py needs pycocotools: run `make bench` (installs requirements-bench.lock)")
+    sys.exit("bench.metrics needs pycocotools: run `make bench` (installs requirements-bench.lock)")
 
 
 def random_case(images: int, seed: int = 0, queries: int = 10, width: int = 320, height: int = 240):

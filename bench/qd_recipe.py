@@ -1,15 +1,15 @@
 """Benchmark: the `small` qualified-detector recipe against the paper's, on a held-out building.
 
-    .venv/bin/python bench/qd_recipe.py [--dataset datasets/sim-v2/building_09] [--model CKPT]
+    .venv/bin/python -m bench.qd_recipe [--dataset datasets/sim-v2/building_09] [--model CKPT]
                                         [--recipes paper-qd,small-qd,small-qd-20] [--threads T]
 
-Issue 4 lets the `small` config use a faster recipe than the paper's only where it reaches at
-least the same AP. Here each recipe fine-tunes the same general detector (default: the shipped
+The `small` config may use a faster recipe than the paper's only where it reaches at least
+the same AP. Here each recipe fine-tunes the same general detector (default: the shipped
 one) on quarter 1 of a building it never saw (the protocol's QD25, quarters seeded as
 `doorqual qualify` splits them) and is scored on quarter 4, in the same run, one after the
-other: wall-clock and CPU minutes, minutes per 150 training images (the issue's target:
-<= 10 min), AP@0.5 per status in both modes, and the ratio of each recipe's AP to the paper
-recipe's. The GD's own row comes first. Recipes:
+other: wall-clock and CPU minutes, minutes per 150 training images (target: <= 10 min),
+AP@0.5 per status in both modes, and the ratio of each recipe's AP to the paper recipe's. The
+GD's own row comes first. Recipes:
 
 - paper-qd: the paper's released code (batch 1, AdamW 1e-5 / backbone 1e-6, constant, 40
   epochs, stem frozen, its scale augmentation up to 576 x 800);
@@ -32,14 +32,12 @@ from pathlib import Path
 
 import torch
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from app.commands.qualify import dataset_quarters  # noqa: E402
-from models import Detector  # noqa: E402
-from models.protocol import evaluate_on_test, fine_tune  # noqa: E402
-from models.recipes import SMALL_QUALIFIED, Recipe  # noqa: E402
-from models.weights import shipped_general_path  # noqa: E402
-from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
+from app.commands.qualify import dataset_quarters
+from bench._common import machine
+from models import Detector
+from models.protocol import evaluate_on_test, fine_tune
+from models.recipes import SMALL_QUALIFIED, Recipe
+from models.weights import shipped_general_path
 
 
 DEFAULT_DATASET = Path("datasets/sim-v2/building_09")

@@ -1,6 +1,6 @@
 """Benchmark: the simulator's images per second, against plain MuJoCo rendering of the same views.
 
-Run: .venv/bin/python bench/sim.py [--buildings 2] [--workers 2]
+Run: .venv/bin/python -m bench.sim [--buildings 2] [--workers 2]
 
 What is measured, honestly:
 - ours: `sim.simulate` end to end on `--buildings` buildings (floor plan, map, graph, poses,
@@ -19,23 +19,21 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("LP_NUM_THREADS", "1")
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
+from bench._common import machine  # noqa: E402
 from sim import simulate  # noqa: E402
 from sim.building import generate_building  # noqa: E402
 from sim.camera import PinholeCamera, Pose  # noqa: E402
 from sim.scene import build_scene  # noqa: E402
-from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 DEFAULT_SET_IMAGES = 5500
 

@@ -1,6 +1,6 @@
 """Benchmark: label saves and JPEG ingests per second through `Store`, against plain sqlite3.
 
-Run: .venv/bin/python bench/storage.py [--saves 1000] [--ingests 300] [--repeat 3] [--dir DIR]
+Run: .venv/bin/python -m bench.storage [--saves 1000] [--ingests 300] [--repeat 3] [--dir DIR]
 
 - saves: `Store.save_boxes` of 3 boxes on one capture, each from the version the last returned
   (version check, previous set to label_history, boxes replaced, one transaction each);
@@ -21,18 +21,14 @@ import hashlib
 import os
 import shutil
 import sqlite3
-import sys
 import tempfile
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _common import jpegs, machine  # noqa: E402  (bench/ is on sys.path when run as a script)
-
-from storage import Box, NewCapture, Store  # noqa: E402
+from bench._common import jpegs, machine
+from storage import Box, NewCapture, Store
 
 BOXES = [Box(10, 20, 110, 220, 1), Box(150, 30, 200, 200, 0), Box(210, 5, 300, 230, 1)]
 

@@ -10,26 +10,25 @@
 - the peer, in the same browser and run: a bare viser app that only swaps the picture and a
   counter on the same key (no store, no session). The ratio ours / peer is our overhead.
 
-Run: `.venv/bin/python bench/ui.py` (about two minutes). Target: next-capture p95 < 300 ms.
+Run: `.venv/bin/python -m bench.ui [--next 20] [--boxes 8] [--gap 1.0]` (about two minutes).
+Target: next-capture p95 < 300 ms.
 """
 from __future__ import annotations
 
+import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 from app.ui.suggestions import shipped_model_path  # noqa: E402
+from bench._common import machine  # noqa: E402
 from tests.e2e.browser import browser_page  # noqa: E402
 from tests.e2e.conftest import H, W, door_scene  # noqa: E402
-from _common import machine  # noqa: E402  (bench/ is on sys.path when run as a script)
 
 # A technician looks at each capture before the next key; the pause also keeps one
 # measurement from overlapping the next.
@@ -63,7 +62,7 @@ def pct(values, q):
     return float(np.percentile(np.asarray(values), q))
 
 
-def bench_ours(n_next: int, n_boxes: int) -> dict:
+def bench_ours(n_next: int, n_boxes: int, gap_s: float = GAP_S) -> dict:
     from app.ui import start_ui
     from storage import Store
 
@@ -81,7 +80,7 @@ def bench_ours(n_next: int, n_boxes: int) -> dict:
                 nxt, click, save = [], [], []
                 for k in range(2, n_next + 2):
                     nxt.append(timed(tech.page, rf"Capture {k} / ", lambda: tech.press("n")))
-                    time.sleep(GAP_S)
+                    time.sleep(gap_s)
                 for b in range(1, n_boxes + 1):
                     x = 20 + 55 * (b - 1)
                     # Shift: a corner even inside a suggestion (the shipped detector's dashed boxes)
@@ -107,7 +106,7 @@ def bench_ours(n_next: int, n_boxes: int) -> dict:
     return {"next": nxt, "click": click, "save": save}
 
 
-def bench_peer(n_next: int) -> list[float]:
+def bench_peer(n_next: int, gap_s: float = GAP_S) -> list[float]:
     """A bare viser app: key N swaps the picture and a counter, nothing else."""
     import viser
     from PIL import Image
@@ -141,16 +140,23 @@ def bench_peer(n_next: int) -> list[float]:
             out = []
             for k in range(2, n_next + 2):
                 out.append(timed(tech.page, rf"Capture {k} / peer", lambda: tech.press("n")))
-                time.sleep(GAP_S)
+                time.sleep(gap_s)
             return out
     finally:
         server.stop()
 
 
 def main() -> None:
-    n_next, n_boxes = int(os.environ.get("BENCH_UI_NEXT", 20)), int(os.environ.get("BENCH_UI_BOXES", 8))
-    ours = bench_ours(n_next, n_boxes)
-    peer = bench_peer(n_next)
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--next", type=int, default=int(os.environ.get("BENCH_UI_NEXT", 20)),
+                        help="key presses to the next capture, timed in ours and in the peer")
+    parser.add_argument("--boxes", type=int, default=int(os.environ.get("BENCH_UI_BOXES", 8)),
+                        help="boxes drawn and saved, timed")
+    parser.add_argument("--gap", type=float, default=GAP_S, help="seconds between two next-capture keys")
+    args = parser.parse_args()
+    n_next, n_boxes = args.next, args.boxes
+    ours = bench_ours(n_next, n_boxes, args.gap)
+    peer = bench_peer(n_next, args.gap)
     suggestions = "with" if shipped_model_path() else "without"
     print(f"machine: {machine(f'Chromium software WebGL (headless), {suggestions} the shipped detector')}")
     for name, values in (("key -> next capture shown", ours["next"]),

@@ -1,6 +1,6 @@
 """Benchmark: concurrent robot uploads to our server against a bare uvicorn+Starlette endpoint.
 
-Run: .venv/bin/python bench/upload.py [--uploaders 8] [--images 250] [--dir DIR]
+Run: .venv/bin/python -m bench.upload [--uploaders 8] [--images 250] [--dir DIR]
 
 Each of --uploaders threads sends --images distinct 320x240 JPEGs (multipart: `image` + JSON
 `metadata`, one HTTP/1.1 keep-alive connection per uploader) over loopback to:
@@ -22,7 +22,6 @@ import json
 import multiprocessing
 import os
 import socket
-import sys
 import tempfile
 import threading
 import time
@@ -30,8 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from _common import jpegs, machine  # noqa: E402  (bench/ is on sys.path when run as a script)
+from bench._common import jpegs, machine
 
 DUPLICATES_PER_UPLOADER = 25
 

@@ -1,4 +1,4 @@
-"""Experiment (issue 8): the small DETR from scratch, with / without a dense auxiliary loss.
+"""Experiment: the small DETR from scratch, with / without a dense auxiliary loss.
 
     .venv/bin/python docs/experiments/gd_dense_ablation.py NAME EPOCHS LAMBDA [TRAIN_LIMIT]
 

@@ -1,4 +1,4 @@
-"""Experiment (issue 6): how many clicks and keys the suggestions save, over the whole demo building.
+"""Experiment: how many clicks and keys the suggestions save, over the whole demo building.
 
     .venv/bin/python docs/experiments/suggestion_actions.py [MODEL] [SIM_DIR]
 
@@ -6,12 +6,12 @@ Simulates the e2e tests' demo building (`app.demo`: building 100, seed 100, spac
 height 0.7; kept in SIM_DIR, default /tmp/doorqual-demo-sim), runs MODEL (default the shipped
 general detector) on every capture, keeps what the canvas would show (`shown_suggestions`) and
 sorts it the way the scripted technician of tests/e2e/test_ui_technician.py does
-(`sort_suggestions`): kept, right box but wrong status, loose (fitted by dragging corners),
-missed, and suggestions that are no door. It then counts that technician's actions offline
-(its policy, `correct`, without the clicks a crowded canvas would bury), for several score
-thresholds: from scratch 3 per door (two clicks, a status key) + 1 to go on; with suggestions
-an Alt+click per wrong status, a drag per corner fitted, 3 per door drawn, then Shift+Enter
-(after a click + X on each suggestion that is no door) or a click per good one and N.
+(`app.ui.technician.sort_suggestions`): kept, right box but wrong status, loose (fitted by
+dragging corners), missed, and suggestions that are no door. It then counts that technician's
+actions offline (its policy, `correct`, without the clicks a crowded canvas would bury), for
+several score thresholds: from scratch 3 per door (two clicks, a status key) + 1 to go on; with
+suggestions an Alt+click per wrong status, a drag per corner fitted, 3 per door drawn, then
+Shift+Enter (after a click + X on each suggestion that is no door) or a click per good one and N.
 The last line is the floor: a detector that is right on every door.
 """
 import json
@@ -27,7 +27,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 def actions_with(proposals, truth, plane) -> tuple[int, dict]:
     """The scripted technician's clicks + keys on one capture, and how its suggestions sorted."""
-    from tests.e2e.test_ui_technician import all_at_once_is_cheaper, sort_suggestions
+    from app.ui.technician import all_at_once_is_cheaper, sort_suggestions
 
     good, wrong, loose, junk, missing = sort_suggestions(proposals, truth, plane)
     fixes = len(wrong) + sum(len(corners) + (door.status != proposals[i].status)
@@ -45,12 +45,12 @@ def main(model=None, sim_dir="/tmp/doorqual-demo-sim"):
     from app.demo import DEMO_BUILDING, DEMO_SEED
     from app.ui.geometry import ImagePlane
     from app.ui.session import shown_suggestions
+    from app.ui.technician import truth_by_image
     from labeling import Box, DoorStatus
     from models import Detector
     from models.weights import shipped_general_path
     from sim import simulate
     from storage.records import Suggestion
-    from tests.e2e.test_ui_technician import MIN_SIDE
 
     torch.set_num_threads(1)
     folder = Path(sim_dir) / f"building_{DEMO_BUILDING:02d}"
@@ -58,11 +58,7 @@ def main(model=None, sim_dir="/tmp/doorqual-demo-sim"):
         simulate(Path(sim_dir), buildings=1, seed=DEMO_SEED, spacing=2.0, heights=(0.7,),
                  first_building=DEMO_BUILDING)
     coco = json.loads((folder / "annotations.json").read_text())
-    doors = {i["id"]: [] for i in coco["images"]}
-    for a in coco["annotations"]:
-        x, y, w, h = a["bbox"]
-        if w >= MIN_SIDE and h >= MIN_SIDE:
-            doors[a["image_id"]].append(Box(x, y, x + w, y + h, DoorStatus(a["category_id"])))
+    doors = truth_by_image(coco)
     detector = Detector.load(model or shipped_general_path())
     found, planes = {}, {}
     for info in coco["images"]:

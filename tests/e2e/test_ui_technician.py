@@ -15,14 +15,12 @@ from pathlib import Path
 
 import pytest
 
+from app.ui.technician import KEEP_IOU, all_at_once_is_cheaper, iou, sort_suggestions, truth_by_image
 from labeling import Box, DoorStatus
 from tests.e2e.browser import ARTIFACTS, browser_page
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 N = int(os.environ.get("DOORQUAL_TECHNICIAN_CAPTURES", 20))
-MIN_SIDE = 4.0  # slivers a technician would not label (and storage refuses under 2 px)
-KEEP_IOU = 0.75  # a suggestion this close to a door is kept as it is
-LOOSE_IOU = 0.3  # one this close is fitted by dragging its corners, not drawn again
 
 
 @pytest.fixture(scope="module")
@@ -56,19 +54,10 @@ def truth_by_capture(store, env, sim_dir: Path) -> dict[int, list[Box]]:
         data = (sim_dir / "images" / Path(i["file_name"]).name).read_bytes()
         sha[i["id"]] = hashlib.sha256(data).hexdigest()
         boxes[sha[i["id"]]] = []
-    for a in coco["annotations"]:
-        x, y, w, h = a["bbox"]
-        if w >= MIN_SIDE and h >= MIN_SIDE:
-            boxes[sha[a["image_id"]]].append(Box(x, y, x + w, y + h, DoorStatus(a["category_id"])))
+    for image_id, doors in truth_by_image(coco).items():
+        boxes[sha[image_id]].extend(doors)
     assert len(images) == len(sha)
     return {c.id: boxes[c.sha256] for c in store.captures(env.id)}
-
-
-def iou(a: Box, b: Box) -> float:
-    ix = max(0.0, min(a.x2, b.x2) - max(a.x1, b.x1))
-    iy = max(0.0, min(a.y2, b.y2) - max(a.y1, b.y1))
-    inter = ix * iy
-    return inter / (a.width * a.height + b.width * b.height - inter)
 
 
 def inset(box: Box, w: int, h: int) -> tuple[tuple[float, float], tuple[float, float]]:
@@ -247,42 +236,6 @@ def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolera
     else:
         tech.press("n" if boxes else "0")
     return boxes
-
-
-def all_at_once_is_cheaper(junk: int, one_by_one: int) -> bool:
-    """Shift+Enter after a click + X per suggestion that is no door, rather than `one_by_one`
-    actions to take the good ones (the key that goes on is the same either way)."""
-    return junk == 0 or 2 * junk < one_by_one
-
-
-def sort_suggestions(proposals: list[Box], truth: list[Box], plane) -> tuple:
-    """The technician's look at the suggestions (most confident first, as the UI lists them):
-    {index: door} kept as they are and with the wrong status (IoU >= KEEP_IOU), {index: (door,
-    corners to drag)} loose (IoU >= LOOSE_IOU), the indices of those that are no door, and the
-    doors no suggestion is near."""
-    unmatched, good, wrong, loose = list(truth), {}, {}, {}
-    for i, box in enumerate(proposals):
-        best = max(unmatched, key=lambda t: iou(t, box), default=None)
-        if best is not None and iou(best, box) >= KEEP_IOU:
-            unmatched.remove(best)
-            (good if best.status == box.status else wrong)[i] = best
-    for i, box in enumerate(proposals):
-        best = max(unmatched, key=lambda t: iou(t, box), default=None)
-        if i not in good and i not in wrong and best is not None and iou(best, box) >= LOOSE_IOU:
-            unmatched.remove(best)
-            loose[i] = (best, corners_to_drag(box, best, plane))
-    junk = [i for i in range(len(proposals)) if i not in good and i not in wrong and i not in loose]
-    return good, wrong, loose, junk, unmatched
-
-
-def corners_to_drag(box: Box, door: Box, plane) -> tuple[str, ...]:
-    """One corner dragged onto the door's when that makes the box good enough, else two."""
-    from app.ui import geometry
-
-    for name, (u, v) in zip(geometry.CORNERS, geometry.corners(door)):
-        if iou(geometry.resize_box(box, name, u, v, plane), door) >= KEEP_IOU:
-            return (name,)
-    return ("top_left", "bottom_right")
 
 
 def take(tech, proposals, pending, i, boxes, w, h, tolerance, *, flip: bool = False) -> bool:
