@@ -23,6 +23,7 @@ from app.errors import UsageError
 from app.triggers import TEST_SPLIT
 from models import metrics
 from models.protocol import ROW_ORDER, format_table, table
+from storage.queue import JobQueue
 from storage.results import EvaluationRecord, ModelRecord, Results
 
 FRACTION_OF = {"GD": 0, "QD25": 25, "QD50": 50, "QD75": 75, "QD100": 100}
@@ -88,10 +89,9 @@ def _document(results: Results, paper: EvaluationRecord, standard: EvaluationRec
                                               "tp_pct", "fp_pct", "bfd_pct")},
         "sweep": paper.sweep or [], "evaluated": paper.created,
     }
-    if paper.job_id is not None:
-        job = results.store.db.execute("SELECT result FROM jobs WHERE id = ?", [paper.job_id]).fetchone()
-        if job and job[0]:
-            document["train_images"] = json.loads(job[0]).get("train_images")
+    job = JobQueue(results.store).find(paper.job_id) if paper.job_id is not None else None
+    if job is not None and job.result:
+        document["train_images"] = job.result.get("train_images")
     return document
 
 

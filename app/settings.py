@@ -1,12 +1,11 @@
-"""The worker's settings: plain data, kept in the data directory's `settings` table so every
-worker on the same data (this machine or another) runs the same way.
+"""The worker's settings: plain data, kept in the data directory (`Store.setting`) so every
+worker on the same data runs the same way.
 
     settings = WorkerSettings.load(store)
     WorkerSettings(qualified_recipe={"epochs": 2}).save(store)
 """
 from __future__ import annotations
 
-import json
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -33,14 +32,13 @@ class WorkerSettings:
 
     @classmethod
     def load(cls, store) -> "WorkerSettings":
-        row = store.db.execute("SELECT value FROM settings WHERE key = ?", [KEY]).fetchone()
-        return cls.from_dict(json.loads(row[0])) if row else cls()
+        """The data directory's settings (checked), or the defaults when none were saved."""
+        data = store.setting(KEY)
+        return cls() if data is None else cls.from_dict(data)
 
     def save(self, store) -> None:
-        with store.transaction() as db:
-            db.execute("INSERT INTO settings (key, value) VALUES (?, ?)"
-                       " ON CONFLICT (key) DO UPDATE SET value = excluded.value",
-                       [KEY, json.dumps(self.to_dict(), sort_keys=True)])
+        """Make these the data directory's settings, for every worker on it."""
+        store.set_setting(KEY, self.to_dict())
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -1,4 +1,4 @@
-"""What the labelling state asks of the worker (DESIGN.md, "The qualification protocol").
+"""What the labelling state asks of the worker: the qualification protocol's jobs.
 
     Triggers(store, queue, settings).sync()      # every worker calls this while it polls
 
@@ -15,15 +15,13 @@ that failed or was cancelled for the current labels is not queued again until th
 """
 from __future__ import annotations
 
-import hashlib
-import json
 import os
 from dataclasses import dataclass
 from typing import Any
 
 from app.errors import UsageError
 from app.settings import WorkerSettings, general_checkpoint
-from storage.errors import StoreError
+from storage.errors import AlreadyExists
 from storage.queue import Job, JobQueue, utc
 from storage.results import ModelRecord, Results
 
@@ -36,12 +34,8 @@ PRIORITY = {"prelabel": 0, "evaluate": 1, "qualify": 2, "deploy": 3}
 
 def label_fingerprint(store, env_id: int, quarters: tuple[int, ...]) -> str:
     """A hash of (id, version, state) of every capture of these quarters: any save, skip or new
-    capture changes it."""
-    marks = ", ".join("?" * len(quarters))
-    rows = store.db.execute(
-        f"SELECT id, version, state FROM captures WHERE environment_id = ? AND quarter IN ({marks})"
-        " ORDER BY id", [int(env_id), *quarters]).fetchall()
-    return hashlib.sha256(json.dumps([list(r) for r in rows]).encode()).hexdigest()[:16]
+    capture changes it (`Store.label_fingerprint`)."""
+    return store.label_fingerprint(env_id, quarters)
 
 
 def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int) -> str:
@@ -131,13 +125,9 @@ class Triggers:
 
     def _prelabel(self, env_id: int, general: ModelRecord) -> list[Want]:
         model = self.best_model(env_id, general)
-        pending, newest = self.store.db.execute(
-            "SELECT COUNT(*), (SELECT MAX(id) FROM captures WHERE environment_id = ?) FROM captures c"
-            " WHERE c.environment_id = ? AND c.state = 'unlabelled' AND NOT EXISTS (SELECT 1 FROM"
-            " prelabelled p WHERE p.capture_id = c.id AND p.model = ?)",
-            [env_id, env_id, model.label]).fetchone()
-        if not pending:
+        if not self.store.count_to_prelabel(env_id, model.label):
             return []
+        newest = self.store.newest_capture_id(env_id)
         # New captures (a higher newest id) or a new model make a new fingerprint; labelling
         # the pending ones does not, so the job isn't postponed while the technician works.
         return [Want("prelabel", f"prelabel:{env_id}", {
@@ -210,6 +200,6 @@ class Triggers:
         try:
             return self.queue.enqueue(want.kind, want.payload, key=want.key, run_after=start,
                                       priority=PRIORITY[want.kind])
-        except StoreError:
+        except AlreadyExists:
             return None  # another worker's triggers queued it a moment ago
 

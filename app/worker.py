@@ -38,8 +38,7 @@ import torch
 
 from app.errors import UsageError
 from app.settings import WorkerSettings, general_checkpoint
-from app.triggers import (TEST_QUARTER, TEST_SPLIT, TRAINING_QUARTERS, Triggers, label_fingerprint,
-                          training_fingerprint)
+from app.triggers import TEST_QUARTER, TEST_SPLIT, TRAINING_QUARTERS, Triggers, training_fingerprint
 from models import Detector, ModelError, Sample
 from models import checkpoint
 from models import evaluation as model_evaluation
@@ -47,7 +46,7 @@ from models.protocol import fine_tune
 from models.recipes import Recipe, qualified_recipe
 from models.train import Progress, Stop
 from storage import Box, Store, StoreError, Suggestion
-from storage.queue import Job, JobQueue, LostJob, utc
+from storage.queue import Job, JobQueue, LostJob
 from storage.records import box_problem
 from storage.results import MODES, ModelRecord, Results
 
@@ -183,11 +182,8 @@ class Worker:
         for path in root.iterdir():
             job_id = path.name.split("-")[1] if path.name.startswith("job-") else ""
             if job_id.isdigit():
-                try:
-                    state = queue.get(int(job_id)).state
-                except StoreError:
-                    state = "gone"
-                if state not in ("queued", "running"):
+                job = queue.find(int(job_id))
+                if job is None or job.state not in ("queued", "running"):
                     shutil.rmtree(path, ignore_errors=True)
 
 
@@ -274,7 +270,7 @@ def test_set(store: Store, env_id: int) -> tuple[list[Sample], str]:
     """The test quarter's samples and the fingerprint of their labels, read together."""
     with store.transaction():
         found = samples(store, env_id, (TEST_QUARTER,))
-        fingerprint = label_fingerprint(store, env_id, (TEST_QUARTER,))
+        fingerprint = store.label_fingerprint(env_id, (TEST_QUARTER,))
     if not found:
         raise UsageError(f"the test quarter (4) of environment {env_id} has no labelled image; "
                          "label some of its captures instead of skipping them all")
@@ -376,7 +372,7 @@ def prelabel_job(ctx: JobContext) -> None:
     env = store.environment(int(payload["environment_id"]))
     model = results.model(int(payload["model_id"]))
     detector = load_detector(results, model)
-    pending = [c for c in store.captures(env.id, state="unlabelled") if not _prelabelled(store, c.id, model.label)]
+    pending = store.captures_to_prelabel(env.id, model.label)
     for start in range(0, len(pending), PREDICT_BATCH):
         ctx.report(start / max(1, len(pending)))
         chunk = pending[start:start + PREDICT_BATCH]
@@ -385,12 +381,11 @@ def prelabel_job(ctx: JobContext) -> None:
             proposals = [Suggestion(Box(d.x1, d.y1, d.x2, d.y2, d.status, "prelabel"), d.score, model.label)
                          for d in detections]
             proposals = [s for s in proposals if box_problem(s.box, capture.width, capture.height) is None]
-            with store.transaction() as db:
+            with store.transaction():
                 if store.capture(capture.id).state != "unlabelled":
                     continue  # labelled meanwhile: a suggestion would only be noise
                 store.save_suggestions(capture.id, proposals, model=model.label)
-                db.execute("INSERT OR REPLACE INTO prelabelled (capture_id, model, created) VALUES (?, ?, ?)",
-                           [capture.id, model.label, utc()])
+                store.mark_prelabelled(capture.id, model.label)
     ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "captures": len(pending)})
     log.info("job %s: %s pre-labelled %s captures of %s", ctx.job.id, model.label, len(pending), env.name)
 
@@ -423,11 +418,6 @@ def _record_evaluation(results: Results, model: ModelRecord, env_id: int, evalua
                                    sweep=evaluation["sweep"] if mode == "paper" else None,
                                    fingerprint=fingerprint, job_id=job_id).id
             for mode in MODES]
-
-
-def _prelabelled(store: Store, capture_id: int, label: str) -> bool:
-    return store.db.execute("SELECT 1 FROM prelabelled WHERE capture_id = ? AND model = ?",
-                            [capture_id, label]).fetchone() is not None
 
 
 def _one_line(error: BaseException) -> str:

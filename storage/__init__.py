@@ -1,8 +1,9 @@
 """Storage: the SQLite schema and migrations, the content-addressed images, typed records."""
-from storage.errors import StaleVersion, StoreError
+from storage.errors import AlreadyExists, StaleVersion, StoreError
 from storage.records import (
     Box,
     Capture,
+    CaptureCount,
     DoorStatus,
     Environment,
     HistoryEntry,
@@ -13,6 +14,6 @@ from storage.records import (
 from storage.store import Store
 
 __all__ = [
-    "Box", "Capture", "DoorStatus", "Environment", "HistoryEntry", "NewCapture", "QuarterCount",
-    "StaleVersion", "Store", "StoreError", "Suggestion",
+    "AlreadyExists", "Box", "Capture", "CaptureCount", "DoorStatus", "Environment", "HistoryEntry",
+    "NewCapture", "QuarterCount", "StaleVersion", "Store", "StoreError", "Suggestion",
 ]

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from datetime import datetime, timezone
 from typing import Callable
 
-from storage.errors import StoreError
+from storage.errors import AlreadyExists, StoreError
 
 # scrypt cost: ~16 MiB and ~50 ms per check on a laptop core (RFC 7914's interactive setting).
 SCRYPT_N, SCRYPT_R, SCRYPT_P, SCRYPT_LEN = 2**14, 8, 1, 32
@@ -184,7 +184,7 @@ class Accounts:
             )
         except Exception as error:
             if "UNIQUE" in str(error):
-                raise StoreError(f"a user named {name!r} exists already; pick another name") from None
+                raise AlreadyExists(f"a user named {name!r} exists already; pick another name") from None
             raise
         return User(cursor.lastrowid, name)
 

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from typing import Any, Iterable
 
-from storage.errors import StoreError
+from storage.errors import AlreadyExists, StoreError
 
 STATES = ("queued", "running", "done", "failed", "cancelled")
 LIVE_STATES = ("queued", "running")
@@ -89,7 +89,7 @@ class JobQueue:
                     [kind, text, key, run_after, int(priority), utc()])
                 job_id = cursor.lastrowid
         except sqlite3.IntegrityError:
-            raise StoreError(f"a job with key {key!r} is already queued or running; "
+            raise AlreadyExists(f"a job with key {key!r} is already queued or running; "
                              "cancel it first or wait for it") from None
         return self.get(job_id)
 
@@ -216,10 +216,24 @@ class JobQueue:
     # --- reading ----------------------------------------------------------------------------
 
     def get(self, job_id: int) -> Job:
-        rows = list(self.store.db["jobs"].rows_where("id = ?", [int(job_id)]))
-        if not rows:
+        """The job with this id; StoreError when there is none."""
+        job = self.find(job_id)
+        if job is None:
             raise StoreError(f"no job with id {job_id}; list them with `doorqual jobs`")
-        return _job(rows[0])
+        return job
+
+    def find(self, job_id: int) -> Job | None:
+        """The job with this id, or None when there is none."""
+        rows = list(self.store.db["jobs"].rows_where("id = ?", [int(job_id)]))
+        return _job(rows[0]) if rows else None
+
+    def recent(self, limit: int) -> list[Job]:
+        """At most `limit` jobs: running ones first, then queued ones, then the finished
+        (done, failed, cancelled); newest first within each."""
+        rows = self.store.db["jobs"].rows_where(
+            order_by="CASE state WHEN 'running' THEN 0 WHEN 'queued' THEN 1 ELSE 2 END, id DESC",
+            limit=int(limit))
+        return [_job(row) for row in rows]
 
     def jobs(self, *, states: Iterable[str] | None = None, key: str | None = None,
              kind: str | None = None) -> list[Job]:

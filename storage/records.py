@@ -138,6 +138,16 @@ class Suggestion:
 
 
 @dataclass(frozen=True)
+class CaptureCount:
+    """How many captures an environment has, and how many of them are labelled or skipped."""
+
+    environment_id: int
+    total: int
+    labelled: int
+    skipped: int
+
+
+@dataclass(frozen=True)
 class QuarterCount:
     """Label progress of one quarter of an environment."""
 

@@ -9,7 +9,8 @@ import sqlite3
 
 from storage.errors import StoreError
 
-# Migration 1: every record of DESIGN.md, so later parts only fill tables that already exist.
+# Migration 1: environments, captures and their labels, labelling time, models, evaluations, jobs,
+# robot tokens, users and pre-label suggestions.
 SCHEMA_1 = """
 CREATE TABLE environments (
     id INTEGER PRIMARY KEY,
@@ -156,7 +157,7 @@ CREATE TABLE suggestions (
 CREATE INDEX suggestions_by_capture ON suggestions (capture_id);
 """
 
-# Migration 2 (the server issue): which environments a robot token may write to, technicians'
+# Migration 2, for the server: which environments a robot token may write to, technicians'
 # sessions (cookie hashes only) and recent login attempts for rate limiting.
 SCHEMA_2_ACCOUNTS = """
 CREATE TABLE token_environments (
@@ -184,7 +185,7 @@ CREATE INDEX login_attempts_by_name ON login_attempts (name, at);
 CREATE INDEX login_attempts_by_remote ON login_attempts (remote, at);
 """
 
-# Migration 3 (the worker issue): what the triggers need to keep one live job per purpose
+# Migration 3, for the worker: what the triggers need to keep one live job per purpose
 # (`key`, unique among queued/running jobs), to debounce re-runs (`run_after`) and to order the
 # queue (`priority`); which labels a model or evaluation was made from (`fingerprint`, a hash of
 # the captures' ids, versions and states), so an edit can mark them stale; the job that made a

@@ -17,12 +17,13 @@ import threading
 from collections.abc import Iterable, Iterator, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import sqlite_utils
 
 from storage import filesystems
-from storage.errors import StaleVersion, StoreError
+from storage.errors import AlreadyExists, StaleVersion, StoreError
 from storage.images import ImageFiles, ImageInfo, decode_rgb, probe
 from storage.quarters import QUARTERS, pick_quarter, quarter_key
 from storage.records import (
@@ -30,6 +31,7 @@ from storage.records import (
     LIGHTING,
     Box,
     Capture,
+    CaptureCount,
     Environment,
     HistoryEntry,
     NewCapture,
@@ -43,6 +45,7 @@ DB_NAME = "doorqual.db"
 BUSY_TIMEOUT_S = 30.0
 BOX_SOURCES = ("human", "prelabel", "imported")
 MAX_NAME = 100
+MAX_PARAMS = 500  # bound parameters per query, well under SQLite's limit
 
 
 def now() -> str:
@@ -84,7 +87,8 @@ class Store:
 
     @property
     def db(self) -> sqlite_utils.Database:
-        """This thread's sqlite-utils Database (opened on first use)."""
+        """This thread's sqlite-utils Database (opened on first use). Only `storage` writes SQL
+        against it; other layers call the typed methods, so table and column names stay here."""
         db = getattr(self._local, "db", None)
         if db is None:
             db = self._local.db = sqlite_utils.Database(self._connect())
@@ -157,7 +161,7 @@ class Store:
                     [name, seed, now()],
                 )
         except sqlite3.IntegrityError:
-            raise StoreError(f"environment {name!r} exists already; use it or pick another name") from None
+            raise AlreadyExists(f"environment {name!r} exists already; use it or pick another name") from None
         return self.environment(name)
 
     def environments(self) -> list[Environment]:
@@ -175,6 +179,13 @@ class Store:
                 "or list them with `doorqual env list`"
             )
         return _environment(rows[0])
+
+    def capture_count(self, env_id: int) -> CaptureCount:
+        """How many captures the environment has, and how many are labelled or skipped."""
+        total, labelled, skipped = self.db.execute(
+            "SELECT COUNT(*), COALESCE(SUM(state = 'labelled'), 0), COALESCE(SUM(state = 'skipped'), 0)"
+            " FROM captures WHERE environment_id = ?", [int(env_id)]).fetchone()
+        return CaptureCount(int(env_id), total, labelled, skipped)
 
     # --- captures ----------------------------------------------------------------------------
 
@@ -307,6 +318,23 @@ class Store:
             "environment_id = ? AND sha256 = ?", [env_id, sha256]))
         return _capture(rows[0]) if rows else None
 
+    def known_hashes(self, env_id: int, sha256s: Iterable[str]) -> set[str]:
+        """The SHA-256s among `sha256s` of images the environment already has a capture of."""
+        wanted = list(dict.fromkeys(sha256s))
+        present: set[str] = set()
+        for start in range(0, len(wanted), MAX_PARAMS):
+            chunk = wanted[start:start + MAX_PARAMS]
+            present.update(row[0] for row in self.db.execute(
+                f"SELECT sha256 FROM captures WHERE environment_id = ? AND sha256 IN ({_marks(chunk)})",
+                [int(env_id), *chunk]))
+        return present
+
+    def newest_capture_id(self, env_id: int) -> int | None:
+        """The id of the environment's most recent capture (ids grow as captures arrive), or None
+        when it has none."""
+        return self.db.execute("SELECT MAX(id) FROM captures WHERE environment_id = ?",
+                               [int(env_id)]).fetchone()[0]
+
     def _sha_referenced(self, sha256: str) -> bool:
         return self.db.execute(
             "SELECT 1 FROM captures WHERE sha256 = ? LIMIT 1", [sha256]).fetchone() is not None
@@ -344,6 +372,21 @@ class Store:
     def boxes(self, capture_id: int) -> list[Box]:
         rows = self.db["boxes"].rows_where("capture_id = ?", [int(capture_id)], order_by="id")
         return [Box(r["x1"], r["y1"], r["x2"], r["y2"], r["status"], r["source"]) for r in rows]
+
+    def box_counts(self, env_id: int) -> dict[int, int]:
+        """{capture id: number of boxes} for the environment's captures that have any box."""
+        return dict(self.db.execute(
+            "SELECT b.capture_id, COUNT(*) FROM boxes b JOIN captures c ON c.id = b.capture_id"
+            " WHERE c.environment_id = ? GROUP BY b.capture_id", [int(env_id)]).fetchall())
+
+    def label_fingerprint(self, env_id: int, quarters: Iterable[int]) -> str:
+        """16 hex digits that hash (id, version, state) of every capture in these quarters of the
+        environment: any save, skip or new capture there changes it, nothing else does."""
+        quarters = list(quarters)
+        rows = self.db.execute(
+            "SELECT id, version, state FROM captures WHERE environment_id = ?"
+            f" AND quarter IN ({_marks(quarters)}) ORDER BY id", [int(env_id), *quarters]).fetchall()
+        return hashlib.sha256(json.dumps([list(r) for r in rows]).encode()).hexdigest()[:16]
 
     def history(self, capture_id: int) -> list[HistoryEntry]:
         """Every box set a save replaced, oldest first."""
@@ -462,6 +505,54 @@ class Store:
                        r["score"], r["model"])
             for r in rows
         ]
+
+    def mark_prelabelled(self, capture_id: int, model: str) -> None:
+        """Record that detector `model` (its suggestions' model label) has looked at the capture,
+        whether or not it proposed anything, so it is not offered to that model again."""
+        with self.transaction() as db:
+            self.capture(capture_id)
+            db.execute("INSERT OR REPLACE INTO prelabelled (capture_id, model, created) VALUES (?, ?, ?)",
+                       [int(capture_id), model, now()])
+
+    def captures_to_prelabel(self, env_id: int, model: str) -> list[Capture]:
+        """The environment's unlabelled captures that `model` has not pre-labelled, in arrival order."""
+        rows = self.db["captures"].rows_where(
+            "environment_id = ? AND state = 'unlabelled' AND " + _NOT_PRELABELLED,
+            [int(env_id), model], order_by="id")
+        return [_capture(row) for row in rows]
+
+    def count_to_prelabel(self, env_id: int, model: str) -> int:
+        """How many captures `captures_to_prelabel(env_id, model)` would return."""
+        return self.db.execute(
+            "SELECT COUNT(*) FROM captures WHERE environment_id = ? AND state = 'unlabelled' AND "
+            + _NOT_PRELABELLED, [int(env_id), model]).fetchone()[0]
+
+    # --- settings ----------------------------------------------------------------------------
+
+    def setting(self, key: str, default: Any = None) -> Any:
+        """The JSON value stored under `key`, or `default` when nothing is."""
+        row = self.db.execute("SELECT value FROM settings WHERE key = ?", [key]).fetchone()
+        return default if row is None else json.loads(row[0])
+
+    def set_setting(self, key: str, value: Any) -> None:
+        """Store `value` (anything JSON can hold) under `key`, replacing what was there."""
+        try:
+            text = json.dumps(value, sort_keys=True)
+        except (TypeError, ValueError) as error:
+            raise StoreError(f"setting {key!r} must be JSON-able ({error})") from None
+        with self.transaction() as db:
+            db.execute("INSERT INTO settings (key, value) VALUES (?, ?)"
+                       " ON CONFLICT (key) DO UPDATE SET value = excluded.value", [key, text])
+
+
+# Keeps the `captures` rows that the model bound to its `?` has not pre-labelled.
+_NOT_PRELABELLED = ("NOT EXISTS (SELECT 1 FROM prelabelled p WHERE p.capture_id = captures.id"
+                    " AND p.model = ?)")
+
+
+def _marks(values: Sequence[object]) -> str:
+    """`?, ?, ?` for an IN list of `values`."""
+    return ", ".join("?" * len(values))
 
 
 def _check_name(name: str) -> str:

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from storage import Store, StoreError
+from storage import AlreadyExists, Store, StoreError
 from storage.queue import JobQueue, LostJob, utc
 
 
@@ -129,7 +129,7 @@ def test_release_hands_the_job_back_without_using_an_attempt(store):
 def test_one_live_job_per_key(store):
     queue = JobQueue(store)
     first = queue.enqueue("qualify", {"k": 1}, key="qualify:1:1")
-    with pytest.raises(StoreError, match="already queued or running"):
+    with pytest.raises(AlreadyExists, match="already queued or running"):
         queue.enqueue("qualify", {"k": 1}, key="qualify:1:1")
     queue.claim("w")
     queue.finish(first.id, "w")
@@ -149,6 +149,26 @@ def test_bad_input_is_refused_with_a_reason(store):
     with pytest.raises(StoreError, match="unknown job states"):
         queue.jobs(states=["runing"])
     assert store.db["jobs"].count == 0
+
+
+def test_find_and_recent(store):
+    queue = JobQueue(store)
+    assert queue.find(1) is None and queue.recent(6) == []
+    done, failed, cancelled, queued, later, running = (queue.enqueue("evaluate", {"n": n}) for n in range(6))
+    assert queue.claim("w").id == done.id
+    queue.finish(done.id, "w", {"train_images": 3})
+    assert queue.claim("w").id == failed.id
+    queue.fail(failed.id, "w", "broken", retry=False)
+    queue.cancel(cancelled.id)
+    for job in (queued, later):  # not due: the next claim takes `running`
+        queue.reschedule(job.id, job.payload, utc(3600))
+    assert queue.claim("w").id == running.id
+    assert queue.find(done.id) == queue.get(done.id) and queue.find(done.id).result == {"train_images": 3}
+    assert queue.find(running.id + 1) is None
+    order = [running.id, later.id, queued.id, cancelled.id, failed.id, done.id]
+    assert [j.id for j in queue.recent(10)] == order
+    assert [j.id for j in queue.recent(3)] == order[:3]
+    assert queue.recent(1)[0].state == "running"
 
 
 CLAIMER = textwrap.dedent("""

@@ -1,4 +1,4 @@
-"""The HTTP API under /api/v1/ (DESIGN.md, "Processes and ports"; issue 7).
+"""The HTTP API under /api/v1/: environments, captures and uploads, exports, reports, models.
 
 Handlers that touch SQLite or the image files are plain `def` (FastAPI runs them on its thread
 pool, and the Store gives each thread its own connection); the upload handler is async only to
@@ -36,7 +36,7 @@ from app.server.schemas import (
     LoginRequest,
 )
 from labeling.exporter import export_env
-from storage import Store, StoreError
+from storage import AlreadyExists, Store, StoreError
 from storage.records import Environment
 from storage.results import Results
 
@@ -91,8 +91,7 @@ def _environment(store: Store, principal: Principal, name: str) -> Environment:
 
 
 def _capture_out(store: Store, capture, env_name: str) -> CaptureOut:
-    boxes = store.db.execute("SELECT COUNT(*) FROM boxes WHERE capture_id = ?", [capture.id]).fetchone()[0]
-    return CaptureOut.of(capture, env_name, boxes)
+    return CaptureOut.of(capture, env_name, len(store.boxes(capture.id)))
 
 
 @router.get("/health", response_model=Health, responses={})
@@ -120,10 +119,9 @@ def list_environments(request: Request, principal: Principal = Depends(technicia
     store = _store(request)
     out = []
     for env in store.environments():
-        total, labelled = store.db.execute(
-            "SELECT COUNT(*), COALESCE(SUM(state = 'labelled'), 0) FROM captures WHERE environment_id = ?", [env.id]
-        ).fetchone()
-        out.append(EnvironmentOut(id=env.id, name=env.name, created=env.created, captures=total, labelled=labelled))
+        count = store.capture_count(env.id)
+        out.append(EnvironmentOut(id=env.id, name=env.name, created=env.created, captures=count.total,
+                                  labelled=count.labelled))
     return out
 
 
@@ -131,9 +129,10 @@ def list_environments(request: Request, principal: Principal = Depends(technicia
 def create_environment(request: Request, body: EnvironmentCreate, principal: Principal = Depends(technician)):
     try:
         env = _store(request).create_environment(body.name)
+    except AlreadyExists as error:
+        return JSONResponse({"error": str(error)}, status_code=409)
     except StoreError as error:
-        status = 409 if "exists already" in str(error) else 422
-        return JSONResponse({"error": str(error)}, status_code=status)
+        return JSONResponse({"error": str(error)}, status_code=422)
     return EnvironmentOut(id=env.id, name=env.name, created=env.created, captures=0, labelled=0)
 
 
@@ -152,9 +151,7 @@ def list_captures(
     environment = _environment(store, principal, env)
     every = store.captures(environment.id, quarter=quarter, state=state)
     captures = every[offset:offset + limit]
-    counts = dict(store.db.execute(
-        "SELECT b.capture_id, COUNT(*) FROM boxes b JOIN captures c ON c.id = b.capture_id "
-        "WHERE c.environment_id = ? GROUP BY b.capture_id", [environment.id]).fetchall())
+    counts = store.box_counts(environment.id)
     items = [CaptureOut.of(c, environment.name, counts.get(c.id, 0)) for c in captures]
     return CaptureList(environment=environment.name, count=len(every), offset=offset, captures=items)
 
@@ -165,13 +162,7 @@ def check_hashes(request: Request, env: str, body: HashCheck, principal: Princip
     store = _store(request)
     environment = _environment(store, principal, env)
     wanted = list(dict.fromkeys(body.sha256))
-    present: set[str] = set()
-    for start in range(0, len(wanted), 500):  # stay under SQLite's bound-parameter limit
-        chunk = wanted[start:start + 500]
-        marks = ", ".join("?" * len(chunk))
-        present.update(row[0] for row in store.db.execute(
-            f"SELECT sha256 FROM captures WHERE environment_id = ? AND sha256 IN ({marks})",
-            [environment.id, *chunk]))
+    present = store.known_hashes(environment.id, wanted)
     return HashAnswer(present=[h for h in wanted if h in present], missing=[h for h in wanted if h not in present])
 
 

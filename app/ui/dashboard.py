@@ -1,6 +1,6 @@
 """The qualification dashboard of one client: jobs with live progress, the table, the plot.
 
-The rows come straight from the tables the worker fills (`jobs`, `models`, `evaluations`);
+The rows come straight from what the worker stores (the job queue, its models and evaluations);
 `Dashboard.refresh()` is called every couple of seconds and only touches the GUI when
 something changed, so an idle dashboard costs nothing in the browser.
 """
@@ -15,6 +15,8 @@ import numpy as np
 import viser
 
 from storage import Store
+from storage.queue import JobQueue
+from storage.results import ModelRecord, Results
 
 ROW_ORDER = ("GD", "QD25", "QD50", "QD75", "QD100")
 # Quarters whose labelling each row paid for (the test quarter for GD, the training data else).
@@ -35,26 +37,24 @@ class Row:
 
 
 def active_jobs(store: Store, limit: int = MAX_JOB_BARS) -> list[dict]:
-    """Queued and running jobs first, then the latest finished ones."""
-    rows = store.db.execute(
-        "SELECT id, kind, state, progress, epoch, epochs, loss, eta_s, error, payload FROM jobs"
-        " ORDER BY CASE state WHEN 'running' THEN 0 WHEN 'queued' THEN 1 ELSE 2 END, id DESC"
-        " LIMIT ?", [limit]).fetchall()
+    """Running jobs first, then queued ones, then the latest finished ones; each a dict of the
+    fields a job bar shows."""
     keys = ("id", "kind", "state", "progress", "epoch", "epochs", "loss", "eta_s", "error", "payload")
-    return [dict(zip(keys, r)) for r in rows]
+    return [{key: getattr(job, key) for key in keys} for job in JobQueue(store).recent(limit)]
 
 
 def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[Row]:
     """The latest evaluation of each model of the protocol on this environment's test quarter."""
+    results = Results(store)
+    models: dict[int, ModelRecord] = {}
     found: dict[str, Row] = {}
-    for kind, fraction, ap_c, ap_o, tp, fp, bfd, stale in store.db.execute(
-        "SELECT m.kind, m.fraction, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct, e.stale"
-        " FROM evaluations e JOIN models m ON m.id = e.model_id"
-        " WHERE e.environment_id = ? AND e.mode = ? ORDER BY e.id", [int(env_id), mode]):
-        name = "GD" if kind == "general" else f"QD{fraction}"
+    for e in results.evaluations(environment_id=int(env_id), mode=mode):
+        if e.model_id not in models:
+            models[e.model_id] = results.model(e.model_id)
+        name = models[e.model_id].row_name
         if name in ROW_QUARTERS:
-            found[name] = Row(name, ap_c, ap_o, tp, fp, bfd,
-                              store.label_hours(env_id, ROW_QUARTERS[name]), bool(stale))
+            found[name] = Row(name, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct,
+                              store.label_hours(env_id, ROW_QUARTERS[name]), e.stale)
     return [found[n] for n in ROW_ORDER if n in found]
 
 
@@ -89,8 +89,6 @@ def plot_data(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def deployed_model(store: Store, env_id: int) -> Path | None:
     """The checkpoint to deploy, chosen as the API's download does: the newest fresh QD100,
     else the best-trained QD (storage.results)."""
-    from storage.results import Results
-
     results = Results(store)
     for fraction in (100, 75, 50, 25):
         model = results.current_model(env_id, fraction)
