@@ -52,6 +52,8 @@ class Recipe:
     # and whether their statuses are used (False: every real box trains "a door", status unknown).
     real_share: float = 0.0
     real_statuses: bool = True
+    # The share of those real photos that show no door (hard negatives); -1: as the set has them.
+    real_empty_share: float = -1.0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -160,22 +160,38 @@ def run_fingerprint(model: torch.nn.Module, samples: list[Sample]) -> str:
     return samples_digest(samples, digest).hexdigest()
 
 
-def epoch_batches(n_samples: int, n_real: int, recipe: Recipe, seed: int, epoch: int) -> list[np.ndarray]:
+def epoch_batches(n_samples: int, real_doors: "list[bool] | np.ndarray", recipe: Recipe, seed: int,
+                  epoch: int) -> list[np.ndarray]:
     """One epoch's batches, as indices into samples + real_samples.
 
-    An epoch is one pass over the (simulated) samples in a seeded order; with real photos, each
-    batch also takes `round(batch_size * real_share)` of them, drawn in their own seeded order
-    (cycled: a small real set is seen many times an epoch).
+    An epoch is one pass over the (simulated) samples in a seeded order; with real photos
+    (`real_doors`: whether each shows a door), each batch also takes `round(batch_size *
+    real_share)` of them, drawn in their own seeded order (cycled: a small real set is seen many
+    times an epoch); with `real_empty_share` >= 0, that share of them from the photos without a
+    door and the rest from those with one.
     """
     order = np.random.default_rng([seed, epoch]).permutation(n_samples)
+    real_doors = np.asarray(real_doors, dtype=bool)
+    n_real = len(real_doors)
     per_real = round(recipe.batch_size * recipe.real_share) if n_real else 0
     per_sample = recipe.batch_size - per_real
     steps = math.ceil(n_samples / per_sample)
     if per_real == 0:
         return [order[b * per_sample:(b + 1) * per_sample] for b in range(steps)]
-    real_rng = np.random.default_rng([seed, epoch, 1])
-    cycles = math.ceil(steps * per_real / n_real)
-    real = n_samples + np.concatenate([real_rng.permutation(n_real) for _ in range(cycles)])
+    rng = np.random.default_rng([seed, epoch, 1])
+    slots = steps * per_real
+
+    def cycled(pool: np.ndarray, count: int) -> np.ndarray:
+        return np.concatenate([rng.permutation(pool) for _ in range(math.ceil(count / max(1, len(pool))))])[:count]
+
+    groups = [np.flatnonzero(real_doors), np.flatnonzero(~real_doors)]
+    if recipe.real_empty_share < 0 or not all(len(g) for g in groups):
+        real = cycled(np.arange(n_real), slots)
+    else:
+        empty = rng.random(slots) < recipe.real_empty_share
+        real = np.empty(slots, dtype=np.int64)
+        real[~empty], real[empty] = cycled(groups[0], int((~empty).sum())), cycled(groups[1], int(empty.sum()))
+    real = n_samples + real
     return [np.concatenate([order[b * per_sample:(b + 1) * per_sample], real[b * per_real:(b + 1) * per_real]])
             for b in range(steps)]
 
@@ -203,7 +219,8 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     groups = [{"params": rest, "lr": recipe.lr}, {"params": backbone, "lr": recipe.lr_backbone}]
     optimizer = torch.optim.AdamW(groups, lr=recipe.lr, weight_decay=recipe.weight_decay)
 
-    steps_per_epoch = len(epoch_batches(len(samples), len(real_samples), recipe, seed, 0))
+    real_doors = [len(s.labels) > 0 for s in real_samples]
+    steps_per_epoch = len(epoch_batches(len(samples), real_doors, recipe, seed, 0))
     total_steps = steps_per_epoch * recipe.epochs
     epoch, done_in_epoch, history, epoch_losses = 0, 0, [], []
     best = None  # {"epoch", "score"} of workdir/best.pt
@@ -235,7 +252,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     # eta stays defined when a run resumes right at an epoch's end (a stop on its last step).
     started, steps_this_run, eta = time.monotonic(), 0, 0.0
     while epoch < recipe.epochs:
-        batches = epoch_batches(len(samples), len(real_samples), recipe, seed, epoch)
+        batches = epoch_batches(len(samples), real_doors, recipe, seed, epoch)
         model.train()
         for b in range(done_in_epoch, steps_per_epoch):
             step = epoch * steps_per_epoch + b

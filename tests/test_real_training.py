@@ -52,11 +52,11 @@ def test_matcher_and_criterion_take_doors_without_status():
 
 def test_real_photos_take_their_share_of_every_batch_and_an_epoch_is_one_pass_over_the_rest():
     recipe = TINY.with_(batch_size=4, real_share=0.25)
-    batches = epoch_batches(9, 2, recipe, seed=0, epoch=0)
+    batches = epoch_batches(9, [True, False], recipe, seed=0, epoch=0)
     assert len(batches) == 3                                   # 9 simulated images, 3 per batch
     assert sorted(i for b in batches for i in b if i < 9) == list(range(9))
     assert all(sum(i >= 9 for i in b) == 1 for b in batches)  # one real photo in each
-    plain = epoch_batches(9, 0, recipe, seed=0, epoch=0)       # no real photos: as before
+    plain = epoch_batches(9, [], recipe, seed=0, epoch=0)      # no real photos: as before
     assert [list(b) for b in plain] == [list(b) for b in np.array_split(np.random.default_rng([0, 0]).permutation(9), [4, 8])]
 
 
@@ -118,3 +118,14 @@ def test_door_ap_ignores_the_status():
     assert door_ap(swapped, truth) == {"paper": 1.0, "standard": 1.0}
     missed = {0: [(50, 50, 60, 60, 0, 0.9)], 1: []}
     assert door_ap(missed, truth)["standard"] == 0.0
+
+
+def test_real_photos_without_doors_can_be_given_their_share():
+    doors = [True] * 5 + [False] * 45                         # a set of mostly negatives
+    recipe = TINY.with_(batch_size=8, real_share=0.5)
+    natural = [i - 100 for b in epoch_batches(100, doors, recipe, 0, 0) for i in b if i >= 100]
+    balanced = [i - 100 for b in epoch_batches(100, doors, recipe.with_(real_empty_share=0.25), 0, 0)
+                for i in b if i >= 100]
+    assert len(natural) == len(balanced) == 100
+    assert sum(doors[i] for i in natural) == 10                # 5 of 50, two passes
+    assert 60 <= sum(doors[i] for i in balanced) <= 90         # about 3 in 4 now show a door
