@@ -1,4 +1,4 @@
-"""`doorqual`: the command line (DESIGN.md, "Command line").
+"""`doorqual`: the command line.
 
 Each group of commands lives in its own module under `app/commands/`, which exposes
 `register(subparsers, common)`; a command's handler takes the parsed arguments and returns an

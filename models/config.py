@@ -2,7 +2,8 @@
 
 `r50` is the paper's model with the official checkpoint's exact parameter names and shapes.
 `small` is the CPU configuration: the same code with smaller numbers, plus the convergence
-accelerators of issue 8 switched on (each one a field, so an ablation turns it off).
+accelerators it needs to train from random weights on a CPU switched on (each one a field, so an
+ablation turns it off).
 """
 from __future__ import annotations
 

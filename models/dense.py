@@ -1,7 +1,8 @@
 """A dense auxiliary loss on the encoder's output (training only).
 
 From random weights, DETR's Hungarian loss reaches the backbone through a handful of matched
-queries per image, and the encoder takes long to learn where doors are (the plateau of issue 8).
+queries per image, and the encoder takes long to learn where doors are (DETR's well-known plateau,
+where every query predicts an average box).
 This head asks every encoder token, one to many, for the class of the door whose box contains its
 cell (closed, open, or background) and the distances from its cell centre to that box's sides —
 an FCOS-style signal that reaches every cell of every image. It is dropped at inference: the

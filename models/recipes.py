@@ -1,6 +1,6 @@
 """Training recipes as plain data (JSON-able dataclasses).
 
-The `r50` recipes are the paper's (its released code, see paper-notes.md): AdamW, lr 1e-5,
+The `r50` recipes are the paper's (as its released code runs them): AdamW, lr 1e-5,
 backbone 1e-6, weight decay 1e-4, batch 1, constant LR, no clipping, no auxiliary loss, conv1 +
 layer1 frozen, GD 60 epochs, QD 40 epochs. The paper's rates are for fine-tuning COCO weights;
 the `small` general recipe trains from random weights and uses the accelerators measured in

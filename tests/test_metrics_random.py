@@ -1,7 +1,7 @@
 """models.metrics against a second implementation written here from the definitions.
 
 The reference below is deliberately naive: Python loops over images and boxes, written from
-paper-notes.md ("Evaluation") and the paper's Section V-B, the way the authors' evaluator is
+the rules in models/metrics.py's docstring and the paper's Section V-B, the way the authors' evaluator is
 written (sort, then walk the detections one by one). It shares no code with models.metrics.
 Hypothesis draws many small random cases built to hit the edge cases: detections copied from
 doors with small offsets (so IoU lands near the threshold), repeated scores (ties), duplicates,

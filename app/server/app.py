@@ -102,7 +102,7 @@ def create_app(data_dir: str | Path, *, ui_port: int | None = None, local_mode: 
 
     app = FastAPI(
         title="doorqual",
-        description="Robots upload captures; technicians label, qualify and export (issue 7).",
+        description="Robots upload captures; technicians label, qualify and export.",
         lifespan=lifespan,
         docs_url="/api/docs",
         redoc_url=None,

@@ -17,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from storage.accounts import NAME_PATTERN
 
-MAX_UPLOAD_BYTES = 20 * 1024 * 1024   # DESIGN default: 20 MB
+MAX_UPLOAD_BYTES = 20 * 1024 * 1024   # far above a camera frame, small enough that no client fills the disk
 MAX_METADATA_BYTES = 16 * 1024
 JPEG_MAGIC, PNG_MAGIC = b"\xff\xd8\xff", b"\x89PNG\r\n\x1a\n"
 

@@ -125,7 +125,7 @@ def box_at(boxes: Sequence[Box], u: float, v: float, tolerance: float) -> int | 
     """Index of the box a click at (u, v) selects, or None.
 
     A click near an outline picks that box (the smallest when several are near), so a new box
-    can be drawn *inside* an existing one without grabbing it (labelling-ux.md, item 7): the
+    can be drawn *inside* an existing one without grabbing it (as in the tools technicians know): the
     interior is free for drawing.
     """
     near = [i for i, b in enumerate(boxes) if on_edge(b, u, v, tolerance)]
@@ -158,7 +158,7 @@ def resize_box(box: Box, corner: str, u: float, v: float, plane: ImagePlane) -> 
 
 
 def nudge_box(box: Box, du: float, dv: float, plane: ImagePlane) -> Box:
-    """Keyboard move (labelling-ux.md item 7): the same as a drag by (du, dv)."""
+    """Keyboard move: the same as a drag by (du, dv)."""
     return move_box(box, du, dv, plane)
 
 

@@ -1,6 +1,6 @@
 """The keyboard of the labelling canvas, as data: (label, key, modifier, action).
 
-Conventions of the tools technicians know (labelling-ux.md): 1 / C closed, 2 / O open,
+Conventions of the tools technicians know (LabelImg, CVAT, Label Studio): 1 / C closed, 2 / O open,
 Delete / X delete, Ctrl+Z / Ctrl+Shift+Z undo / redo, Enter accepts the suggestions;
 Shift+Enter submits the capture as it stands (like Label Studio's Submit) and goes on.
 Next / previous are N / Space and P / Backspace: viser's camera owns the arrow keys and

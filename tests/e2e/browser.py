@@ -2,7 +2,7 @@
 
 Never `playwright install`: the Debian browser is used through `executable_path`. Software
 WebGL renders a few frames a second, so every pointer action moves first, waits, then
-presses (viser-notes.md).
+presses (a press right after a move can land before viser has seen the pointer arrive).
 """
 from __future__ import annotations
 

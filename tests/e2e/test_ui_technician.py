@@ -182,7 +182,7 @@ def test_scripted_technician_with_suggestions(demo):
         REPORT["ratio"] = (REPORT["with_suggestions"]["actions_per_capture"]
                            / REPORT["from_scratch"]["actions_per_capture"])
     _write(REPORT)
-    if "ratio" in REPORT:  # issue 6's target: the suggestions at least halve the actions
+    if "ratio" in REPORT:  # the target: suggestions at least halve the actions
         assert REPORT["ratio"] <= 0.5, REPORT
     for cap in order[:N]:
         saved = store.boxes(cap.id)
