@@ -22,11 +22,12 @@ from typing import Any
 from app.errors import UsageError
 from app.triggers import TEST_SPLIT
 from models import metrics
-from models.protocol import ROW_ORDER, format_table, table
+from models.protocol import ROW_ORDER, format_table, fraction, table
+from storage.quarters import QUARTERS, TEST_QUARTER
 from storage.queue import JobQueue
 from storage.results import EvaluationRecord, ModelRecord, Results
 
-FRACTION_OF = {"GD": 0, "QD25": 25, "QD50": 50, "QD75": 75, "QD100": 100}
+FRACTION_OF = {row: fraction(row) for row in ROW_ORDER}  # % of the building's data each row trains on
 
 
 def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
@@ -36,7 +37,7 @@ def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
         raise UsageError(f"unknown evaluation mode {mode!r}; use paper or standard")
     picked = latest_rows(store, environment.id)
     evaluations = {name: document for name, (_, document, _) in picked.items()}
-    hours = {q: store.label_hours(environment.id, [q]) for q in (1, 2, 3, 4)}
+    hours = {q: store.label_hours(environment.id, [q]) for q in QUARTERS}
     sizes = {name: document.get("train_images") for name, (_, document, _) in picked.items()
              if document.get("train_images") is not None}
     report = table(evaluations, mode=mode, label_hours=hours, train_images=sizes)
@@ -49,7 +50,7 @@ def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
     report["quarters"] = {q: {"total": c.total, "labelled": c.labelled, "skipped": c.skipped,
                               "complete": c.complete}
                           for q, c in store.quarter_counts(environment.id).items()}
-    report["test_label_hours"] = hours[4]
+    report["test_label_hours"] = hours[TEST_QUARTER]
     report["sweep"] = _latest_qd_sweep(picked)
     return report
 

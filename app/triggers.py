@@ -21,13 +21,15 @@ from typing import Any
 
 from app.errors import UsageError
 from app.settings import WorkerSettings, general_checkpoint
+from models import protocol
 from storage.errors import AlreadyExists
+from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, utc
 from storage.results import ModelRecord, Results
 
-TEST_QUARTER = 4
-TEST_SPLIT = "quarter4"
-TRAINING_QUARTERS = {25: (1,), 50: (1, 2), 75: (1, 2, 3), 100: (1, 2, 3, 4)}
+TEST_SPLIT = f"quarter{TEST_QUARTER}"  # the evaluations rows' name of the test quarter
+# {training fraction (as jobs and model rows name a qualified row): the quarters it trains on}.
+FRACTION_QUARTERS = {protocol.fraction(row): quarters for row, quarters in protocol.TRAINING_QUARTERS.items()}
 # Lower runs first: suggestions help the technician now, the baseline is quick, training is long.
 PRIORITY = {"prelabel": 0, "evaluate": 1, "qualify": 2, "deploy": 3}
 
@@ -40,7 +42,7 @@ def label_fingerprint(store, env_id: int, quarters: tuple[int, ...]) -> str:
 
 def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int) -> str:
     """Which labels and which general detector a qualified model at `fraction` comes from."""
-    return f"{(general.sha256 or '')[:12]}:{label_fingerprint(store, env_id, TRAINING_QUARTERS[fraction])}"
+    return f"{(general.sha256 or '')[:12]}:{label_fingerprint(store, env_id, FRACTION_QUARTERS[fraction])}"
 
 
 @dataclass(frozen=True)
@@ -99,7 +101,7 @@ class Triggers:
                 "fingerprint": f"{general.id}:{test}"}))
         fractions = [25, 50, 75] + ([100] if self.settings.deploy else [])
         for fraction in fractions:
-            if not all(counts[q].complete for q in TRAINING_QUARTERS[fraction]):
+            if not all(counts[q].complete for q in FRACTION_QUARTERS[fraction]):
                 continue
             trained_on = training_fingerprint(self.store, env_id, general, fraction)
             model = self._model(env_id, fraction, trained_on)
@@ -154,7 +156,7 @@ class Triggers:
                 self._mark_job(evaluation.job_id)
                 marked += 1
         for model in self.results.models(environment_id=env_id, kind="qualified", fresh_only=True):
-            if model.parent_id is None or model.fraction not in TRAINING_QUARTERS:
+            if model.parent_id is None or model.fraction not in FRACTION_QUARTERS:
                 continue
             parent = self.results.model(model.parent_id)
             if model.fingerprint != training_fingerprint(self.store, env_id, parent, model.fraction):
@@ -173,7 +175,7 @@ class Triggers:
         """Queue QD100 (all four quarters) for an environment now, or return the job that
         already covers its current labels."""
         counts = self.store.quarter_counts(env_id)
-        missing = [q for q in TRAINING_QUARTERS[100] if not counts[q].complete]
+        missing = [q for q in FRACTION_QUARTERS[100] if not counts[q].complete]
         if missing:
             raise UsageError(f"QD100 trains on all four quarters; finish labelling quarter(s) "
                              f"{', '.join(map(str, missing))} first")

@@ -36,18 +36,20 @@ from typing import Any, Callable
 
 import torch
 
+from app.datasets import environment_samples
 from app.errors import UsageError
 from app.settings import WorkerSettings, general_checkpoint
-from app.triggers import TEST_QUARTER, TEST_SPLIT, TRAINING_QUARTERS, Triggers, training_fingerprint
+from app.triggers import FRACTION_QUARTERS, TEST_SPLIT, Triggers, training_fingerprint
+from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
 from models import checkpoint
 from models import evaluation as model_evaluation
 from models.protocol import fine_tune
 from models.recipes import Recipe, qualified_recipe
 from models.train import Progress, Stop
-from storage import Box, Store, StoreError, Suggestion
+from storage import Store, StoreError
+from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, LostJob
-from storage.records import box_problem
 from storage.results import MODES, ModelRecord, Results
 
 log = logging.getLogger("doorqual.worker")
@@ -253,23 +255,10 @@ class Heartbeat:
 
 # --- data from the store ------------------------------------------------------------------------
 
-def samples(store: Store, env_id: int, quarters: tuple[int, ...]) -> list[Sample]:
-    """Labelled captures of these quarters as models.Sample (image file, boxes, labels); skipped
-    captures are left out, labelled ones without doors are negatives."""
-    out = []
-    for quarter in quarters:
-        for capture in store.captures(env_id, quarter=quarter, labelled=True):
-            boxes = store.boxes(capture.id)
-            out.append(Sample(str(store.image_path(capture.id)),
-                              [[b.x1, b.y1, b.x2, b.y2] for b in boxes], [int(b.status) for b in boxes],
-                              image_id=capture.id))
-    return out
-
-
 def test_set(store: Store, env_id: int) -> tuple[list[Sample], str]:
     """The test quarter's samples and the fingerprint of their labels, read together."""
     with store.transaction():
-        found = samples(store, env_id, (TEST_QUARTER,))
+        found = environment_samples(store, env_id, (TEST_QUARTER,))
         fingerprint = store.label_fingerprint(env_id, (TEST_QUARTER,))
     if not found:
         raise UsageError(f"the test quarter (4) of environment {env_id} has no labelled image; "
@@ -322,12 +311,12 @@ def qualify_job(ctx: JobContext) -> None:
     payload, results, store = ctx.job.payload, ctx.results, ctx.store
     env = store.environment(int(payload["environment_id"]))
     fraction = int(payload["fraction"])
-    if fraction not in TRAINING_QUARTERS:
-        raise UsageError(f"training fraction must be one of {sorted(TRAINING_QUARTERS)}, got {fraction}")
+    if fraction not in FRACTION_QUARTERS:
+        raise UsageError(f"training fraction must be one of {sorted(FRACTION_QUARTERS)}, got {fraction}")
     general = results.model(int(payload["general_id"]))
-    quarters = TRAINING_QUARTERS[fraction]
+    quarters = FRACTION_QUARTERS[fraction]
     with store.transaction():  # the training labels and their fingerprint, read together
-        training = samples(store, env.id, quarters)
+        training = environment_samples(store, env.id, quarters)
         trained_on = training_fingerprint(store, env.id, general, fraction)
     test, tested_on = test_set(store, env.id)
     parent = load_detector(results, general)
@@ -378,9 +367,8 @@ def prelabel_job(ctx: JobContext) -> None:
         chunk = pending[start:start + PREDICT_BATCH]
         found = detector.predict_batch([store.image(c.id) for c in chunk], ctx.settings.prelabel_min_score)
         for capture, detections in zip(chunk, found):
-            proposals = [Suggestion(Box(d.x1, d.y1, d.x2, d.y2, d.status, "prelabel"), d.score, model.label)
-                         for d in detections]
-            proposals = [s for s in proposals if box_problem(s.box, capture.width, capture.height) is None]
+            proposals = suggestions_from(detections, capture.width, capture.height, model.label,
+                                         ctx.settings.prelabel_min_score)
             with store.transaction():
                 if store.capture(capture.id).state != "unlabelled":
                     continue  # labelled meanwhile: a suggestion would only be noise

@@ -32,7 +32,7 @@ from pathlib import Path
 
 import torch
 
-from app.commands.qualify import dataset_quarters
+from app.datasets import coco_quarters
 from bench._common import machine
 from models import Detector
 from models.protocol import evaluate_on_test, fine_tune
@@ -84,7 +84,7 @@ def run(args: argparse.Namespace, folder: Path) -> None:
         torch.set_num_threads(args.threads)
     model = Path(args.model) if args.model else shipped_general_path()
     general = Detector.load(model)
-    quarters = dataset_quarters(folder, args.seed)
+    quarters = coco_quarters(folder, args.seed)
     train, test = quarters[1], quarters[4]
     print(f"machine: {machine(f'torch {torch.__version__} with {torch.get_num_threads()} threads')}")
     print(f"general detector {model} ({general.config.name}); {folder}: quarter 1 = {len(train)} "

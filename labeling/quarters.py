@@ -1,9 +1,10 @@
-"""The quarter split of the qualification protocol (DESIGN.md, "The qualification protocol").
+"""The quarter split of the qualification protocol, as labelling sees it.
 
 Storage assigns each capture its quarter at ingest (`storage.quarters`: a seeded permutation
-kept balanced as captures arrive); this module holds what the protocol does with them: the
-order in which quarters are labelled, which quarters train which row, and the ingest order that
-makes a batch's quarters independent of the order its files came in.
+kept balanced as captures arrive); this module holds what labelling does with them: the order
+in which quarters are labelled (the test quarter first, then the training quarters) and the
+ingest order that makes a batch's quarters independent of the order its files came in. Which
+quarters train which row is `models.protocol.TRAINING_QUARTERS`.
 """
 from __future__ import annotations
 
@@ -13,13 +14,10 @@ from storage.quarters import QUARTERS, TEST_QUARTER, pick_quarter, quarter_key
 from storage.records import QuarterCount
 
 # The test quarter first (the baseline row GD needs it), then the training quarters in order.
-LABEL_ORDER = (TEST_QUARTER, 1, 2, 3)
+LABEL_ORDER = (TEST_QUARTER, *(q for q in QUARTERS if q != TEST_QUARTER))
 
-# Each qualified row: the quarters it is fine-tuned on (always from the GD weights).
-TRAINING_QUARTERS = {"QD25": (1,), "QD50": (1, 2), "QD75": (1, 2, 3), "QD100": (1, 2, 3, 4)}
-
-__all__ = ["LABEL_ORDER", "QUARTERS", "TEST_QUARTER", "TRAINING_QUARTERS", "ingest_order",
-           "next_quarter_to_label", "pick_quarter", "quarter_key", "split"]
+__all__ = ["LABEL_ORDER", "QUARTERS", "TEST_QUARTER", "ingest_order", "next_quarter_to_label", "pick_quarter",
+           "quarter_key", "split"]
 
 
 def ingest_order(seed: int, sha256s: Sequence[str]) -> list[int]:

@@ -40,6 +40,8 @@ import numpy as np
 from models.classes import STATUSES
 from models.config import ModelError
 
+# The two AP modes (see above). storage.results.MODES is a copy, as storage imports nothing of ours;
+# tests/test_protocol_vocabulary.py checks that the two agree.
 MODES = ("paper", "standard")
 SWEEP_THRESHOLDS = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 ... 0.95
 

@@ -30,18 +30,30 @@ from models.evaluation import evaluate_detector
 from models.recipes import Recipe
 from models.train import Progress, Stop, train
 
+# The quarters and the test quarter, as storage.quarters assigns them at ingest. A copy, because
+# models imports nothing of ours; tests/test_protocol_vocabulary.py checks that the two agree.
+QUARTERS = (1, 2, 3, 4)
 TEST_QUARTER = 4
 # Each qualified row and the quarters it is fine-tuned on. QD100 (all four) is the deployed
 # model; it has no honest test set of its own.
 TRAINING_QUARTERS: dict[str, tuple[int, ...]] = {
     "QD25": (1,), "QD50": (1, 2), "QD75": (1, 2, 3), "QD100": (1, 2, 3, 4),
 }
+# The rows of the table, top to bottom: the general detector, then the qualified rows.
 ROW_ORDER = ("GD", "QD25", "QD50", "QD75", "QD100")
 NOT_TESTED = "QD100 is trained on the test quarter too: its scores are not an honest test"
 
 # callback(row, progress): progress is the training Progress of that row's fine-tuning, or
 # None when the row's evaluation on the test quarter starts.
 ProtocolCallback = Callable[[str, "Progress | None"], None]
+
+
+def fraction(row: str) -> int:
+    """The percent of the environment's quarters `row` is fine-tuned on: 0 for GD, 25 for QD25,
+    ... 100 for QD100 (how the worker's jobs and storage's model rows name a qualified row)."""
+    if row not in ROW_ORDER:
+        raise ModelError(f"unknown table row {row!r}; rows are {list(ROW_ORDER)}")
+    return 100 * len(TRAINING_QUARTERS.get(row, ())) // len(QUARTERS)
 
 
 def training_samples(quarters: Mapping[int, Sequence[Sample]], row: str) -> list[Sample]:
@@ -57,7 +69,7 @@ def ready_rows(quarters: Mapping[int, Sequence[Sample]], rows: Sequence[str] = R
 
 
 def _check_quarters(quarters: Mapping[int, Sequence[Sample]], rows: Sequence[str]) -> None:
-    unknown = sorted(set(quarters) - {1, 2, 3, 4})
+    unknown = sorted(set(quarters) - set(QUARTERS))
     if unknown:
         raise ModelError(f"quarters {unknown} do not exist; quarters are 1, 2, 3 and 4 (the test quarter)")
     if not quarters.get(TEST_QUARTER):

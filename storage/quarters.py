@@ -10,8 +10,10 @@ from __future__ import annotations
 
 import hashlib
 
+# models.protocol keeps its own copy of both (models imports nothing of ours);
+# tests/test_protocol_vocabulary.py checks that the copies agree.
 QUARTERS = (1, 2, 3, 4)
-TEST_QUARTER = 4
+TEST_QUARTER = 4  # the quarter every row of the protocol is scored on; 1..3 train
 
 
 def quarter_key(seed: int, sha256: str) -> str:

@@ -20,6 +20,9 @@ from storage.errors import StoreError
 from storage.queue import utc
 
 MODEL_KINDS = ("general", "qualified")
+# Copies of the protocol's words (storage imports nothing of ours); tests/test_protocol_vocabulary.py
+# checks them against their owners: the training fractions of models.protocol's qualified rows
+# (QD25 ... QD100, see ModelRecord.row_name) and the evaluation modes of models.metrics.MODES.
 FRACTIONS = (25, 50, 75, 100)
 MODES = ("paper", "standard")
 

@@ -127,12 +127,12 @@ def test_qualify_several_buildings_adds_the_mean_and_sigma_table(setup, tmp_path
 
 
 def test_dataset_quarters_are_the_quarters_an_import_gives(setup, tmp_path):
-    from app.commands.qualify import dataset_quarters
+    from app.datasets import coco_quarters
     from labeling.importer import import_path
     from storage import Store
 
     _, building, _ = setup
-    quarters = dataset_quarters(building, seed=11)
+    quarters = coco_quarters(building, seed=11)
     store = Store.open(tmp_path / "data")
     env = store.create_environment("b7", seed=11)
     import_path(store, building, "b7")
@@ -141,7 +141,7 @@ def test_dataset_quarters_are_the_quarters_an_import_gives(setup, tmp_path):
         assert {hashlib.sha256(Path(s.image).read_bytes()).hexdigest() for s in samples} == imported
     store.close()
     # Another seed, another split.
-    other = dataset_quarters(building, seed=12)
+    other = coco_quarters(building, seed=12)
     assert [[s.image_id for s in other[q]] for q in other] != [[s.image_id for s in quarters[q]] for q in quarters]
 
 

@@ -64,3 +64,20 @@ def test_not_on_the_fly_shows_stored_prelabels_and_runs_no_model(store, checkpoi
     store.save_suggestions(cap.id, stored, model="qd25")
     stored_only.forget(cap.id)
     assert stored_only.compute(cap) == ("qd25", stored)
+
+
+def test_one_rule_turns_detections_into_suggestions():
+    """The worker's stored pre-labels and the UI's on-the-fly ones: score >= min_score, clipped
+    to the image, at least 2 px each way, best first."""
+    from app.ui.suggestions import suggestions_from
+    from models import Detection
+
+    found = suggestions_from([
+        Detection(10, 10, 40, 60, 1, 0.6),
+        Detection(-5, 20, 30, 130, 0, 0.9),   # clipped to the 160x120 image
+        Detection(50, 50, 51, 90, 0, 0.95),   # 1 px wide: a slip, not a door
+        Detection(60, 10, 90, 60, 0, 0.2),    # below min_score
+    ], 160, 120, "qd50@abc", min_score=0.5)
+    assert [(s.box.x1, s.box.y1, s.box.x2, s.box.y2, s.box.status, s.score) for s in found] == [
+        (0.0, 20.0, 30.0, 120.0, DoorStatus.CLOSED, 0.9), (10.0, 10.0, 40.0, 60.0, DoorStatus.OPEN, 0.6)]
+    assert all(s.box.source == "prelabel" and s.model == "qd50@abc" for s in found)

@@ -1,8 +1,10 @@
 """Worker commands: `worker`, `jobs [cancel ID | deploy --env NAME | settings [--set K=V]]`,
-`report --env NAME` (DESIGN.md, "Command line")."""
+`report --env NAME`."""
 from __future__ import annotations
 
 import argparse
+
+from storage.results import MODES
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -35,7 +37,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     report = subparsers.add_parser("report", parents=[common],
                                    help="the qualification table and plots of an environment")
     report.add_argument("--env", required=True, metavar="NAME")
-    report.add_argument("--mode", default="paper", choices=["paper", "standard"])
+    report.add_argument("--mode", default="paper", choices=list(MODES))
     report.add_argument("--out", metavar="DIR", help="where report.json and the PNGs go "
                                                      "(default: DATA/reports/<id>-<env>/)")
     report.set_defaults(func=report_command)

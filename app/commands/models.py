@@ -10,6 +10,9 @@ import sys
 import time
 from pathlib import Path
 
+# coco_folders and recipe_with stay importable from here: scripts import them from this module.
+from app.commands.recipe_option import recipe_with
+from app.datasets import coco_folders, coco_samples
 from app.errors import UsageError
 
 STATUS_NAMES = ("closed", "open")
@@ -56,28 +59,6 @@ def register_evaluation(subparsers, common: argparse.ArgumentParser) -> None:
     qualify.register(subparsers, common)
 
 
-def coco_folders(paths: list[str]) -> list[Path]:
-    """Each path is a COCO folder or a folder of COCO folders -> the COCO folders, sorted."""
-    folders: list[Path] = []
-    for raw in paths:
-        path = Path(raw)
-        if (path / "annotations.json").is_file():
-            folders.append(path)
-            continue
-        inner = sorted(p.parent for p in path.glob("*/annotations.json")) if path.is_dir() else []
-        if not inner:
-            raise UsageError(f"{path} holds no annotations.json (nor do its subfolders); "
-                             "give a COCO folder such as doorqual simulate writes")
-        folders.extend(inner)
-    return folders
-
-
-def load_samples(paths: list[str]):
-    from models.data import load_coco_folder
-
-    return [s for folder in coco_folders(paths) for s in load_coco_folder(folder)]
-
-
 def initial_detector(args):
     from models import Detector, ModelError
 
@@ -95,21 +76,6 @@ def initial_detector(args):
     return detector
 
 
-def recipe_with(recipe, overrides: str):
-    """`recipe` with the fields of a JSON object changed (unknown fields refused by name)."""
-    import json
-
-    from models.recipes import Recipe
-
-    try:
-        changes = json.loads(overrides)
-    except ValueError as error:
-        raise UsageError(f"--recipe {overrides!r} is not JSON ({error}); write e.g. '{{\"lr\": 1e-4}}'") from None
-    if not isinstance(changes, dict):
-        raise UsageError(f"--recipe must be a JSON object of recipe fields, got {overrides!r}")
-    return Recipe.from_dict({**recipe.to_dict(), **changes})
-
-
 def train_general(args) -> int:
     from app.cli import emit
     from models import Detector
@@ -122,9 +88,9 @@ def train_general(args) -> int:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
     if args.keep == "best" and not args.val:
         raise UsageError("--keep best picks the epoch by its held-out AP: give the held-out buildings with --val")
-    samples = load_samples(args.dataset)
-    real = load_samples(args.real) if args.real else None
-    val = load_samples(args.val) if args.val else None
+    samples = coco_samples(args.dataset)
+    real = coco_samples(args.real) if args.real else None
+    val = coco_samples(args.val) if args.val else None
     detector = initial_detector(args)
     recipe = general_recipe(detector.config)
     if args.recipe:

@@ -17,9 +17,10 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from app.commands.recipe_option import recipe_with
+from app.datasets import coco_folders, coco_quarters, coco_samples, environment_quarters
 from app.errors import UsageError
-
-ROWS = ("GD", "QD25", "QD50", "QD75", "QD100")
+from storage.results import MODES
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -57,7 +58,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 
 
 def _scoring_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mode", choices=["paper", "standard"], default="paper",
+    parser.add_argument("--mode", choices=list(MODES), default="paper",
                         help="AP as the paper's code (rho_c-filtered, default) or Pascal VOC over all detections")
     parser.add_argument("--iou", type=float, default=0.5, help="IoU threshold (default 0.5)")
     parser.add_argument("--rho-c", type=float, default=0.75, dest="rho_c",
@@ -87,12 +88,11 @@ def _detector(path: str | None):
 
 def evaluate_command(args) -> int:
     from app.cli import emit
-    from app.commands.models import coco_folders, load_samples
     from models.evaluation import evaluate_detector
     from models.protocol import format_row, row
 
     _check_scoring(args)
-    samples = load_samples(args.dataset)
+    samples = coco_samples(args.dataset)
     if not samples:
         raise UsageError(f"{' '.join(args.dataset)} holds no images; give a COCO folder with labelled images")
     model, detector = _detector(args.model)
@@ -137,40 +137,8 @@ def format_sweep(sweep: list[dict[str, Any]]) -> str:
 
 # --- qualify ----------------------------------------------------------------------------------
 
-def dataset_quarters(folder: Path, seed: int) -> dict[int, list]:
-    """A COCO folder's images in quarters 1..4 by the environments' seeded split (the quarters
-    `doorqual import` would give them in an environment with this seed)."""
-    from labeling.quarters import QUARTERS, split
-    from models.data import load_coco_folder
-
-    samples = load_coco_folder(folder)
-    missing = [s.image for s in samples if not Path(s.image).is_file()]
-    if missing:
-        raise UsageError(f"{folder}: image {missing[0]} is missing ({len(missing)} in all); "
-                         "fix annotations.json or copy the images next to it")
-    if len(samples) < len(QUARTERS):
-        raise UsageError(f"{folder} has {len(samples)} images; the protocol needs at least 4 (one per quarter)")
-    shas = [hashlib.sha256(Path(s.image).read_bytes()).hexdigest() for s in samples]
-    quarters: dict[int, list] = {q: [] for q in QUARTERS}
-    for sample, quarter in zip(samples, split(seed, shas)):
-        quarters[quarter].append(sample)
-    return quarters
-
-
-def env_quarters(store, name: str) -> tuple[dict[int, list], dict[int, float]]:
-    """An environment's labelled captures by quarter, and the hours spent labelling each."""
-    from app.worker import samples
-    from labeling.quarters import QUARTERS
-
-    env = store.environment(name)
-    quarters = {q: samples(store, env.id, (q,)) for q in QUARTERS}
-    hours = {q: store.label_hours(env.id, (q,)) for q in QUARTERS}
-    return quarters, hours
-
-
 def qualify_command(args) -> int:
     from app.cli import emit
-    from app.commands.models import coco_folders
     from models.protocol import TEST_QUARTER, aggregate, format_aggregate, format_table
 
     _check_scoring(args)
@@ -182,7 +150,7 @@ def qualify_command(args) -> int:
 
         store = Store.open(args.data)
         try:
-            quarters, hours = env_quarters(store, args.env)
+            quarters, hours = environment_quarters(store, args.env)
             path = args.model or str(general_checkpoint(store, WorkerSettings.load(store)))
             data_dir = store.data_dir
         finally:
@@ -200,7 +168,7 @@ def qualify_command(args) -> int:
     folders = coco_folders(args.dataset)
     if args.workdir and len(folders) > 1:
         raise UsageError("--workdir takes one building; leave it out to give each building its own")
-    splits = {folder: dataset_quarters(folder, args.seed) for folder in folders}  # all checked first
+    splits = {folder: coco_quarters(folder, args.seed) for folder in folders}  # all checked first
     model, general = _detector(args.model)
     model_tag = _file_tag(model)
     documents = []
@@ -230,13 +198,11 @@ def _file_tag(model: Path) -> str:
 def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name: str, data_dir: Path,
                  label_hours: dict[int, float] | None) -> dict[str, Any]:
     """models.protocol.qualify on one environment's quarters, with progress on stderr."""
-    from models.protocol import qualify, ready_rows
+    from models.protocol import ROW_ORDER, qualify, ready_rows
     from models.recipes import qualified_recipe
     from models.train import samples_digest
 
-    from app.commands.models import recipe_with
-
-    rows = ROWS if args.full else ROWS[:4]
+    rows = ROW_ORDER if args.full else ROW_ORDER[:4]
     # Leave out rows whose training quarters have no labelled image yet (an environment being
     # labelled); say so on stderr.
     ready = ready_rows(quarters, rows)

@@ -14,13 +14,14 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from models.protocol import ROW_ORDER, TRAINING_QUARTERS, fraction
 from storage import Store
+from storage.quarters import TEST_QUARTER
 from storage.queue import JobQueue
 from storage.results import ModelRecord, Results
 
-ROW_ORDER = ("GD", "QD25", "QD50", "QD75", "QD100")
 # Quarters whose labelling each row paid for (the test quarter for GD, the training data else).
-ROW_QUARTERS = {"GD": (4,), "QD25": (1,), "QD50": (1, 2), "QD75": (1, 2, 3), "QD100": (1, 2, 3, 4)}
+ROW_QUARTERS = {"GD": (TEST_QUARTER,), **TRAINING_QUARTERS}
 MAX_JOB_BARS = 6
 
 
@@ -78,7 +79,7 @@ def table_markdown(rows: list[Row]) -> str:
 
 def plot_data(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """x = % of the training quarters used (GD = 0), y = AP closed / open in %."""
-    xs = {"GD": 0, "QD25": 25, "QD50": 50, "QD75": 75}
+    xs = {row: fraction(row) for row in ROW_ORDER if row != "QD100"}  # QD100 has no honest test
     pts = [(xs[r.name], r.ap_closed, r.ap_open) for r in rows if r.name in xs]
     x = np.array([p[0] for p in pts], dtype=np.float64)
     closed = np.array([np.nan if p[1] is None else 100 * p[1] for p in pts], dtype=np.float64)

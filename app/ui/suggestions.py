@@ -11,15 +11,37 @@ import logging
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterable
 
 from labeling import Box
 from storage import Store
-from storage.records import Capture, Suggestion
+from storage.records import Capture, Suggestion, box_problem
 
 log = logging.getLogger(__name__)
 
 MIN_SCORE = 0.5  # detections below this are noise to a technician, not a suggestion
+
+
+def suggestions_from(detections: Iterable, width: int, height: int, model: str | None,
+                     min_score: float = MIN_SCORE) -> list[Suggestion]:
+    """The suggestions a detector's `detections` (models.Detection: x1, y1, x2, y2, status,
+    score) make in a `width` x `height` image, best score first, each named after `model`.
+
+    The one rule for stored pre-labels and on-the-fly suggestions alike: a detection scoring at
+    least `min_score` becomes a "prelabel" box, clipped to the image, and is kept when that box
+    is valid there (storage.records.box_problem: at least 2 px each way).
+    """
+    out = []
+    for d in detections:
+        if d.score < min_score:
+            continue
+        x1, y1 = max(0.0, float(d.x1)), max(0.0, float(d.y1))
+        x2, y2 = min(float(width), float(d.x2)), min(float(height), float(d.y2))
+        box = Box(x1, y1, x2, y2, int(d.status), source="prelabel")
+        if box_problem(box, width, height) is None:
+            out.append(Suggestion(box, float(d.score), model))
+    out.sort(key=lambda s: -s.score)
+    return out
 
 
 def shipped_model_path() -> Path | None:
@@ -97,17 +119,9 @@ class Suggester:
         if detector is None:
             return None, []
         rgb = self.store.image(capture.id)
-        out = []
-        for d in detector.predict(rgb):
-            if d.score < self.min_score:
-                continue
-            x1, y1 = max(0.0, float(d.x1)), max(0.0, float(d.y1))
-            x2, y2 = min(float(capture.width), float(d.x2)), min(float(capture.height), float(d.y2))
-            if x2 - x1 >= 2 and y2 - y1 >= 2:
-                out.append(Suggestion(Box(x1, y1, x2, y2, int(d.status), source="prelabel"),
-                                      float(d.score), self.model_name))
-        out.sort(key=lambda s: -s.score)
-        return self.model_name, out
+        detections = detector.predict(rgb)
+        return self.model_name, suggestions_from(detections, capture.width, capture.height, self.model_name,
+                                                 self.min_score)
 
     def _load(self):
         with self._lock:

@@ -1,0 +1,24 @@
+"""`--recipe JSON`: the option of `train-general` and `qualify` that changes a recipe's fields.
+
+    recipe = recipe_with(general_recipe("small"), '{"lr": 1e-4}')
+"""
+from __future__ import annotations
+
+import json
+
+from app.errors import UsageError
+
+
+def recipe_with(recipe, overrides: str):
+    """A copy of `recipe` (a models.recipes.Recipe) with the fields of the JSON object
+    `overrides` changed; UsageError for text that is not a JSON object, and unknown fields
+    are refused by name (Recipe.from_dict)."""
+    from models.recipes import Recipe
+
+    try:
+        changes = json.loads(overrides)
+    except ValueError as error:
+        raise UsageError(f"--recipe {overrides!r} is not JSON ({error}); write e.g. '{{\"lr\": 1e-4}}'") from None
+    if not isinstance(changes, dict):
+        raise UsageError(f"--recipe must be a JSON object of recipe fields, got {overrides!r}")
+    return Recipe.from_dict({**recipe.to_dict(), **changes})
