@@ -21,7 +21,8 @@ from app.errors import user_error_types
 COMMAND_MODULES = [
     "app.commands.data",      # env, import, export
     "app.commands.sim",       # simulate, plan-poses
-    "app.commands.models",    # train-general, evaluate, predict, qualify
+    "app.commands.models",    # train-general, predict
+    "app.commands.qualify",   # evaluate, qualify
     "app.commands.jobs",      # worker, jobs, report
     "app.commands.server",    # serve, token, user, upload
 ]

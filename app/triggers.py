@@ -99,7 +99,8 @@ class Triggers:
             wants.append(Want("evaluate", f"evaluate:{env_id}:GD", {
                 "environment_id": env_id, "model_id": general.id,
                 "fingerprint": f"{general.id}:{test}"}))
-        fractions = [25, 50, 75] + ([100] if self.settings.deploy else [])
+        # QD100 trains on the test quarter too: only when deploying.
+        fractions = sorted(f for f in FRACTION_QUARTERS if f < 100 or self.settings.deploy)
         for fraction in fractions:
             if not all(counts[q].complete for q in FRACTION_QUARTERS[fraction]):
                 continue
@@ -119,11 +120,7 @@ class Triggers:
 
     def best_model(self, env_id: int, general: ModelRecord) -> ModelRecord:
         """The fresh qualified model trained on the most data, else the general detector."""
-        for fraction in (100, 75, 50, 25):
-            model = self.results.current_model(env_id, fraction)
-            if model is not None and model.parent_id == general.id:
-                return model
-        return general
+        return self.results.deployed_model(env_id, parent_id=general.id) or general
 
     def _prelabel(self, env_id: int, general: ModelRecord) -> list[Want]:
         model = self.best_model(env_id, general)

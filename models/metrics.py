@@ -1,6 +1,6 @@
 """Door-status evaluation: AP per status and the paper's robot metrics TP / FP / BFD.
 
-Two AP modes, both named in every report (DESIGN.md, "Evaluation"):
+Two AP modes, both named in every report:
 
 - ``paper``: what the authors' released evaluator does. Boxes are rounded to integer pixels and
   IoU uses the +1-pixel convention, area = (x2 - x1 + 1)(y2 - y1 + 1). Only detections with
@@ -20,7 +20,7 @@ TP when its status is right and an FP when wrong (the door is used up either way
 are duplicates and left out; IoU <= `iou`, or no door in the image: a background false
 detection (BFD). Percentages are of the number of ground-truth doors, as in the paper.
 
-Inputs are plain Python (DESIGN.md, "Python API"):
+Inputs are plain Python:
     predictions:  {image_id: [(x1, y1, x2, y2, label, score), ...]}
     ground_truth: {image_id: [(x1, y1, x2, y2, label), ...]}   (every evaluated image, [] if none)
 with label 0 = closed, 1 = open. Ties in score keep the order of `predictions` (dict order, then

@@ -151,6 +151,15 @@ class Results:
                             fresh_only=True)
         return found[-1] if found else None
 
+    def deployed_model(self, environment_id: int, parent_id: int | None = None) -> ModelRecord | None:
+        """The model to deploy for an environment: its fresh qualified model trained on the most
+        data (QD100, else QD75, ...), only among those fine-tuned from `parent_id` when given."""
+        for fraction in sorted(FRACTIONS, reverse=True):
+            model = self.current_model(environment_id, fraction)
+            if model is not None and (parent_id is None or model.parent_id == parent_id):
+                return model
+        return None
+
     def model_for_job(self, job_id: int) -> ModelRecord | None:
         rows = list(self.store.db["models"].rows_where("job_id = ?", [int(job_id)]))
         return _model(rows[0]) if rows else None

@@ -143,3 +143,21 @@ def test_only_storage_writes_sql():
              for path in sorted((root / package).rglob("*.py"))
              for number, line in enumerate(path.read_text().splitlines(), start=1) if sql.search(line)]
     assert found == []
+
+
+def test_the_deployed_model_is_the_fresh_one_trained_on_most_data(tmp_path):
+    from storage import Store
+    from storage.results import Results
+
+    store = Store.open(tmp_path / "data")
+    env = store.create_environment("lab")
+    results = Results(store)
+    for name in ("gd.pt", "gd2.pt", "qd25.pt", "qd75.pt"):
+        (tmp_path / name).write_bytes(name.encode())
+    general = results.add_model("general", path=tmp_path / "gd.pt")
+    other = results.add_model("general", path=tmp_path / "gd2.pt")
+    assert results.deployed_model(env.id) is None
+    qd25 = results.add_model("qualified", path=tmp_path / "qd25.pt", environment_id=env.id, fraction=25, parent_id=general.id)
+    qd75 = results.add_model("qualified", path=tmp_path / "qd75.pt", environment_id=env.id, fraction=75, parent_id=other.id)
+    assert results.deployed_model(env.id).id == qd75.id
+    assert results.deployed_model(env.id, parent_id=general.id).id == qd25.id

@@ -1,4 +1,4 @@
-"""Model commands: train-general, predict (this part) and evaluate, qualify (the evaluation part).
+"""Model commands: train-general and predict (evaluate and qualify: app/commands/qualify.py).
 
 Handlers turn command-line arguments into calls of `models` and print through `app.cli.emit`;
 bad input raises `UsageError` / `ModelError`, which the CLI reports in one line (exit 2).
@@ -47,16 +47,6 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     predict.add_argument("--model", metavar="CKPT", help="checkpoint (default: the shipped general detector)")
     predict.add_argument("--min-score", type=float, default=0.5, help="hide detections below this score")
     predict.set_defaults(func=predict_images)
-
-    # The evaluation part registers `evaluate` and `qualify` here (register_evaluation below).
-    register_evaluation(subparsers, common)
-
-
-def register_evaluation(subparsers, common: argparse.ArgumentParser) -> None:
-    """`evaluate` and `qualify`: owned by the evaluation part, in app/commands/qualify.py."""
-    from app.commands import qualify
-
-    qualify.register(subparsers, common)
 
 
 def initial_detector(args):

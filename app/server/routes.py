@@ -270,7 +270,7 @@ def download_model(request: Request, env: str, principal: Principal = Depends(cu
     store = _store(request)
     environment = _environment(store, principal, env)
     results = Results(store)
-    model = next((m for m in (results.current_model(environment.id, f) for f in (100, 75, 50, 25)) if m), None)
+    model = results.deployed_model(environment.id)
     if model is None:
         raise HTTPException(404, f"no qualified model for {environment.name!r} yet: label its quarters and let the worker train")
     path = results.resolve(model.path)

@@ -91,12 +91,11 @@ def deployed_model(store: Store, env_id: int) -> Path | None:
     """The checkpoint to deploy, chosen as the API's download does: the newest fresh QD100,
     else the best-trained QD (storage.results)."""
     results = Results(store)
-    for fraction in (100, 75, 50, 25):
-        model = results.current_model(env_id, fraction)
-        if model is not None:
-            path = results.resolve(model.path)
-            return path if path.is_file() else None
-    return None
+    model = results.deployed_model(env_id)
+    if model is None:
+        return None
+    path = results.resolve(model.path)
+    return path if path.is_file() else None
 
 
 class Dashboard:
