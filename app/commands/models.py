@@ -15,7 +15,6 @@ from app.commands.recipe_option import recipe_with
 from app.datasets import coco_folders, coco_samples
 from app.errors import UsageError
 
-STATUS_NAMES = ("closed", "open")
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -44,9 +43,19 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 
     predict = subparsers.add_parser("predict", parents=[common], help="detect doors in images")
     predict.add_argument("images", nargs="+", metavar="IMAGE")
-    predict.add_argument("--model", metavar="CKPT", help="checkpoint (default: the shipped general detector)")
+    predict.add_argument("--model", metavar="CKPT",
+                         help="checkpoint, or an ONNX file from export-model (default: the shipped general detector)")
     predict.add_argument("--min-score", type=float, default=0.5, help="hide detections below this score")
     predict.set_defaults(func=predict_images)
+
+    export = subparsers.add_parser("export-model", parents=[common],
+                                   help="write a detector as a file a robot runs (ONNX), checked against torch")
+    export.add_argument("--model", required=True, metavar="CKPT", help="our checkpoint (a GD or a QD)")
+    export.add_argument("--format", choices=["onnx"], default="onnx")
+    export.add_argument("--out", metavar="FILE", help="where to write it (default: CKPT with .onnx)")
+    export.add_argument("--check", nargs="*", default=[], metavar="IMAGE",
+                        help="images to compare ONNX Runtime with torch on (default: a few seeded noise images)")
+    export.set_defaults(func=export_model)
 
 
 def initial_detector(args):
@@ -120,19 +129,40 @@ def train_general(args) -> int:
 def predict_images(args) -> int:
     from app.cli import emit
     from models import Detector
+    from models.classes import STATUSES
     from models.data import read_rgb
+    from models.export import OnnxDetector
     from models.weights import shipped_general_path
 
     model_path = Path(args.model) if args.model else shipped_general_path()
-    detector = Detector.load(model_path)
+    detector = OnnxDetector(model_path) if model_path.suffix.lower() == ".onnx" else Detector.load(model_path)
     images = []
     for path in args.images:
         rgb = read_rgb(path)
         found = detector.predict(rgb, min_score=args.min_score)
         images.append({"image": path, "width": rgb.shape[1], "height": rgb.shape[0], "detections": [
-            {**d.to_dict(), "status": STATUS_NAMES[d.status], "label": d.status} for d in found]})
+            {**d.to_dict(), "status": STATUSES[d.status], "label": d.status} for d in found]})
     lines = [f"{im['image']}: {d['status']} {d['score']:.2f} at ({d['x1']:.0f}, {d['y1']:.0f}, "
              f"{d['x2']:.0f}, {d['y2']:.0f})" for im in images for d in im["detections"]]
     lines += [f"{im['image']}: no door above {args.min_score}" for im in images if not im["detections"]]
     emit(args, {"model": str(model_path), "min_score": args.min_score, "images": images}, "\n".join(lines))
+    return 0
+
+
+def export_model(args) -> int:
+    from app.cli import emit
+    from models import Detector
+    from models.data import read_rgb
+    from models.export import export_onnx
+
+    model = Path(args.model)
+    out = Path(args.out) if args.out else model.with_suffix(".onnx")
+    if out.resolve() == model.resolve():
+        raise UsageError(f"--out {out} is the checkpoint itself; name another file")
+    images = [read_rgb(path) for path in args.check]
+    info = export_onnx(Detector.load(model), out, check_images=images, source=model.name)
+    checked = f"{len(args.check)} given image(s)" if args.check else f"{info['images_checked']} seeded noise images"
+    emit(args, info, f"wrote {out}: ONNX Runtime equals torch on {checked} (max |diff| logits "
+                     f"{info['max_abs_logits']:.1e}, boxes {info['max_abs_boxes']:.1e}); run it with "
+                     f"`doorqual predict --model {out} IMAGE...`")
     return 0

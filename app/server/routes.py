@@ -19,6 +19,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse, Response
 from starlette.datastructures import UploadFile
 
+from app import deployment
 from app.report import build_report
 from app.server import uploads
 from app.server.auth import SESSION_COOKIE, Principal, current, technician
@@ -265,17 +266,19 @@ def qualification_report(
     response_class=FileResponse,
     responses={200: {"content": {"application/octet-stream": {}}, "description": "the deployed checkpoint"}},
 )
-def download_model(request: Request, env: str, principal: Principal = Depends(current)) -> FileResponse:
-    """The environment's deployed detector: its newest fresh QD100, else its best-trained QD."""
+async def download_model(request: Request, env: str, format: Literal["pt", "onnx"] = "pt",
+                         principal: Principal = Depends(current)) -> FileResponse:
+    """The environment's deployed detector (its newest fresh QD100, else its best-trained QD): the
+    checkpoint, or with `format=onnx` the file a robot runs with ONNX Runtime (exported on the
+    first request, a few seconds)."""
     store = _store(request)
     environment = _environment(store, principal, env)
-    results = Results(store)
-    model = results.deployed_model(environment.id)
-    if model is None:
-        raise HTTPException(404, f"no qualified model for {environment.name!r} yet: label its quarters and let the worker train")
-    path = results.resolve(model.path)
-    if not path.is_file():
-        raise HTTPException(404, f"the model file of {environment.name!r} is missing from the data directory")
+    found = deployment.deployed(store, environment.id)
+    if found is None:
+        raise HTTPException(404, f"no qualified model file for {environment.name!r} yet: label its quarters "
+                                 "and let the worker train")
+    model, checkpoint = found
+    path = await run_in_threadpool(deployment.robot_file, checkpoint, format)
     headers = {"X-Model-Row": model.row_name, "X-Model-SHA256": model.sha256 or ""}
     return FileResponse(path, media_type="application/octet-stream",
-                        filename=f"{environment.name}-{model.row_name.lower()}.pt", headers=headers)
+                        filename=f"{environment.name}-{model.row_name.lower()}.{format}", headers=headers)

@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import viser
 
+from app import deployment
 from models.protocol import ROW_ORDER, TRAINING_QUARTERS, fraction
 from storage import Store
 from storage.quarters import TEST_QUARTER
@@ -88,14 +89,9 @@ def plot_data(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def deployed_model(store: Store, env_id: int) -> Path | None:
-    """The checkpoint to deploy, chosen as the API's download does: the newest fresh QD100,
-    else the best-trained QD (storage.results)."""
-    results = Results(store)
-    model = results.deployed_model(env_id)
-    if model is None:
-        return None
-    path = results.resolve(model.path)
-    return path if path.is_file() else None
+    """The checkpoint to deploy (app.deployment), or None."""
+    found = deployment.deployed(store, env_id)
+    return found[1] if found else None
 
 
 class Dashboard:
@@ -123,7 +119,9 @@ class Dashboard:
             title="AP vs labelled data", scales={"x": {"time": False, "range": [0, 75]}, "y": {"range": [0, 100]}},
             aspect=1.6)
         self.download = gui.add_button("Download the deployed model", disabled=True)
-        self.download.on_click(lambda event: self._send_model(event.client))
+        self.download.on_click(lambda event: self._send_model(event.client, "pt"))
+        self.download_onnx = gui.add_button("Download it for the robot (ONNX)", disabled=True)
+        self.download_onnx.on_click(lambda event: self._send_model(event.client, "onnx"))
 
     def refresh(self) -> None:
         if self.env_id is None:
@@ -149,13 +147,17 @@ class Dashboard:
             x, closed, opened = plot_data(rows)
             if len(x):
                 self.plot.data = (x, closed, opened)
-            self.download.disabled = model is None
+            self.download.disabled = self.download_onnx.disabled = model is None
 
-    def _send_model(self, client: viser.ClientHandle | None) -> None:
-        model = deployed_model(self.store, self.env_id) if self.env_id is not None else None
-        if client is None or model is None:
+    def _send_model(self, client: viser.ClientHandle | None, fmt: str) -> None:
+        found = deployment.deployed(self.store, self.env_id) if self.env_id is not None else None
+        if client is None or found is None:
             return
-        client.send_file_download(model.name, model.read_bytes(), save_immediately=True)
+        if fmt == "onnx":
+            client.add_notification("Preparing the ONNX file", "exporting and checking it against torch…",
+                                    auto_close_seconds=5.0)
+        path = deployment.robot_file(found[1], fmt)
+        client.send_file_download(path.name, path.read_bytes(), save_immediately=True)
 
 
 def _job_line(job: dict) -> str:
