@@ -37,6 +37,7 @@ def save_file(path: "str | Path", payload: dict[str, Any]) -> Path:
 
 def checkpoint_payload(model_state: dict, config: dict, meta: dict | None = None,
                        train: dict | None = None) -> dict[str, Any]:
+    model_state = {k: v.detach().cpu() for k, v in model_state.items()}   # loads anywhere
     payload = {"format": FORMAT, "version": VERSION, "config": config, "model": model_state, "meta": meta or {}}
     if train is not None:
         payload["train"] = train

@@ -45,6 +45,17 @@ class Detector:
     def config(self) -> DetrConfig:
         return self.model.config
 
+    @property
+    def device(self) -> torch.device:
+        return next(self.model.parameters()).device
+
+    def to(self, device: "str | torch.device") -> "Detector":
+        """Move the network to `device` (models.device: auto, cpu, cuda, cuda:N, mps); returns self."""
+        from models.device import resolve_device
+
+        self.model.to(resolve_device(device))
+        return self
+
     # --- construction ---------------------------------------------------------------------
     @classmethod
     def build(cls, config: "str | DetrConfig" = "small", seed: int | None = 0) -> "Detector":
@@ -104,10 +115,14 @@ class Detector:
         if not images:
             return []
         self.model.eval()
+        from models.device import autocast
+
         tensors = [self.preprocess(rgb) for rgb in images]
         x, mask = collate(tensors)
         sizes = [np.asarray(rgb).shape[:2] for rgb in images]
-        return self.detections(self.model(x, mask), sizes, min_score)
+        with autocast(self.device):
+            outputs = self.model(x.to(self.device), mask.to(self.device))
+        return self.detections(outputs, sizes, min_score)
 
     @staticmethod
     def detections(outputs: dict, sizes: list[tuple[int, int]], min_score: float = 0.0) -> list[list[Detection]]:
@@ -117,6 +132,7 @@ class Detector:
         original size undoes the resize too.
         """
         results = []
+        outputs = {k: outputs[k].float().cpu() for k in ("pred_logits", "pred_boxes")}
         for found, (h, w) in zip(postprocess(outputs, torch.tensor(sizes)), sizes):
             boxes = found["boxes"].clone()
             boxes[:, 0::2] = boxes[:, 0::2].clamp(0, w)

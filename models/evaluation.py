@@ -83,16 +83,20 @@ def door_ap(predictions: Predictions, truth: Truth, *, iou: float = 0.5, rho_c: 
 def evaluate_detector(detector: Detector, samples: Sequence[Sample], *, iou: float = 0.5,
                       rho_c: float = 0.75, batch_size: int = 8, threads: int | None = None,
                       thresholds: Sequence[float] = metrics.SWEEP_THRESHOLDS,
-                      callback: Callable[[int, int], None] | None = None) -> dict[str, Any]:
+                      callback: Callable[[int, int], None] | None = None,
+                      device: "str | torch.device | None" = None) -> dict[str, Any]:
     """Run `detector` over `samples` and score it.
 
     Returns {"iou", "rho_c", "images", "negative_images", "paper": metrics.evaluate(mode="paper"),
     "standard": metrics.evaluate(mode="standard"), "robot": {"gt", "tp", "fp", "bfd",
     "duplicates", "detections", "tp_pct", "fp_pct", "bfd_pct"} at rho_c, "sweep": metrics.sweep}.
-    threads limits torch for the run (a UI may share the machine).
+    threads limits torch for the run (a UI may share the machine); device moves the detector
+    there first (models.device).
     """
     if not samples:
         raise ModelError("no samples to evaluate on; give at least one labelled image")
+    if device is not None:
+        detector.to(device)
     previous = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)

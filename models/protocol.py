@@ -83,7 +83,7 @@ def _check_quarters(quarters: Mapping[int, Sequence[Sample]], rows: Sequence[str
 
 def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, workdir: "str | Path", *,
               callback: Callable[[Progress], None] | None = None, threads: int | None = None,
-              seed: int = 0) -> Detector:
+              seed: int = 0, device: "str | None" = None) -> Detector:
     """A qualified detector: a copy of `general` trained on `samples`; `general` is untouched.
 
     Always starts from the GD weights with a fresh optimizer (the paper's recipe); `workdir`
@@ -108,7 +108,8 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
             raise
 
     started = time.monotonic()
-    detector = train(detector, list(samples), recipe, workdir=workdir, callback=relay, threads=threads, seed=seed)
+    detector = train(detector, list(samples), recipe, workdir=workdir, callback=relay, threads=threads, seed=seed,
+                     device=device or general.device)
     if stopped:
         raise Stop(f"fine-tuning stopped at epoch {stopped[0].epoch}; run it again with {workdir} to resume")
     detector.meta.update({
@@ -120,11 +121,11 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
 
 
 def evaluate_on_test(detector: Detector, test: Sequence[Sample], *, iou: float = 0.5, rho_c: float = 0.75,
-                     threads: int | None = None) -> dict[str, Any]:
+                     threads: int | None = None, device: "str | None" = None) -> dict[str, Any]:
     """One row's evaluation on the test quarter: models.evaluation.evaluate_detector."""
     if not test:
         raise ModelError("the test quarter (4) is empty; label quarter 4 first, the protocol tests on it")
-    return evaluate_detector(detector, test, iou=iou, rho_c=rho_c, threads=threads)
+    return evaluate_detector(detector, test, iou=iou, rho_c=rho_c, threads=threads, device=device)
 
 
 def _increment(now: float | None, before: float | None) -> float | None:
@@ -208,13 +209,15 @@ def table(evaluations: Mapping[str, Mapping[str, Any]], *, mode: str = "paper",
 def qualify(general: Detector, quarters: Mapping[int, Sequence[Sample]], *, recipe: Recipe,
             workdir: "str | Path", callback: ProtocolCallback | None = None, rows: Sequence[str] = ROW_ORDER[:4],
             mode: str = "paper", iou: float = 0.5, rho_c: float = 0.75, threads: int | None = None,
-            seed: int = 0, label_hours: Mapping[int, float] | None = None) -> dict[str, Any]:
+            seed: int = 0, label_hours: Mapping[int, float] | None = None,
+            device: "str | None" = None) -> dict[str, Any]:
     """The whole protocol: evaluate GD on quarter 4, fine-tune and evaluate each qualified row.
 
     quarters: {1: [Sample], 2: ..., 3: ..., 4: test}. rows: which rows to produce (default GD,
     QD25, QD50, QD75; add "QD100" for the deployed model). Each fine-tuning keeps its epoch
     checkpoints in workdir/<row>/ and its final weights in workdir/<row>.pt, so running again
-    with the same workdir resumes instead of starting over.
+    with the same workdir resumes instead of starting over. device: where to fine-tune and
+    evaluate (models.device; default where `general` is).
     Returns table(...) plus "checkpoints" {row: path} and "evaluations" {row: full evaluation}.
     """
     unknown = [row for row in rows if row not in ROW_ORDER]
@@ -236,11 +239,11 @@ def qualify(general: Detector, quarters: Mapping[int, Sequence[Sample]], *, reci
             sizes[row] = len(samples)
             progress = (lambda p, row=row: callback(row, p)) if callback else None
             detector = fine_tune(general, samples, recipe, workdir / row, callback=progress,
-                                 threads=threads, seed=seed)
+                                 threads=threads, seed=seed, device=device)
             checkpoints[row] = str(detector.save(workdir / f"{row}.pt", {"row": row, "train_images": len(samples)}))
         if callback:
             callback(row, None)
-        evaluations[row] = evaluate_on_test(detector, test, iou=iou, rho_c=rho_c, threads=threads)
+        evaluations[row] = evaluate_on_test(detector, test, iou=iou, rho_c=rho_c, threads=threads, device=device)
     document = table(evaluations, mode=mode, label_hours=label_hours, train_images=sizes)
     document["recipe"] = recipe.to_dict()
     document["checkpoints"] = checkpoints

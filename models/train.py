@@ -28,6 +28,7 @@ from models.config import ModelError
 from models.criterion import build_criterion
 from models.data import Sample, augment, camera_effects, collate, normalise, random_crop, resize_to, target
 from models.detector import Detector
+from models.device import autocast, loader_workers, resolve_device, to_device
 from models.recipes import Recipe
 
 
@@ -89,6 +90,25 @@ def make_batch(samples: list[Sample], recipe: Recipe, rng: np.random.Generator |
     return x, mask, targets
 
 
+class EpochBatches(torch.utils.data.Dataset):
+    """Steps `first`.. of one epoch as ready batches, for a DataLoader whose worker processes
+    prepare them while a GPU computes. Each batch's randomness comes from (seed, epoch, step),
+    so which process makes it does not matter."""
+
+    def __init__(self, pool: list[Sample], batches: list[np.ndarray], first: int, recipe: Recipe, seed: int,
+                 epoch: int, short: int, max_size: int):
+        self.pool, self.batches, self.first = pool, batches, first
+        self.recipe, self.seed, self.epoch, self.short, self.max_size = recipe, seed, epoch, short, max_size
+
+    def __len__(self) -> int:
+        return len(self.batches) - self.first
+
+    def __getitem__(self, k: int):
+        b = self.first + k
+        rng = np.random.default_rng([self.seed, self.epoch, b])
+        return make_batch([self.pool[i] for i in self.batches[b]], self.recipe, rng, self.short, self.max_size)
+
+
 @torch.no_grad()
 def validate(detector: Detector, samples: list[Sample], criterion, batch_size: int) -> dict:
     """Held-out loss (final layer, group 0) and AP@0.5 in both modes ("ap50", "ap50_paper")."""
@@ -99,8 +119,11 @@ def validate(detector: Detector, samples: list[Sample], criterion, batch_size: i
         images = [s.rgb() for s in chunk]
         x, mask, targets = make_batch([Sample(im, s.boxes, s.labels) for im, s in zip(images, chunk)],
                                       None, None, cfg.input_short, cfg.input_max)
-        outputs = model(x, mask)
-        losses.append(float(criterion(outputs, targets)["loss"]) * len(chunk))
+        device = detector.device
+        with autocast(device):
+            outputs = model(x.to(device), mask.to(device))
+        outputs = {k: v.float() for k, v in outputs.items() if k in ("pred_logits", "pred_boxes")}
+        losses.append(float(criterion(outputs, to_device(targets, device))["loss"]) * len(chunk))
         sizes = [im.shape[:2] for im in images]
         # Keyed by position: image ids repeat across folders.
         for k, (sample, found) in enumerate(zip(chunk, detector.detections(outputs, sizes)), start=i):
@@ -121,17 +144,20 @@ def best_score(val: dict) -> float:
 
 def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir: "str | Path",
           callback: Callable[[Progress], None] | None = None, threads: int | None = None, seed: int = 0,
-          val_samples: list[Sample] | None = None, real_samples: list[Sample] | None = None) -> Detector:
+          val_samples: list[Sample] | None = None, real_samples: list[Sample] | None = None,
+          device: "str | torch.device | None" = None) -> Detector:
     """Train `detector` in place on `samples` with `recipe`; returns it (in eval mode).
 
     real_samples: real photos mixed into every batch at the recipe's `real_share` (their door
-    boxes may lack a status); an epoch is still one pass over `samples`."""
+    boxes may lack a status); an epoch is still one pass over `samples`. device: where to train
+    (models.device; default the CPU); the detector stays there afterwards."""
     if not samples:
         raise ModelError("no training samples; give at least one labelled image")
     previous_threads = torch.get_num_threads()
     if threads:
         torch.set_num_threads(threads)  # leave the other cores to the UI and the server
     try:
+        detector.to(resolve_device(device or "cpu"))
         return _train(detector, samples, recipe, Path(workdir), callback, seed, val_samples, real_samples)
     finally:
         torch.set_num_threads(previous_threads)
@@ -197,7 +223,7 @@ def epoch_batches(n_samples: int, real_doors: "list[bool] | np.ndarray", recipe:
 
 
 def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real_samples):
-    model, cfg = detector.model, detector.config
+    model, cfg, device = detector.model, detector.config, detector.device
     real_samples = list(real_samples or [])
     if not recipe.real_statuses:
         real_samples = [Sample(s.image, s.boxes, np.full(len(s.labels), UNKNOWN_STATUS), s.image_id)
@@ -213,7 +239,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     criterion = build_criterion(
         cfg.num_classes, cfg.num_queries, eos_coef=recipe.eos_coef, cost_class=recipe.cost_class,
         cost_bbox=recipe.cost_bbox, cost_giou=recipe.cost_giou, weight_ce=recipe.weight_ce,
-        weight_bbox=recipe.weight_bbox, weight_giou=recipe.weight_giou, aux_loss=recipe.aux_loss)
+        weight_bbox=recipe.weight_bbox, weight_giou=recipe.weight_giou, aux_loss=recipe.aux_loss).to(device)
     backbone = [p for n, p in model.named_parameters() if n.startswith("backbone.") and p.requires_grad]
     rest = [p for n, p in model.named_parameters() if not n.startswith("backbone.") and p.requires_grad]
     groups = [{"params": rest, "lr": recipe.lr}, {"params": backbone, "lr": recipe.lr_backbone}]
@@ -254,17 +280,23 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     while epoch < recipe.epochs:
         batches = epoch_batches(len(samples), real_doors, recipe, seed, epoch)
         model.train()
-        for b in range(done_in_epoch, steps_per_epoch):
+        ready = EpochBatches(pool, batches, done_in_epoch, recipe, seed, epoch, cfg.input_short, cfg.input_max)
+        workers = loader_workers(device)
+        loader = torch.utils.data.DataLoader(ready, batch_size=None, shuffle=False, num_workers=workers,
+                                             pin_memory=device.type == "cuda", persistent_workers=False)
+        for b, (x, mask, targets) in enumerate(loader, start=done_in_epoch):
             step = epoch * steps_per_epoch + b
             torch.manual_seed(hash((seed, epoch, b)) % (2 ** 31))  # dropout, reproducible on resume
-            rng = np.random.default_rng([seed, epoch, b])
-            batch = [pool[i] for i in batches[b]]
-            x, mask, targets = make_batch(batch, recipe, rng, cfg.input_short, cfg.input_max)
+            x, mask = x.to(device, non_blocking=True), mask.to(device, non_blocking=True)
+            targets = to_device(targets, device)
 
             factor = lr_factor(recipe, step, total_steps)
             for group, base in zip(optimizer.param_groups, (recipe.lr, recipe.lr_backbone)):
                 group["lr"] = base * factor
-            losses = criterion(model(x, mask), targets)
+            with autocast(device):
+                outputs = model(x, mask)
+            # The losses and the matching in float32, whatever precision the forward pass ran in.
+            losses = criterion(_float(outputs), targets)
             optimizer.zero_grad(set_to_none=True)
             losses["loss"].backward()
             if recipe.clip_max_norm > 0:
@@ -309,6 +341,14 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
                           "train_images": len(samples), "real_images": len(real_samples),
                           **({"best": best} if best else {})})
     return detector_eval(detector)
+
+
+def _float(outputs):
+    if isinstance(outputs, dict):
+        return {k: _float(v) for k, v in outputs.items()}
+    if isinstance(outputs, list):
+        return [_float(v) for v in outputs]
+    return outputs.float() if torch.is_tensor(outputs) and outputs.is_floating_point() else outputs
 
 
 def detector_eval(detector: Detector) -> Detector:

@@ -11,7 +11,7 @@ import time
 from pathlib import Path
 
 # coco_folders and recipe_with stay importable from here: scripts import them from this module.
-from app.commands.recipe_option import recipe_with
+from app.commands.options import add_device_option, recipe_with
 from app.datasets import coco_folders, coco_samples
 from app.errors import UsageError
 
@@ -39,6 +39,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     train.add_argument("--workdir", metavar="DIR", help="epoch checkpoints and resume (default CKPT.work/)")
     train.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's)")
     train.add_argument("--seed", type=int, default=0)
+    add_device_option(train)
     train.set_defaults(func=train_general)
 
     predict = subparsers.add_parser("predict", parents=[common], help="detect doors in images")
@@ -46,6 +47,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     predict.add_argument("--model", metavar="CKPT",
                          help="checkpoint, or an ONNX file from export-model (default: the shipped general detector)")
     predict.add_argument("--min-score", type=float, default=0.5, help="hide detections below this score")
+    add_device_option(predict)
     predict.set_defaults(func=predict_images)
 
     export = subparsers.add_parser("export-model", parents=[common],
@@ -107,6 +109,7 @@ def train_general(args) -> int:
                              f"eta {p.eta_s / 60:.1f} min{val}\n")
 
     detector = train(detector, samples, recipe, workdir=workdir, callback=report, threads=args.threads,
+                     device=args.device,
                      seed=args.seed, val_samples=val, real_samples=real)
     seconds = time.monotonic() - started
     history, best = detector.meta.get("history", []), detector.meta.get("best")
@@ -135,7 +138,10 @@ def predict_images(args) -> int:
     from models.weights import shipped_general_path
 
     model_path = Path(args.model) if args.model else shipped_general_path()
-    detector = OnnxDetector(model_path) if model_path.suffix.lower() == ".onnx" else Detector.load(model_path)
+    if model_path.suffix.lower() == ".onnx":
+        detector = OnnxDetector(model_path)
+    else:
+        detector = Detector.load(model_path).to(args.device)
     images = []
     for path in args.images:
         rgb = read_rgb(path)

@@ -17,7 +17,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from app.commands.recipe_option import recipe_with
+from app.commands.options import add_device_option, recipe_with
 from app.datasets import coco_folders, coco_quarters, coco_samples, environment_quarters
 from app.errors import UsageError
 from storage.results import MODES
@@ -31,6 +31,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                           help="COCO folders, or folders of them (doorqual simulate / export output)")
     _scoring_options(evaluate)
     evaluate.add_argument("--sweep", action="store_true", help="also print TP/FP/BFD for rho_c 0.05 ... 0.95")
+    add_device_option(evaluate)
     evaluate.set_defaults(func=evaluate_command)
 
     qualify = subparsers.add_parser("qualify", parents=[common],
@@ -54,6 +55,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                          help="checkpoints and resume (default DATA/models/qualify/NAME-seedS-MODEL, "
                               "MODEL a hash of the general detector's file)")
     qualify.add_argument("--threads", type=int, help="torch threads (default: torch's)")
+    add_device_option(qualify)
     qualify.set_defaults(func=qualify_command)
 
 
@@ -96,7 +98,7 @@ def evaluate_command(args) -> int:
     if not samples:
         raise UsageError(f"{' '.join(args.dataset)} holds no images; give a COCO folder with labelled images")
     model, detector = _detector(args.model)
-    evaluation = evaluate_detector(detector, samples, iou=args.iou, rho_c=args.rho_c)
+    evaluation = evaluate_detector(detector, samples, iou=args.iou, rho_c=args.rho_c, device=args.device)
     name = model.stem
     fields = row(name, evaluation, mode=args.mode)
     document: dict[str, Any] = {
@@ -231,6 +233,7 @@ def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name:
                              f"eta {progress.eta_s / 60:.1f} min\n")
 
     document = qualify(general, quarters, recipe=recipe, workdir=workdir, callback=report, rows=ready,
+                       device=args.device,
                        mode=args.mode, iou=args.iou, rho_c=args.rho_c, threads=args.threads, seed=args.seed,
                        label_hours=label_hours)
     evaluations = document.pop("evaluations")

@@ -1,4 +1,5 @@
-"""`--recipe JSON`: the option of `train-general` and `qualify` that changes a recipe's fields.
+"""Options several commands share: `--recipe JSON` (train-general, qualify) changes a recipe's
+fields; `--device` (every command that runs a model) says where its tensors live.
 
     recipe = recipe_with(general_recipe("small"), '{"lr": 1e-4}')
 """
@@ -7,6 +8,13 @@ from __future__ import annotations
 import json
 
 from app.errors import UsageError
+
+DEVICE_HELP = ("where the model runs: auto (a CUDA GPU when there is one, else Apple's MPS, else the CPU), "
+               "cpu, cuda, cuda:N or mps (default auto)")
+
+
+def add_device_option(parser) -> None:
+    parser.add_argument("--device", default="auto", metavar="DEVICE", help=DEVICE_HELP)
 
 
 def recipe_with(recipe, overrides: str):
