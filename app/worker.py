@@ -1,6 +1,7 @@
 """The background worker: runs the qualification protocol by itself while the technician labels.
 
     run_worker("doorqual-data", threads=1)        # `doorqual worker --threads 1`
+    run_worker("doorqual-data", ray_address="auto")  # `doorqual worker --ray auto`
 
 Each poll it re-queues jobs of dead workers, runs the triggers (app/triggers.py) and claims the
 next due job. While a job runs, a thread beats its heartbeat; training writes progress (epoch,
@@ -9,6 +10,10 @@ the job at the next step, saves where it was and hands the job back to the queue
 job stops the same way. A SIGKILLed worker's job is re-queued once its heartbeat is stale and
 resumes from the last epoch checkpoint. Results (model and evaluation rows) are written in the
 same transaction that marks the job done, so a job makes its rows exactly once.
+
+The compute of evaluate and qualify jobs (app/job_compute.py) runs in this process, or with
+`ray_address` as a Ray task on a cluster (app/cluster.py); the queue, the heartbeats and the
+rows stay here either way.
 
 Job kinds (payloads as the triggers write them):
 - `evaluate` {environment_id, model_id}: the model on the environment's test quarter;
@@ -32,21 +37,20 @@ import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Protocol
 
 import torch
 
 from app.datasets import environment_samples
 from app.errors import UsageError
+from app.job_compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.settings import WorkerSettings, general_checkpoint
 from app.triggers import FRACTION_QUARTERS, TEST_SPLIT, Triggers, training_fingerprint
 from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
 from models import checkpoint
-from models import evaluation as model_evaluation
-from models.protocol import fine_tune
 from models.recipes import Recipe, qualified_recipe
-from models.train import Progress, Stop
+from models.train import Stop
 from storage import Store, StoreError
 from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, LostJob
@@ -55,8 +59,17 @@ from storage.results import MODES, ModelRecord, Results
 log = logging.getLogger("doorqual.worker")
 
 WORK_DIR = Path("models") / "work"      # epoch checkpoints of running jobs, inside the data dir
-TRAINING_SHARE = 0.9                    # of a qualify job's progress bar; evaluation is the rest
 PREDICT_BATCH = 8
+
+
+class Compute(Protocol):
+    """Where a job's compute runs: app.job_compute.LocalCompute or app.cluster.RayCompute."""
+
+    def evaluate(self, work: EvaluateWork, report: StepReport, check: Callable[[], None]) -> dict[str, Any]: ...
+
+    def qualify(self, work: QualifyWork, report: StepReport, check: Callable[[], None]) -> dict[str, Any]: ...
+
+    def close(self) -> None: ...
 
 
 class Interrupted(Stop):
@@ -75,25 +88,39 @@ def default_threads() -> int:
 
 
 def run_worker(data_dir: str | Path, *, threads: int | None = None, stop_event: threading.Event | None = None,
-               name: str | None = None, exit_when_idle: bool = False, max_jobs: int | None = None) -> int:
+               name: str | None = None, exit_when_idle: bool = False, max_jobs: int | None = None,
+               ray_address: str | None = None) -> int:
     """Run jobs from the data directory's queue until SIGTERM / `stop_event` (or, with
     `exit_when_idle`, until no job is queued or running; with `max_jobs`, after that many).
     `threads` caps torch's threads so a UI on the same machine stays responsive (default: all
-    cores but one). Returns the
-    number of jobs this worker finished, failed or handed back."""
+    cores but one). With `ray_address` ("auto", HOST:PORT), evaluate and qualify jobs run as
+    Ray tasks of `threads` CPUs each (default 1) on that cluster. Returns the number of jobs
+    this worker finished, failed or handed back."""
     if threads is not None and threads < 1:
         raise UsageError(f"--threads must be at least 1, got {threads}")
-    threads = threads or default_threads()
+    compute: Compute
+    if ray_address is None:
+        compute = LocalCompute(threads or default_threads())
+    else:
+        from app.cluster import RayCompute
+
+        compute = RayCompute.connect(ray_address, cpus=threads or 1)
+    threads = threads or default_threads()  # with Ray, for the jobs that stay here (pre-labels)
     stop = stop_event or threading.Event()
-    store = Store.open(data_dir)
+    try:
+        store = Store.open(data_dir)
+    except BaseException:
+        compute.close()
+        raise
     restore, previous_threads = _stop_on_sigterm(stop), torch.get_num_threads()
     torch.set_num_threads(threads)
     try:
-        return Worker(store, name or default_name(), threads).loop(stop, exit_when_idle, max_jobs)
+        return Worker(store, name or default_name(), threads, compute).loop(stop, exit_when_idle, max_jobs)
     finally:
         torch.set_num_threads(previous_threads)
         restore()
         store.close()
+        compute.close()
 
 
 def _stop_on_sigterm(stop: threading.Event) -> Callable[[], None]:
@@ -109,8 +136,9 @@ def _stop_on_sigterm(stop: threading.Event) -> Callable[[], None]:
 
 
 class Worker:
-    def __init__(self, store: Store, name: str, threads: int | None = None):
+    def __init__(self, store: Store, name: str, threads: int | None = None, compute: Compute | None = None):
         self.store, self.name, self.threads = store, name, threads
+        self.compute = compute or LocalCompute(threads)
         self._triggers: Triggers | None = None
 
     def loop(self, stop: threading.Event, exit_when_idle: bool = False, max_jobs: int | None = None) -> int:
@@ -151,7 +179,7 @@ class Worker:
     def run(self, job: Job, queue: JobQueue, settings: WorkerSettings, stop: threading.Event) -> None:
         """Run one claimed job to done / failed / handed back."""
         log.info("job %s: %s %s (attempt %s)", job.id, job.kind, job.payload, job.attempts)
-        context = JobContext(self.store, queue, job, self.name, settings, self.threads, stop)
+        context = JobContext(self.store, queue, job, self.name, settings, self.threads, stop, self.compute)
         handler = HANDLERS.get(job.kind)
         try:
             with Heartbeat(queue, job.id, self.name, settings.heartbeat_s, context.lost):
@@ -200,6 +228,7 @@ class JobContext:
     settings: WorkerSettings
     threads: int | None
     stop: threading.Event
+    compute: Compute = field(default_factory=LocalCompute)
     lost: threading.Event = field(default_factory=threading.Event)
     _last_report: float = 0.0
 
@@ -224,6 +253,11 @@ class JobContext:
                                    loss=loss, eta_s=eta_s):
             self.lost.set()
             raise Interrupted()
+
+    def report_step(self, step: Step) -> None:
+        """`report` of a compute's Step."""
+        self.report(step.fraction, epoch=step.epoch, epochs=step.epochs, loss=step.loss, eta_s=step.eta_s,
+                    force=step.force)
 
 
 class Heartbeat:
@@ -266,11 +300,16 @@ def test_set(store: Store, env_id: int) -> tuple[list[Sample], str]:
     return found, fingerprint
 
 
-def load_detector(results: Results, model: ModelRecord) -> Detector:
+def model_file(results: Results, model: ModelRecord) -> Path:
+    """The model's checkpoint file (UsageError when it is missing)."""
     path = results.resolve(model.path)
     if not path.is_file():
         raise UsageError(f"the checkpoint of model {model.id} ({model.row_name}) is missing: {path}")
-    return Detector.load(path)
+    return path
+
+
+def load_detector(results: Results, model: ModelRecord) -> Detector:
+    return Detector.load(model_file(results, model))
 
 
 def resume_point(workdir: Path) -> tuple[int, int] | None:
@@ -298,8 +337,7 @@ def evaluate_job(ctx: JobContext) -> None:
                          "it is queued again by itself now that there is one")
     model = results.model(int(payload["model_id"]))
     test, fingerprint = test_set(ctx.store, env.id)
-    detector = load_detector(results, model)
-    evaluation = _evaluate(ctx, detector, test, start=0.0)
+    evaluation = ctx.compute.evaluate(EvaluateWork(model_file(results, model), test), ctx.report_step, ctx.check)
     with ctx.store.transaction():
         ids = _record_evaluation(results, model, env.id, evaluation, fingerprint, ctx.job.id)
         ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
@@ -325,23 +363,15 @@ def qualify_job(ctx: JobContext) -> None:
     run = json.dumps([trained_on, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
     tag = hashlib.sha256(run.encode()).hexdigest()[:10]
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{tag}"
-
-    def on_progress(progress: Progress) -> None:
-        if progress.last_step_of_epoch:
-            return  # its epoch's end, checkpoint saved, is reported (and can stop the job) next
-        ctx.report(TRAINING_SHARE * progress.fraction, epoch=progress.epoch, epochs=progress.epochs,
-                   loss=progress.loss, eta_s=progress.eta_s, force=progress.epoch_done)
-
     resumed = resume_point(workdir)
     if resumed:
         log.info("job %s: resuming %s at epoch %s, step %s", ctx.job.id, workdir.name, *resumed)
-    detector = fine_tune(parent, training, recipe, workdir, callback=on_progress, threads=ctx.threads,
-                         seed=ctx.settings.seed)
     name = f"QD{fraction}"
     path = store.data_dir / "models" / f"env-{env.id}" / f"{name.lower()}-job{ctx.job.id}.pt"
-    detector.save(path, {"row": name, "environment": env.name, "train_images": len(training),
-                         "fingerprint": trained_on})
-    evaluation = _evaluate(ctx, detector, test, start=TRAINING_SHARE)
+    work = QualifyWork(parent, model_file(results, general), training, test, recipe, ctx.settings.seed, workdir,
+                       path, {"row": name, "environment": env.name, "train_images": len(training),
+                              "fingerprint": trained_on})
+    evaluation = ctx.compute.qualify(work, ctx.report_step, ctx.check)
     hours = store.label_hours(env.id, quarters)
     with store.transaction():
         model = results.add_model("qualified", path, environment_id=env.id, fraction=fraction,
@@ -387,17 +417,6 @@ HANDLERS: dict[str, Callable[[JobContext], None]] = {
 
 
 # --- helpers ------------------------------------------------------------------------------------
-
-def _evaluate(ctx: JobContext, detector: Detector, test: list[Sample], *, start: float) -> dict[str, Any]:
-    """evaluate_on_test with progress from `start` to 1 and a stop check after each batch."""
-    ctx.report(start, force=True)
-
-    def on_batch(done: int, total: int) -> None:
-        ctx.report(start + (1 - start) * done / total)
-
-    predictions = model_evaluation.predict_samples(detector, test, callback=on_batch)
-    return model_evaluation.score(predictions, model_evaluation.ground_truth(test))
-
 
 def _record_evaluation(results: Results, model: ModelRecord, env_id: int, evaluation: dict[str, Any],
                        fingerprint: str, job_id: int) -> list[int]:

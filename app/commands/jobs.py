@@ -1,5 +1,5 @@
-"""Worker commands: `worker`, `jobs [cancel ID | deploy --env NAME | settings [--set K=V]]`,
-`report --env NAME`."""
+"""Worker commands: `worker [--ray auto|ADDRESS]`, `jobs [cancel ID | deploy --env NAME |
+settings [--set K=V]]`, `report --env NAME`."""
 from __future__ import annotations
 
 import argparse
@@ -11,7 +11,11 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     worker = subparsers.add_parser("worker", parents=[common],
                                    help="run a background worker (training, evaluation, pre-labels)")
     worker.add_argument("--threads", type=int, default=None, metavar="N",
-                        help="torch threads for training (default: all cores but one, for the UI)")
+                        help="torch threads for training (default: all cores but one, for the UI); "
+                             "with --ray, the CPUs each Ray task asks for (default 1)")
+    worker.add_argument("--ray", default=None, metavar="auto|ADDRESS",
+                        help="run evaluations and fine-tunings as tasks on this Ray cluster "
+                             "(auto: the one `ray start --head` started here; else HOST:PORT)")
     worker.add_argument("--until-idle", action="store_true",
                         help="exit once no job is queued or running (for scripts)")
     worker.set_defaults(func=worker_command)
@@ -58,7 +62,7 @@ def worker_command(args) -> int:
     if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    run_worker(args.data, threads=args.threads, exit_when_idle=args.until_idle)
+    run_worker(args.data, threads=args.threads, exit_when_idle=args.until_idle, ray_address=args.ray)
     return 0
 
 

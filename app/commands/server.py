@@ -27,6 +27,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                        help="address to listen on (default 127.0.0.1; any other needs a `doorqual user add` account)")
     serve.add_argument("--port", type=int, default=DEFAULT_PORT, help="port (default 8080)")
     serve.add_argument("--no-worker", action="store_true", help="don't start a worker process")
+    serve.add_argument("--ray", default=None, metavar="auto|ADDRESS",
+                       help="the worker runs its jobs' compute on this Ray cluster (`doorqual worker --ray`)")
     serve.set_defaults(func=serve_command)
 
     token = subparsers.add_parser("token", help="robot upload tokens")
@@ -166,8 +168,9 @@ def check_bind(host: str, has_users: bool, local_mode: bool) -> None:
                          "`doorqual serve --no-login` to label on this machine without one")
 
 
-def _start_worker(data: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", "--data", data])
+def _start_worker(data: str, ray_address: str | None = None) -> subprocess.Popen:
+    ray = ["--ray", ray_address] if ray_address else []
+    return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", "--data", data, *ray])
 
 
 def _stop_worker(worker: subprocess.Popen | None) -> None:
@@ -196,6 +199,9 @@ def serve_command(args) -> None:
 
     if not 0 <= args.port <= 65535:
         raise UsageError(f"--port {args.port} is not a TCP port (0-65535)")
+    if args.ray and args.no_worker:
+        raise UsageError("--ray is for the worker that serve starts; leave out --no-worker, or give --ray "
+                         "to the `doorqual worker` you run yourself")
     store = Store.open(args.data)
     local_mode = args.demo or args.no_login
     has_users = Accounts(store).has_users()
@@ -214,7 +220,7 @@ def serve_command(args) -> None:
             env = ensure_demo(store)
             sys.stderr.write(f"doorqual serve: demo environment {env.name!r} ready\n")
         ui = start_ui(Path(args.data), port=0)
-        worker = None if args.no_worker else _start_worker(args.data)
+        worker = None if args.no_worker else _start_worker(args.data, args.ray)
         app = create_app(args.data, ui_port=ui.port, local_mode=local_mode)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", proxy_headers=True))
         shown = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host

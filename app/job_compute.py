@@ -1,0 +1,117 @@
+"""The compute of the worker's evaluate and qualify jobs: a detector and samples in, a trained
+detector and an evaluation out. No store, no queue: the worker reads what a job needs, hands
+it here (in its own process, `LocalCompute`) or to a Ray task (app/cluster.py), and writes the
+rows itself.
+
+    evaluation = evaluate_samples(detector, test, start=0.0, report=print)
+    detector, evaluation = qualify_samples(general, training, test, recipe, workdir, seed=0,
+                                           threads=1, report=print)
+
+`report` receives a `Step` after each batch or training step; raising models.train.Stop from
+it ends the compute (training saves its checkpoint first).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable
+
+if TYPE_CHECKING:
+    from models import Detector, Sample
+    from models.recipes import Recipe
+    from models.train import Progress
+
+TRAINING_SHARE = 0.9  # of a qualify job's progress bar; evaluation is the rest
+
+
+@dataclass(frozen=True)
+class Step:
+    """How far a job's compute is: what JobContext.report writes to the job's row."""
+
+    fraction: float                # 0..1 of the whole job
+    epoch: int | None = None
+    epochs: int | None = None
+    loss: float | None = None
+    eta_s: float | None = None
+    force: bool = False            # write it now, not at the next heartbeat
+    checkpointed: bool = False     # an epoch ended and its last.pt is in the work directory
+
+
+StepReport = Callable[[Step], None]
+
+
+@dataclass(frozen=True)
+class EvaluateWork:
+    """An evaluate job's compute: a model file scored on the test quarter."""
+
+    model_file: Path
+    test: list[Sample]
+
+
+@dataclass(frozen=True)
+class QualifyWork:
+    """A qualify (or deploy) job's compute: the general detector fine-tuned, then scored."""
+
+    parent: Detector          # loaded by the worker (its config picked the recipe)
+    parent_file: Path         # the same weights as a file: what a Ray task is sent
+    training: list[Sample]
+    test: list[Sample]
+    recipe: Recipe
+    seed: int
+    workdir: Path             # this job's epoch checkpoints on the worker's machine
+    out: Path                 # where the qualified model's checkpoint goes
+    meta: dict[str, Any]      # written into that checkpoint
+
+
+def evaluate_samples(detector: Detector, test: list[Sample], *, start: float, report: StepReport) -> dict[str, Any]:
+    """models.evaluation's score of `detector` on `test`, reporting progress from `start` to 1
+    after each batch. Returns the evaluation (both modes, robot metrics, the sweep)."""
+    from models import evaluation
+
+    report(Step(start, force=True))
+
+    def on_batch(done: int, total: int) -> None:
+        report(Step(start + (1 - start) * done / total))
+
+    predictions = evaluation.predict_samples(detector, test, callback=on_batch)
+    return evaluation.score(predictions, evaluation.ground_truth(test))
+
+
+def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample], recipe: Recipe, workdir: Path, *,
+                    seed: int, threads: int | None, report: StepReport) -> tuple[Detector, dict[str, Any]]:
+    """Fine-tune a copy of `parent` on `training` (epoch checkpoints in `workdir`, resumed from
+    there), then evaluate it on `test`. Returns (the qualified detector, its evaluation)."""
+    from models.protocol import fine_tune
+
+    def on_progress(progress: Progress) -> None:
+        if progress.last_step_of_epoch:
+            return  # its epoch's end, checkpoint saved, is reported (and can stop the job) next
+        report(Step(TRAINING_SHARE * progress.fraction, progress.epoch, progress.epochs, progress.loss,
+                    progress.eta_s, force=progress.epoch_done, checkpointed=progress.epoch_done))
+
+    detector = fine_tune(parent, training, recipe, workdir, callback=on_progress, threads=threads, seed=seed)
+    return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report)
+
+
+class LocalCompute:
+    """Runs a job's compute in the worker's own process, on its torch threads."""
+
+    def __init__(self, threads: int | None = None):
+        self.threads = threads
+
+    def evaluate(self, work: EvaluateWork, report: StepReport, check: Callable[[], None]) -> dict[str, Any]:
+        """The evaluation of the model file on the test samples."""
+        from models import Detector
+
+        return evaluate_samples(Detector.load(work.model_file), work.test, start=0.0, report=report)
+
+    def qualify(self, work: QualifyWork, report: StepReport, check: Callable[[], None]) -> dict[str, Any]:
+        """Fine-tunes in the job's work directory, saves the model to `work.out`; returns its
+        evaluation."""
+        detector, evaluation = qualify_samples(work.parent, work.training, work.test, work.recipe, work.workdir,
+                                               seed=work.seed, threads=self.threads, report=report)
+        detector.save(work.out, work.meta)
+        return evaluation
+
+    def close(self) -> None:
+        """Nothing to let go of."""
