@@ -5,6 +5,10 @@
     quarters = coco_quarters(folder, seed=0)               # {1: [...], ..., 4: [...]}
     samples = environment_samples(store, env.id, (1, 2))   # labelled captures of quarters 1 and 2
     quarters, hours = environment_quarters(store, "floor-2")
+    tags = lighting_tags(samples, environment_lighting(store, env.id))  # None unless day and night
+
+Each image's lighting (day, night or unknown) is kept beside the samples, keyed by image file:
+models takes plain samples and is told the split as one tag per sample.
 
 A COCO folder is split into the quarters `doorqual import` would give its images in an
 environment of the same seed, so `qualify --dataset` and `qualify --env` run the same protocol.
@@ -13,11 +17,16 @@ environment of the same seed, so `qualify --dataset` and `qualify --env` run the
 from __future__ import annotations
 
 import hashlib
+import json
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 from app.errors import UsageError
 from storage.quarters import QUARTERS
+from storage.records import LIGHTING
+
+# The lightings whose presence side by side makes a day/night split worth showing.
+SPLIT_LIGHTINGS = ("day", "night")
 
 if TYPE_CHECKING:
     from models import Sample
@@ -91,3 +100,38 @@ def environment_quarters(store: Store, name: str) -> tuple[dict[int, list[Sample
     quarters = {q: environment_samples(store, env.id, (q,)) for q in QUARTERS}
     hours = {q: store.label_hours(env.id, (q,)) for q in QUARTERS}
     return quarters, hours
+
+
+# --- lighting -------------------------------------------------------------------------------------
+
+def coco_lighting(paths: list[str]) -> dict[str, str]:
+    """{image file: lighting} for every image of the COCO folders named by `paths` (see
+    coco_folders), the file as models.data.load_coco_folder names it; an image whose entry in
+    annotations.json has no lighting, or another word, is "unknown"."""
+    lighting: dict[str, str] = {}
+    for folder in coco_folders(paths):
+        try:
+            images = json.loads((folder / "annotations.json").read_text()).get("images", [])
+        except (OSError, ValueError, AttributeError):
+            continue  # load_coco_folder gives the reason when the samples are read
+        for image in images if isinstance(images, list) else []:
+            if not isinstance(image, dict) or "file_name" not in image:
+                continue
+            file = folder / str(image["file_name"])
+            if not file.is_file() and (folder / "images" / str(image["file_name"])).is_file():
+                file = folder / "images" / str(image["file_name"])
+            lighting[str(file)] = image.get("lighting") if image.get("lighting") in LIGHTING else "unknown"
+    return lighting
+
+
+def environment_lighting(store: Store, env_id: int) -> dict[str, str]:
+    """{image file: lighting} for every capture of the environment, the file as
+    environment_samples names it."""
+    return {str(store.images.path(c.sha256, c.ext)): c.lighting for c in store.captures(env_id)}
+
+
+def lighting_tags(samples: Sequence[Sample], lighting: Mapping[str, str]) -> list[str] | None:
+    """Each sample's lighting ("unknown" when `lighting` does not know its file), or None when
+    the samples are not both day and night: a split needs the two to compare."""
+    tags = [lighting.get(str(sample.image), "unknown") for sample in samples]
+    return tags if set(SPLIT_LIGHTINGS) <= set(tags) else None

@@ -7,9 +7,11 @@ The table is the paper's layout (models.protocol.table): GD, QD25, QD50, QD75 (Q
 deployed, flagged as having no honest test set), AP per status with the increment over the row
 above, TP% / FP% / BFD% at rho_c, and the hours of labelling each row's training data cost.
 Each row uses the newest fresh evaluation of that row's model on the test quarter (a stale one
-only when there is no fresh one, and then it says so). Plots: AP against the % of the building's
-data used (with the GD baseline), and TP/FP/BFD against rho_c for the latest QD (the paper's
-Fig. 8).
+only when there is no fresh one, and then it says so). When the test quarter holds day and night
+captures, each row is also scored on each lighting apart ("by_tag"). Then what each technician
+did: captures labelled, active hours, captures per hour and how many of their captures someone
+else changed afterwards. Plots: AP against the % of the building's data used (with the GD
+baseline), and TP/FP/BFD against rho_c for the latest QD (the paper's Fig. 8).
 """
 from __future__ import annotations
 
@@ -21,10 +23,12 @@ from typing import Any
 
 from app.errors import UsageError
 from app.triggers import TEST_SPLIT
+from labeling.importer import AUTHOR as IMPORT_AUTHOR
 from models import metrics
-from models.protocol import ROW_ORDER, format_table, fraction, table
+from models.protocol import ROW_ORDER, format_by_tag, format_table, fraction, table
 from storage.quarters import QUARTERS, TEST_QUARTER
 from storage.queue import JobQueue
+from storage.records import TechnicianWork
 from storage.results import EvaluationRecord, ModelRecord, Results
 
 FRACTION_OF = {row: fraction(row) for row in ROW_ORDER}  # % of the building's data each row trains on
@@ -32,7 +36,8 @@ FRACTION_OF = {row: fraction(row) for row in ROW_ORDER}  # % of the building's d
 
 def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
     """The report document: models.protocol.table(...) plus, per row, its model, whether it is
-    stale and when it was evaluated; and the environment's labelling progress."""
+    stale and when it was evaluated ("by_tag" {lighting: scores} when its evaluation was split
+    by lighting); the environment's labelling progress; "technicians" (technician_rows)."""
     if mode not in metrics.MODES:
         raise UsageError(f"unknown evaluation mode {mode!r}; use paper or standard")
     picked = latest_rows(store, environment.id)
@@ -52,7 +57,24 @@ def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
                           for q, c in store.quarter_counts(environment.id).items()}
     report["test_label_hours"] = hours[TEST_QUARTER]
     report["sweep"] = _latest_qd_sweep(picked)
+    report["technicians"] = technician_rows(store, environment.id)
     return report
+
+
+def technicians(store, env_id: int) -> list[TechnicianWork]:
+    """Store.technician_work of the environment without the importer: imported labels are
+    nobody's labelling work."""
+    return [work for work in store.technician_work(env_id) if work.author != IMPORT_AUTHOR]
+
+
+def technician_rows(store, env_id: int) -> list[dict[str, Any]]:
+    """[{"technician", "captures_labelled", "active_hours", "captures_per_hour" (None without
+    recorded time), "changed_by_others" (captures), "changed_share" (0..1, None when they
+    labelled none)}], one per technician, by name."""
+    return [{"technician": work.author, "captures_labelled": work.captures_labelled,
+             "active_hours": work.active_hours, "captures_per_hour": work.captures_per_hour,
+             "changed_by_others": work.changed_by_others, "changed_share": work.changed_share}
+            for work in technicians(store, env_id)]
 
 
 def latest_rows(store, env_id: int) -> dict[str, tuple[ModelRecord, dict[str, Any], bool]]:
@@ -106,18 +128,40 @@ def _latest_qd_sweep(picked: dict[str, tuple]) -> dict[str, Any] | None:
 # --- text and files -----------------------------------------------------------------------------
 
 def format_report(report: dict[str, Any]) -> str:
-    """The paper's layout (models.protocol.format_table) with labelling progress and staleness."""
+    """The paper's layout (models.protocol.format_table) with labelling progress and staleness,
+    the rows by lighting when the test quarter was split, and the technicians' figures."""
     quarters = report["quarters"]
     progress = ", ".join(f"q{q} {c['labelled'] + c['skipped']}/{c['total']}" for q, c in quarters.items())
-    head = f"environment {report['environment']}: labelled {progress}"
+    lines = [f"environment {report['environment']}: labelled {progress}"]
     if not report["rows"]:
-        return head + "\nno evaluation yet: label the test quarter (4) and let a worker run (`doorqual worker`)"
-    lines = [head, format_table(report)]
-    hours = ", ".join(f"{r['name']} {r['label_hours']:.2f} h" for r in report["rows"] if r["label_hours"] is not None)
-    lines.append(f"labelling (training data): {hours}; test quarter {report['test_label_hours']:.2f} h")
-    stale = [r["name"] for r in report["rows"] if r["stale"]]
-    if stale:
-        lines.append(f"stale (labels changed since; a re-run is queued): {', '.join(stale)}")
+        lines.append("no evaluation yet: label the test quarter (4) and let a worker run (`doorqual worker`)")
+    else:
+        lines.append(format_table(report))
+        hours = ", ".join(f"{r['name']} {r['label_hours']:.2f} h" for r in report["rows"]
+                          if r["label_hours"] is not None)
+        lines.append(f"labelling (training data): {hours}; test quarter {report['test_label_hours']:.2f} h")
+        stale = [r["name"] for r in report["rows"] if r["stale"]]
+        if stale:
+            lines.append(f"stale (labels changed since; a re-run is queued): {', '.join(stale)}")
+        by_lighting = format_by_tag(report, "lighting")
+        if by_lighting:
+            lines += ["", by_lighting]
+    if report["technicians"]:
+        lines += ["", format_technicians(report["technicians"])]
+    return "\n".join(lines)
+
+
+def format_technicians(rows: list[dict[str, Any]]) -> str:
+    """One line per technician: captures labelled, active hours, captures per hour, and how many
+    (and what share) of their captures someone else changed afterwards."""
+    w = max([10] + [len(r["technician"]) for r in rows])
+    lines = [f"{'Technician':<{w}} {'Labelled':>8} {'Hours':>6} {'Per hour':>8} {'Changed by others':>17}"]
+    for r in rows:
+        rate = "--" if r["captures_per_hour"] is None else f"{r['captures_per_hour']:.1f}"
+        share = "--" if r["changed_share"] is None else f"{100 * r['changed_share']:.0f}%"
+        changed = f"{r['changed_by_others']} ({share})"
+        lines.append(f"{r['technician']:<{w}} {r['captures_labelled']:>8} {r['active_hours']:>6.2f} {rate:>8} "
+                     f"{changed:>17}")
     return "\n".join(lines)
 
 

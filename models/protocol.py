@@ -121,11 +121,13 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
 
 
 def evaluate_on_test(detector: Detector, test: Sequence[Sample], *, iou: float = 0.5, rho_c: float = 0.75,
-                     threads: int | None = None, device: "str | None" = None) -> dict[str, Any]:
-    """One row's evaluation on the test quarter: models.evaluation.evaluate_detector."""
+                     threads: int | None = None, device: "str | None" = None,
+                     tags: Sequence[str] | None = None) -> dict[str, Any]:
+    """One row's evaluation on the test quarter: models.evaluation.evaluate_detector (split by
+    `tags`, one per test sample, when given)."""
     if not test:
         raise ModelError("the test quarter (4) is empty; label quarter 4 first, the protocol tests on it")
-    return evaluate_detector(detector, test, iou=iou, rho_c=rho_c, threads=threads, device=device)
+    return evaluate_detector(detector, test, iou=iou, rho_c=rho_c, threads=threads, device=device, tags=tags)
 
 
 def _increment(now: float | None, before: float | None) -> float | None:
@@ -159,8 +161,36 @@ def row(name: str, evaluation: Mapping[str, Any], *, mode: str = "paper", above:
         "train_images": train_images,
         "label_hours": label_hours,
     }
+    split = tag_scores(evaluation, mode)
+    if split is not None:
+        out["by_tag"] = split
     if name == "QD100":
         out["note"] = NOT_TESTED
+    return out
+
+
+def tag_scores(evaluation: Mapping[str, Any], mode: str = "paper") -> dict[str, dict[str, Any]] | None:
+    """A row's scores per tag of its test images, or None when the evaluation was not split.
+
+    {tag: {"images", "gt", "ap" (of `mode`), "ap_paper", "ap_standard", "tp", "fp", "bfd",
+    "tp_pct", "fp_pct", "bfd_pct"}}, from the "by_tag" of each mode's document
+    (models.evaluation.score with tags).
+    """
+    paper = evaluation["paper"].get("by_tag")
+    standard = (evaluation.get("standard") or {}).get("by_tag") or {}
+    if not paper:
+        return None
+    out = {}
+    for tag, scores in paper.items():
+        standard_ap = dict(standard[tag]["ap"]) if tag in standard else None
+        out[tag] = {
+            "images": scores["images"],
+            "gt": scores["gt"],
+            "ap": dict(scores["ap"]) if mode == "paper" else standard_ap,
+            "ap_paper": dict(scores["ap"]),
+            "ap_standard": standard_ap,
+            **{key: scores[key] for key in ("tp", "fp", "bfd", "tp_pct", "fp_pct", "bfd_pct")},
+        }
     return out
 
 
@@ -174,7 +204,8 @@ def table_rows(evaluations: Mapping[str, Mapping[str, Any]], *, mode: str = "pap
     0.70 = +70 %, None for the first row or when the row above is 0), "increment_points" (AP
     difference), "ap_paper", "ap_standard", "gt", "tp", "fp", "bfd", "tp_pct", "fp_pct",
     "bfd_pct" (0..100 of gt), "training_quarters", "train_images", "label_hours" (hours spent
-    labelling its training quarters; GD 0; None when unknown), and for QD100 a "note".
+    labelling its training quarters; GD 0; None when unknown), for QD100 a "note", and when
+    its evaluation was split by tags a "by_tag" (see tag_scores).
     """
     unknown = sorted(set(evaluations) - set(ROW_ORDER))
     if unknown:
@@ -210,14 +241,15 @@ def qualify(general: Detector, quarters: Mapping[int, Sequence[Sample]], *, reci
             workdir: "str | Path", callback: ProtocolCallback | None = None, rows: Sequence[str] = ROW_ORDER[:4],
             mode: str = "paper", iou: float = 0.5, rho_c: float = 0.75, threads: int | None = None,
             seed: int = 0, label_hours: Mapping[int, float] | None = None,
-            device: "str | None" = None) -> dict[str, Any]:
+            device: "str | None" = None, test_tags: Sequence[str] | None = None) -> dict[str, Any]:
     """The whole protocol: evaluate GD on quarter 4, fine-tune and evaluate each qualified row.
 
     quarters: {1: [Sample], 2: ..., 3: ..., 4: test}. rows: which rows to produce (default GD,
     QD25, QD50, QD75; add "QD100" for the deployed model). Each fine-tuning keeps its epoch
     checkpoints in workdir/<row>/ and its final weights in workdir/<row>.pt, so running again
     with the same workdir resumes instead of starting over. device: where to fine-tune and
-    evaluate (models.device; default where `general` is).
+    evaluate (models.device; default where `general` is). test_tags: one per test sample (e.g.
+    its lighting); every row is then also scored per tag ("by_tag").
     Returns table(...) plus "checkpoints" {row: path} and "evaluations" {row: full evaluation}.
     """
     unknown = [row for row in rows if row not in ROW_ORDER]
@@ -228,6 +260,8 @@ def qualify(general: Detector, quarters: Mapping[int, Sequence[Sample]], *, reci
     _check_quarters(quarters, rows)
     workdir = Path(workdir)
     test = list(quarters[TEST_QUARTER])
+    if test_tags is not None and len(test_tags) != len(test):
+        raise ModelError(f"{len(test_tags)} test tags for {len(test)} test samples; give one tag per test sample")
     evaluations: dict[str, dict[str, Any]] = {}
     checkpoints: dict[str, str] = {}
     sizes: dict[str, int] = {}
@@ -243,7 +277,8 @@ def qualify(general: Detector, quarters: Mapping[int, Sequence[Sample]], *, reci
             checkpoints[row] = str(detector.save(workdir / f"{row}.pt", {"row": row, "train_images": len(samples)}))
         if callback:
             callback(row, None)
-        evaluations[row] = evaluate_on_test(detector, test, iou=iou, rho_c=rho_c, threads=threads, device=device)
+        evaluations[row] = evaluate_on_test(detector, test, iou=iou, rho_c=rho_c, threads=threads, device=device,
+                                            tags=test_tags)
     document = table(evaluations, mode=mode, label_hours=label_hours, train_images=sizes)
     document["recipe"] = recipe.to_dict()
     document["checkpoints"] = checkpoints
@@ -370,6 +405,31 @@ def format_table(document: Mapping[str, Any], where: str = "the test quarter") -
                      f"{count(row, 'bfd'):>12}")
     if any(row["name"] == "QD100" for row in rows):
         lines.append(f"note: {NOT_TESTED}")
+    return "\n".join(lines)
+
+
+def format_by_tag(document: Mapping[str, Any], name: str = "tag") -> str:
+    """Each row's AP per status and TP / FP / BFD on the test images of each tag, one line per
+    row and tag; `name` says what the tags are (e.g. "lighting"). "" when no row is split."""
+    rows = [row for row in document["rows"] if row.get("by_tag")]
+    if not rows:
+        return ""
+    w = max([6] + [len(r["name"]) + 1 for r in rows])
+    t = max([len(name)] + [len(tag) for r in rows for tag in r["by_tag"]])
+    lines = [f"by {name} ({document['mode']} mode, rho_c {document['rho_c']})",
+             f"{'Exp.':<{w}} {name.capitalize():<{t}} {'Images':>6} {'GT':>5} {'AP closed':>9} {'AP open':>7} "
+             f"{'TP (TP%)':>12} {'FP (FP%)':>12} {'BFD (BFD%)':>12}"]
+
+    def count(scores: Mapping[str, Any], kind: str) -> str:
+        share = scores[f"{kind}_pct"]
+        return f"{scores[kind]} ({'--' if share is None else f'{share:.0f}%'})"
+
+    for row in rows:
+        for k, (tag, scores) in enumerate(row["by_tag"].items()):
+            ap = scores["ap"] or {}
+            lines.append(f"{row['name'] if k == 0 else '':<{w}} {tag:<{t}} {scores['images']:>6} {scores['gt']:>5} "
+                         f"{_pct(ap.get('closed')):>9} {_pct(ap.get('open')):>7} "
+                         f"{count(scores, 'tp'):>12} {count(scores, 'fp'):>12} {count(scores, 'bfd'):>12}")
     return "\n".join(lines)
 
 

@@ -160,3 +160,28 @@ class QuarterCount:
     def complete(self) -> bool:
         """Every capture has been looked at (labelled or skipped) and there is at least one."""
         return self.total > 0 and self.labelled + self.skipped == self.total
+
+
+@dataclass(frozen=True)
+class TechnicianWork:
+    """What one technician did in an environment (`Store.technician_work`)."""
+
+    author: str
+    captures_labelled: int  # captures they saved as labelled, whatever happened to them since
+    active_seconds: float  # the labelling time the UI recorded for them
+    changed_by_others: int  # of those captures, how many someone else later saved differently
+
+    @property
+    def active_hours(self) -> float:
+        return self.active_seconds / 3600.0
+
+    @property
+    def captures_per_hour(self) -> float | None:
+        """Captures labelled per active hour, or None when no time was recorded."""
+        return self.captures_labelled / self.active_hours if self.active_seconds > 0 else None
+
+    @property
+    def changed_share(self) -> float | None:
+        """The share (0..1) of their labelled captures that someone else changed afterwards, or
+        None when they labelled none."""
+        return self.changed_by_others / self.captures_labelled if self.captures_labelled else None

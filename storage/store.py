@@ -37,6 +37,7 @@ from storage.records import (
     NewCapture,
     QuarterCount,
     Suggestion,
+    TechnicianWork,
     box_problem,
 )
 from storage.schema import migrate
@@ -460,6 +461,57 @@ class Store:
             [int(env_id), *quarters],
         ).fetchone()[0]
         return total / 3600.0
+
+    def technician_work(self, env_id: int) -> list[TechnicianWork]:
+        """One TechnicianWork per author who saved labels or recorded labelling time in the
+        environment, by name (saves without an author are nobody's).
+
+        A capture counts as labelled by everyone who ever saved it as labelled. It counts as
+        changed by others for an author when, after one of their labelled saves, the first save
+        that left different boxes or another state was someone else's; re-saving the same boxes
+        changes nothing, and correcting oneself is not a change by others.
+        """
+        env_id = int(env_id)
+        seconds = dict(self.db.execute(
+            "SELECT t.author, SUM(t.seconds) FROM label_time t JOIN captures c ON c.id = t.capture_id"
+            " WHERE c.environment_id = ? AND t.author IS NOT NULL GROUP BY t.author", [env_id]).fetchall())
+        saves = self._label_saves(env_id)
+        labelled: dict[str, set[int]] = {}
+        changed: dict[str, set[int]] = {}
+        for capture_id, versions in saves.items():
+            for index, (author, state, boxes) in enumerate(versions):
+                if author is None or state != "labelled":
+                    continue
+                labelled.setdefault(author, set()).add(capture_id)
+                later = next((save for save in versions[index + 1:] if save[1:] != (state, boxes)), None)
+                if later is not None and later[0] != author:
+                    changed.setdefault(author, set()).add(capture_id)
+        return [TechnicianWork(author, len(labelled.get(author, ())), float(seconds.get(author, 0.0)),
+                               len(changed.get(author, ())))
+                for author in sorted(set(seconds) | set(labelled))]
+
+    def _label_saves(self, env_id: int) -> dict[int, list[tuple[str | None, str, tuple]]]:
+        """{capture id: [(author, state, boxes), ...]}: every save of the environment's captures,
+        oldest first (the sets label_history keeps, then the current one); boxes as a sorted
+        tuple of (x1, y1, x2, y2, status), so that equal sets compare equal."""
+        found: dict[int, list[tuple[int, str | None, str, tuple]]] = {}
+        for capture_id, version, state, boxes, author in self.db.execute(
+                "SELECT h.capture_id, h.version, h.state, h.boxes, h.author FROM label_history h"
+                " JOIN captures c ON c.id = h.capture_id WHERE c.environment_id = ? ORDER BY h.id", [env_id]):
+            drawn = tuple(sorted((b["x1"], b["y1"], b["x2"], b["y2"], int(b["status"])) for b in json.loads(boxes)))
+            found.setdefault(capture_id, []).append((version, author, state, drawn))
+        current: dict[int, list[tuple]] = {}
+        for capture_id, *coords, status in self.db.execute(
+                "SELECT b.capture_id, b.x1, b.y1, b.x2, b.y2, b.status FROM boxes b"
+                " JOIN captures c ON c.id = b.capture_id WHERE c.environment_id = ?", [env_id]):
+            current.setdefault(capture_id, []).append((*coords, int(status)))
+        for capture_id, version, state, author in self.db.execute(
+                "SELECT id, version, state, labelled_by FROM captures WHERE environment_id = ? AND version > 0",
+                [env_id]):
+            found.setdefault(capture_id, []).append(
+                (version, author, state, tuple(sorted(current.get(capture_id, [])))))
+        return {capture_id: [save[1:] for save in sorted(versions, key=lambda save: save[0])]
+                for capture_id, versions in found.items()}
 
     def quarter_counts(self, env_id: int) -> dict[int, QuarterCount]:
         """{quarter: QuarterCount} for quarters 1..4 (empty quarters included)."""

@@ -54,3 +54,45 @@ def test_jobs_listed_running_first(store):
 
 def _id(job):
     return job if isinstance(job, int) else job.id
+
+
+def test_rows_by_lighting_when_the_evaluation_was_split(store, tmp_path):
+    from models.evaluation import score
+
+    env = store.environments()[0]
+    results = Results(store)
+    ckpt = store.data_dir / "models" / "m.pt"
+    ckpt.parent.mkdir(exist_ok=True)
+    ckpt.write_bytes(b"checkpoint bytes")
+    gd = results.add_model("general", ckpt)
+    truth = {0: [(10, 10, 40, 90, 0)], 1: [(10, 10, 40, 90, 0), (60, 10, 90, 90, 1)]}
+    predictions = {0: [(10, 10, 40, 90, 0, 0.9)], 1: [(10, 10, 40, 90, 0, 0.9), (100, 10, 130, 90, 1, 0.9)]}
+    results.add_evaluation(gd.id, env.id, "quarter4", score(predictions, truth, tags=["day", "night"])["paper"])
+    (row,) = dashboard.qualification_rows(store, env.id)
+    assert row.by_lighting == (dashboard.LightingScores("day", 1, 1.0, None, 100.0, 0.0, 0.0),
+                               dashboard.LightingScores("night", 1, 1.0, 0.0, 50.0, 0.0, 50.0))
+    text = dashboard.lighting_markdown([row])
+    assert "**By lighting (paper mode, on the test quarter)**" in text
+    assert "| GD | day | 1 | 100.0 | – | 100.0 | 0.0 | 0.0 |" in text
+    assert "|  | night | 1 | 100.0 | 0.0 | 50.0 | 0.0 | 50.0 |" in text
+    # Not split (one lighting, or a worker that did not pass them): no lighting table at all.
+    results.add_evaluation(gd.id, env.id, "quarter4", score(predictions, truth)["paper"])
+    (row,) = dashboard.qualification_rows(store, env.id)
+    assert row.by_lighting == () and dashboard.lighting_markdown([row]) == ""
+
+
+def test_technicians_table(store, jpeg):
+    from storage import Box
+
+    env = store.environments()[0]
+    assert dashboard.technicians_markdown(dashboard.technicians(store, env.id)) == "_No labels saved yet._"
+    caps = [store.add_capture(env.id, jpeg(seed=i)) for i in range(4)]
+    for capture in caps:
+        store.save_boxes(capture.id, [Box(10, 10, 50, 90, 0)], author="ana", base_version=0)
+        store.record_label_time(capture.id, 450.0, "ana")  # 4 x 7.5 min = 0.5 h
+    store.save_boxes(caps[0].id, [Box(12, 10, 50, 90, 0)], author="b|en", base_version=1)
+    store.record_label_time(caps[0].id, 360.0, "b|en")
+    text = dashboard.technicians_markdown(dashboard.technicians(store, env.id))
+    assert text.splitlines() == [
+        "| technician | labelled | active h | per hour | changed by others |", "|---|---|---|---|---|",
+        "| ana | 4 | 0.50 | 8.0 | 1 (25 %) |", "| b\\|en | 1 | 0.10 | 10.0 | 0 (0 %) |"]

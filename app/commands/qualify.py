@@ -18,7 +18,15 @@ from pathlib import Path
 from typing import Any
 
 from app.commands.options import add_device_option, recipe_with
-from app.datasets import coco_folders, coco_quarters, coco_samples, environment_quarters
+from app.datasets import (
+    coco_folders,
+    coco_lighting,
+    coco_quarters,
+    coco_samples,
+    environment_lighting,
+    environment_quarters,
+    lighting_tags,
+)
 from app.errors import UsageError
 from storage.results import MODES
 
@@ -98,7 +106,8 @@ def evaluate_command(args) -> int:
     if not samples:
         raise UsageError(f"{' '.join(args.dataset)} holds no images; give a COCO folder with labelled images")
     model, detector = _detector(args.model)
-    evaluation = evaluate_detector(detector, samples, iou=args.iou, rho_c=args.rho_c, device=args.device)
+    evaluation = evaluate_detector(detector, samples, iou=args.iou, rho_c=args.rho_c, device=args.device,
+                                   tags=lighting_tags(samples, coco_lighting(args.dataset)))
     name = model.stem
     fields = row(name, evaluation, mode=args.mode)
     document: dict[str, Any] = {
@@ -115,10 +124,28 @@ def evaluate_command(args) -> int:
         "sweep": evaluation["sweep"],
     }
     text = format_row(name, evaluation, mode=args.mode)
+    by_lighting = format_by_lighting({"rows": [fields], "mode": args.mode, "rho_c": evaluation["rho_c"]})
+    if by_lighting:
+        text += "\n\n" + by_lighting
     if args.sweep:
         text += "\n\n" + format_sweep(evaluation["sweep"])
     emit(args, document, text)
     return 0
+
+
+def format_by_lighting(document: dict[str, Any]) -> str:
+    """The rows' scores on day and night images apart (models.protocol.format_by_tag), or ""
+    when the images were not split by lighting."""
+    from models.protocol import format_by_tag
+
+    return format_by_tag(document, "lighting")
+
+
+def format_qualification(document: dict[str, Any]) -> str:
+    """One building's table in the paper's layout, then its rows by lighting when split."""
+    from models.protocol import format_table
+
+    return "\n\n".join(part for part in (format_table(document), format_by_lighting(document)) if part)
 
 
 def format_sweep(sweep: list[dict[str, Any]]) -> str:
@@ -141,7 +168,7 @@ def format_sweep(sweep: list[dict[str, Any]]) -> str:
 
 def qualify_command(args) -> int:
     from app.cli import emit
-    from models.protocol import TEST_QUARTER, aggregate, format_aggregate, format_table
+    from models.protocol import TEST_QUARTER, aggregate, format_aggregate
 
     _check_scoring(args)
     if args.epochs is not None and args.epochs < 1:
@@ -153,6 +180,7 @@ def qualify_command(args) -> int:
         store = Store.open(args.data)
         try:
             quarters, hours = environment_quarters(store, args.env)
+            lighting = environment_lighting(store, store.environment(args.env).id)
             path = args.model or str(general_checkpoint(store, WorkerSettings.load(store)))
             data_dir = store.data_dir
         finally:
@@ -161,9 +189,9 @@ def qualify_command(args) -> int:
             raise UsageError(f"environment {args.env!r} has no labelled image in the test quarter (4); "
                              "label quarter 4 first (the UI shows it first)")
         model, general = _detector(path)
-        document = _qualify_one(args, _file_tag(model), general, quarters, args.env, data_dir, hours)
+        document = _qualify_one(args, _file_tag(model), general, quarters, args.env, data_dir, hours, lighting)
         document.update({"model": str(model), "source": {"env": args.env}})
-        emit(args, document, format_table(document))
+        emit(args, document, format_qualification(document))
         return 0
 
     # One or more buildings' COCO folders, each qualified on its own seeded quarters.
@@ -171,20 +199,21 @@ def qualify_command(args) -> int:
     if args.workdir and len(folders) > 1:
         raise UsageError("--workdir takes one building; leave it out to give each building its own")
     splits = {folder: coco_quarters(folder, args.seed) for folder in folders}  # all checked first
+    lighting = coco_lighting([str(folder) for folder in folders])
     model, general = _detector(args.model)
     model_tag = _file_tag(model)
     documents = []
     for folder, quarters in splits.items():
         if len(folders) > 1:
             sys.stderr.write(f"== {folder.name}\n")
-        document = _qualify_one(args, model_tag, general, quarters, folder.name, Path(args.data), None)
+        document = _qualify_one(args, model_tag, general, quarters, folder.name, Path(args.data), None, lighting)
         document.update({"model": str(model), "source": {"dataset": str(folder)}})
         documents.append(document)
     if len(documents) == 1:
-        emit(args, documents[0], format_table(documents[0]))
+        emit(args, documents[0], format_qualification(documents[0]))
         return 0
     summary = {**aggregate(documents), "model": str(model), "seed": args.seed, "buildings": documents}
-    text = "\n\n".join([f"== {Path(d['source']['dataset']).name}\n{format_table(d)}" for d in documents]
+    text = "\n\n".join([f"== {Path(d['source']['dataset']).name}\n{format_qualification(d)}" for d in documents]
                        + [format_aggregate(summary)])
     emit(args, summary, text)
     return 0
@@ -198,9 +227,11 @@ def _file_tag(model: Path) -> str:
 
 
 def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name: str, data_dir: Path,
-                 label_hours: dict[int, float] | None) -> dict[str, Any]:
-    """models.protocol.qualify on one environment's quarters, with progress on stderr."""
-    from models.protocol import ROW_ORDER, qualify, ready_rows
+                 label_hours: dict[int, float] | None, lighting: dict[str, str]) -> dict[str, Any]:
+    """models.protocol.qualify on one environment's quarters, with progress on stderr; the test
+    quarter is scored by lighting too when it holds day and night images (`lighting`: {image
+    file: lighting})."""
+    from models.protocol import ROW_ORDER, TEST_QUARTER, qualify, ready_rows
     from models.recipes import qualified_recipe
     from models.train import samples_digest
 
@@ -235,7 +266,7 @@ def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name:
     document = qualify(general, quarters, recipe=recipe, workdir=workdir, callback=report, rows=ready,
                        device=args.device,
                        mode=args.mode, iou=args.iou, rho_c=args.rho_c, threads=args.threads, seed=args.seed,
-                       label_hours=label_hours)
+                       label_hours=label_hours, test_tags=lighting_tags(quarters[TEST_QUARTER], lighting))
     evaluations = document.pop("evaluations")
     document.update({
         "name": name,

@@ -1,4 +1,5 @@
-"""The qualification dashboard of one client: jobs with live progress, the table, the plot.
+"""The qualification dashboard of one client: jobs with live progress, the table, the plot, the
+rows by lighting (when the test quarter holds day and night captures) and the technicians.
 
 The rows come straight from what the worker stores (the job queue, its models and evaluations);
 `Dashboard.refresh()` is called every couple of seconds and only touches the GUI when
@@ -15,15 +16,30 @@ import numpy as np
 import viser
 
 from app import deployment
+from app.report import technicians
 from models.protocol import ROW_ORDER, TRAINING_QUARTERS, fraction
 from storage import Store
 from storage.quarters import TEST_QUARTER
 from storage.queue import JobQueue
+from storage.records import TechnicianWork
 from storage.results import ModelRecord, Results
 
 # Quarters whose labelling each row paid for (the test quarter for GD, the training data else).
 ROW_QUARTERS = {"GD": (TEST_QUARTER,), **TRAINING_QUARTERS}
 MAX_JOB_BARS = 6
+
+
+@dataclass(frozen=True)
+class LightingScores:
+    """One row's scores on the test captures of one lighting."""
+
+    lighting: str
+    images: int
+    ap_closed: float | None
+    ap_open: float | None
+    tp_pct: float | None
+    fp_pct: float | None
+    bfd_pct: float | None
 
 
 @dataclass(frozen=True)
@@ -36,6 +52,7 @@ class Row:
     bfd_pct: float | None
     label_hours: float
     stale: bool
+    by_lighting: tuple[LightingScores, ...] = ()  # empty unless the evaluation was split by lighting
 
 
 def active_jobs(store: Store, limit: int = MAX_JOB_BARS) -> list[dict]:
@@ -46,7 +63,8 @@ def active_jobs(store: Store, limit: int = MAX_JOB_BARS) -> list[dict]:
 
 
 def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[Row]:
-    """The latest evaluation of each model of the protocol on this environment's test quarter."""
+    """The latest evaluation of each model of the protocol on this environment's test quarter,
+    with its scores per lighting when the evaluation was split."""
     results = Results(store)
     models: dict[int, ModelRecord] = {}
     found: dict[str, Row] = {}
@@ -56,7 +74,8 @@ def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[R
         name = models[e.model_id].row_name
         if name in ROW_QUARTERS:
             found[name] = Row(name, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct,
-                              store.label_hours(env_id, ROW_QUARTERS[name]), e.stale)
+                              store.label_hours(env_id, ROW_QUARTERS[name]), e.stale,
+                              _by_lighting((e.result or {}).get("by_tag") or {}))
     return [found[n] for n in ROW_ORDER if n in found]
 
 
@@ -75,6 +94,47 @@ def table_markdown(rows: list[Row]) -> str:
         previous = r
     if any(r.name == "QD100" for r in rows):
         lines.append("\n¹ QD100 trains on the test quarter too: it has no honest test set.")
+    return "\n".join(lines)
+
+
+def _by_lighting(by_tag: dict) -> tuple[LightingScores, ...]:
+    """A stored paper-mode "by_tag" ({lighting: scores}) as LightingScores, in its order."""
+    found = []
+    for lighting, scores in by_tag.items():
+        ap = scores.get("ap") or {}
+        found.append(LightingScores(lighting, scores.get("images") or 0, ap.get("closed"), ap.get("open"),
+                                    scores.get("tp_pct"), scores.get("fp_pct"), scores.get("bfd_pct")))
+    return tuple(found)
+
+
+def lighting_markdown(rows: list[Row]) -> str:
+    """Each row's AP and TP / FP / BFD on day and night test captures apart; "" when no row's
+    evaluation was split by lighting."""
+    split = [r for r in rows if r.by_lighting]
+    if not split:
+        return ""
+    lines = ["**By lighting (paper mode, on the test quarter)**", "",
+             "| model | lighting | images | AP closed | AP open | TP % | FP % | BFD % |",
+             "|---|---|---|---|---|---|---|---|"]
+    for r in split:
+        for k, s in enumerate(r.by_lighting):
+            lines.append("| " + " | ".join([
+                r.name if k == 0 else "", s.lighting, str(s.images), _pct(s.ap_closed), _pct(s.ap_open),
+                _num(s.tp_pct), _num(s.fp_pct), _num(s.bfd_pct)]) + " |")
+    return "\n".join(lines)
+
+
+def technicians_markdown(works: list[TechnicianWork]) -> str:
+    """One line per technician: captures labelled, active hours, captures per hour, and the
+    captures someone else changed afterwards (count and share)."""
+    if not works:
+        return "_No labels saved yet._"
+    lines = ["| technician | labelled | active h | per hour | changed by others |", "|---|---|---|---|---|"]
+    for w in works:
+        share = "" if w.changed_share is None else f" ({100 * w.changed_share:.0f} %)"
+        name = html.escape(w.author).replace("|", "\\|")  # a name must not end the table's cell
+        lines.append("| " + " | ".join([name, str(w.captures_labelled), f"{w.active_hours:.2f}",
+                                        _num(w.captures_per_hour), f"{w.changed_by_others}{share}"]) + " |")
     return "\n".join(lines)
 
 
@@ -118,6 +178,9 @@ class Dashboard:
              {"label": "AP open %", "stroke": "green", "width": 2}),
             title="AP vs labelled data", scales={"x": {"time": False, "range": [0, 75]}, "y": {"range": [0, 100]}},
             aspect=1.6)
+        self.lighting = gui.add_markdown("", visible=False)
+        gui.add_markdown("**Technicians**")
+        self.technicians = gui.add_markdown(technicians_markdown([]))
         self.download = gui.add_button("Download the deployed model", disabled=True)
         self.download.on_click(lambda event: self._send_model(event.client, "pt"))
         self.download_onnx = gui.add_button("Download it for the robot (ONNX)", disabled=True)
@@ -129,7 +192,8 @@ class Dashboard:
         jobs = active_jobs(self.store)
         rows = qualification_rows(self.store, self.env_id)
         model = deployed_model(self.store, self.env_id)
-        shown = (json.dumps(jobs, default=str), rows, str(model))
+        works = technicians(self.store, self.env_id)
+        shown = (json.dumps(jobs, default=str), rows, str(model), works)
         if shown == self._shown:
             return
         self._shown = shown
@@ -144,6 +208,9 @@ class Dashboard:
                 bar.color = {"failed": "red", "done": "green"}.get(job["state"], "blue")
             self.no_jobs.visible = not jobs
             self.table.content = table_markdown(rows)
+            self.lighting.content = lighting_markdown(rows)
+            self.lighting.visible = bool(self.lighting.content)
+            self.technicians.content = technicians_markdown(works)
             x, closed, opened = plot_data(rows)
             if len(x):
                 self.plot.data = (x, closed, opened)

@@ -295,3 +295,33 @@ def test_dashboard_table_and_deployed_model_download(ui, labelled_store):
         path = download.value.path()
         assert download.value.suggested_filename == "qd25.pt"
         assert open(path, "rb").read() == b"a qualified checkpoint"
+
+
+def test_dashboard_shows_rows_by_lighting_and_the_technicians(ui, labelled_store):
+    from models.evaluation import score
+    from storage.results import Results
+
+    store = labelled_store
+    env = store.environments()[0]
+    results = Results(store)
+    ckpt = store.data_dir / "models" / "gd.pt"
+    ckpt.parent.mkdir(exist_ok=True)
+    ckpt.write_bytes(b"a general checkpoint")
+    gd = results.add_model("general", ckpt)
+    truth = {0: [(10, 10, 40, 90, 0)], 1: [(10, 10, 40, 90, 0), (60, 10, 90, 90, 1)]}
+    predictions = {0: [(10, 10, 40, 90, 0, 0.9)], 1: [(10, 10, 40, 90, 0, 0.9), (100, 10, 130, 90, 1, 0.9)]}
+    results.add_evaluation(gd.id, env.id, "quarter4", score(predictions, truth, tags=["day", "night"])["paper"])
+    first = store.captures(env.id)[0]
+    store.save_boxes(first.id, [Box(10, 10, 50, 90, DoorStatus.CLOSED)], author="ana", base_version=0)
+    store.record_label_time(first.id, 1800.0, "ana")
+    store.save_boxes(first.id, [Box(12, 10, 50, 90, DoorStatus.CLOSED)], author="ben", base_version=1)
+    with browser_page(ui.url) as tech:
+        tech.sign_in("hal")
+        tech.wait_text(r"Capture 1 / 8")
+        tech.page.get_by_role("tab", name="Dashboard").click()
+        tech.wait_text(r"By lighting \(paper mode, on the test quarter\)")
+        tech.wait_text(r"day\s+1\s+100\.0\s+–\s+100\.0\s+0\.0\s+0\.0")
+        tech.wait_text(r"night\s+1\s+100\.0\s+0\.0\s+50\.0\s+0\.0\s+50\.0")
+        tech.wait_text(r"ana\s+1\s+0\.50\s+2\.0\s+1 \(100 %\)")
+        tech.wait_text(r"ben\s+1\s+0\.00\s+–\s+0 \(0 %\)")
+        tech.shot("19-dashboard-lighting-technicians")
