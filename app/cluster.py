@@ -79,8 +79,7 @@ class Finished:
 
 def task_options(cpus: int, gpu: bool = False) -> dict[str, Any]:
     """The Ray resources a job's task asks for: `cpus` CPUs, and one GPU when the compute runs
-    on CUDA. Today the compute runs on the CPU; a worker whose jobs train on a GPU passes
-    gpu=True here, so that Ray places the task on a node with a free GPU."""
+    on CUDA (Ray then places the task on a node with a free GPU and shows it that one only)."""
     return {"num_cpus": cpus, "num_gpus": 1 if gpu else 0, "max_retries": 0, "retry_exceptions": False}
 
 
@@ -89,19 +88,25 @@ def task_options(cpus: int, gpu: bool = False) -> dict[str, Any]:
 class RayCompute:
     """Runs a job's compute as a Ray task on the cluster this process is connected to."""
 
-    def __init__(self, cpus: int = 1, *, owns_connection: bool = False):
+    def __init__(self, cpus: int = 1, *, owns_connection: bool = False, gpu: bool = False):
         self.cpus = cpus
         self.owns_connection = owns_connection
+        self.gpu = gpu                               # each task asks for a GPU and trains on it
+        self.device = "cuda" if gpu else "cpu"       # what the tasks run on, and pre-labels here
 
     @classmethod
-    def connect(cls, address: str, *, cpus: int = 1) -> "RayCompute":
+    def connect(cls, address: str, *, cpus: int = 1, device: str = "auto") -> "RayCompute":
         """Join the Ray cluster at `address` ("auto": the one started on this machine by `ray
         start --head`; else HOST:PORT or ray://HOST:PORT). A process already connected (a test's
-        `ray.init`) keeps its connection. Returns the engine; UsageError when no cluster answers."""
+        `ray.init`) keeps its connection. `device`: "cuda" (or "cuda:N") asks each task for a
+        GPU, "auto" does when the cluster has any, "cpu" never. Returns the engine; UsageError
+        when no cluster answers."""
         if cpus < 1:
             raise UsageError(f"a Ray task needs at least 1 CPU, got {cpus}")
+        if device not in ("auto", "cpu") and not device.startswith("cuda"):
+            raise UsageError(f"--device {device}: on a Ray cluster use auto, cpu or cuda")
         if ray.is_initialized():
-            return cls(cpus)
+            return cls(cpus, gpu=_wants_gpu(device))
         try:
             ray.init(address=address, namespace="doorqual", log_to_driver=True)
         except (ConnectionError, RuntimeError, ValueError) as error:
@@ -110,12 +115,12 @@ class RayCompute:
                              "each GPU node (docs/worker.md)") from None
         resources = ray.cluster_resources()
         log.info("connected to Ray at %s: %s CPUs, %s GPUs", address, resources.get("CPU", 0), resources.get("GPU", 0))
-        return cls(cpus, owns_connection=True)
+        return cls(cpus, owns_connection=True, gpu=_wants_gpu(device))
 
     def evaluate(self, work: EvaluateWork, report: StepReport, check: Callable[[], None]) -> dict[str, Any]:
         """The evaluation of the model file on the test samples, computed on the cluster."""
-        stream = evaluate_task.options(**task_options(self.cpus)).remote(
-            work.model_file.read_bytes(), ship(work.test), self.cpus)
+        stream = evaluate_task.options(**task_options(self.cpus, self.gpu)).remote(
+            work.model_file.read_bytes(), ship(work.test), self.cpus, work.test_tags, self.device)
         with closing(_events(stream, check)) as events:
             for event in events:
                 if isinstance(event, Step):
@@ -129,9 +134,10 @@ class RayCompute:
         epoch checkpoint into the job's work directory and the model to `work.out`. Returns
         its evaluation."""
         last = work.workdir / "last.pt"
-        stream = qualify_task.options(**task_options(self.cpus)).remote(
+        stream = qualify_task.options(**task_options(self.cpus, self.gpu)).remote(
             work.parent_file.read_bytes(), ship(work.training), ship(work.test), work.recipe.to_dict(),
-            work.seed, self.cpus, last.read_bytes() if last.is_file() else None, work.meta)
+            work.seed, self.cpus, last.read_bytes() if last.is_file() else None, work.meta, work.test_tags,
+            self.device)
         with closing(_events(stream, check)) as events:
             for event in events:
                 if isinstance(event, Step):
@@ -147,6 +153,12 @@ class RayCompute:
         """Leave the cluster when this engine joined it."""
         if self.owns_connection and ray.is_initialized():
             ray.shutdown()
+
+
+def _wants_gpu(device: str) -> bool:
+    if device.startswith("cuda"):
+        return True
+    return device == "auto" and ray.cluster_resources().get("GPU", 0) > 0
 
 
 def ship(samples) -> list[ShippedSample]:
@@ -226,24 +238,26 @@ def _first_line(error: BaseException) -> str:
 # --- the node's side ----------------------------------------------------------------------------
 
 @ray.remote
-def evaluate_task(weights: bytes, test: list[ShippedSample], threads: int) -> Iterator[Any]:
+def evaluate_task(weights: bytes, test: list[ShippedSample], threads: int, tags: list[str] | None = None,
+                  device: str = "cpu") -> Iterator[Any]:
     """Streams `Step`s, then `Finished(evaluation)`."""
     from models import Detector
 
     with tempfile.TemporaryDirectory(prefix="doorqual-evaluate-") as scratch:
         root = Path(scratch)
-        detector = Detector.load(_write(root / "model.pt", weights))
+        detector = Detector.load(_write(root / "model.pt", weights)).to(device)
         samples = _unpack(test, root / "test")
 
         def compute(report: StepReport) -> Finished:
-            return Finished(evaluate_samples(detector, samples, start=0.0, report=report))
+            return Finished(evaluate_samples(detector, samples, start=0.0, report=report, tags=tags))
 
         yield from _run_streaming(compute, threads, lambda step: None)
 
 
 @ray.remote
 def qualify_task(parent: bytes, training: list[ShippedSample], test: list[ShippedSample], recipe: dict[str, Any],
-                 seed: int, threads: int, resume: bytes | None, meta: dict[str, Any]) -> Iterator[Any]:
+                 seed: int, threads: int, resume: bytes | None, meta: dict[str, Any],
+                 tags: list[str] | None = None, device: str = "cpu") -> Iterator[Any]:
     """Streams `Step`s and an `EpochCheckpoint` after each epoch, then `Finished(evaluation,
     weights)`: the qualified detector's checkpoint file with `meta`."""
     from models import Detector
@@ -261,7 +275,8 @@ def qualify_task(parent: bytes, training: list[ShippedSample], test: list[Shippe
 
         def compute(report: StepReport) -> Finished:
             detector, evaluation = qualify_samples(general, train_samples, test_samples, Recipe.from_dict(recipe),
-                                                   workdir, seed=seed, threads=threads, report=report)
+                                                   workdir, seed=seed, threads=threads, report=report, tags=tags,
+                                                   device=device)
             return Finished(evaluation, detector.save(root / "qualified.pt", meta).read_bytes())
 
         def checkpoint_of(step: Step) -> EpochCheckpoint | None:

@@ -46,6 +46,7 @@ class EvaluateWork:
 
     model_file: Path
     test: list[Sample]
+    test_tags: list[str] | None = None   # each test sample's lighting, when day and night both are
 
 
 @dataclass(frozen=True)
@@ -61,11 +62,14 @@ class QualifyWork:
     workdir: Path             # this job's epoch checkpoints on the worker's machine
     out: Path                 # where the qualified model's checkpoint goes
     meta: dict[str, Any]      # written into that checkpoint
+    test_tags: list[str] | None = None
 
 
-def evaluate_samples(detector: Detector, test: list[Sample], *, start: float, report: StepReport) -> dict[str, Any]:
-    """models.evaluation's score of `detector` on `test`, reporting progress from `start` to 1
-    after each batch. Returns the evaluation (both modes, robot metrics, the sweep)."""
+def evaluate_samples(detector: Detector, test: list[Sample], *, start: float, report: StepReport,
+                     tags: list[str] | None = None) -> dict[str, Any]:
+    """models.evaluation's score of `detector` on `test` (split by `tags`, one per sample, when
+    given), reporting progress from `start` to 1 after each batch. Returns the evaluation (both
+    modes, robot metrics, the sweep)."""
     from models import evaluation
 
     report(Step(start, force=True))
@@ -74,13 +78,15 @@ def evaluate_samples(detector: Detector, test: list[Sample], *, start: float, re
         report(Step(start + (1 - start) * done / total))
 
     predictions = evaluation.predict_samples(detector, test, callback=on_batch)
-    return evaluation.score(predictions, evaluation.ground_truth(test))
+    return evaluation.score(predictions, evaluation.ground_truth(test), tags=tags)
 
 
 def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample], recipe: Recipe, workdir: Path, *,
-                    seed: int, threads: int | None, report: StepReport) -> tuple[Detector, dict[str, Any]]:
-    """Fine-tune a copy of `parent` on `training` (epoch checkpoints in `workdir`, resumed from
-    there), then evaluate it on `test`. Returns (the qualified detector, its evaluation)."""
+                    seed: int, threads: int | None, report: StepReport, tags: list[str] | None = None,
+                    device: str = "cpu") -> tuple[Detector, dict[str, Any]]:
+    """Fine-tune a copy of `parent` on `training` on `device` (epoch checkpoints in `workdir`,
+    resumed from there), then evaluate it on `test`. Returns (the qualified detector, its
+    evaluation)."""
     from models.protocol import fine_tune
 
     def on_progress(progress: Progress) -> None:
@@ -89,27 +95,32 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
         report(Step(TRAINING_SHARE * progress.fraction, progress.epoch, progress.epochs, progress.loss,
                     progress.eta_s, force=progress.epoch_done, checkpointed=progress.epoch_done))
 
-    detector = fine_tune(parent, training, recipe, workdir, callback=on_progress, threads=threads, seed=seed)
-    return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report)
+    detector = fine_tune(parent, training, recipe, workdir, callback=on_progress, threads=threads, seed=seed,
+                         device=device)
+    return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report, tags=tags)
 
 
 class LocalCompute:
-    """Runs a job's compute in the worker's own process, on its torch threads."""
+    """Runs a job's compute in the worker's own process, on its torch threads and `device`
+    (models.device: auto takes a CUDA GPU when there is one)."""
 
-    def __init__(self, threads: int | None = None):
+    def __init__(self, threads: int | None = None, device: str = "auto"):
         self.threads = threads
+        self.device = device
 
     def evaluate(self, work: EvaluateWork, report: StepReport, check: Callable[[], None]) -> dict[str, Any]:
         """The evaluation of the model file on the test samples."""
         from models import Detector
 
-        return evaluate_samples(Detector.load(work.model_file), work.test, start=0.0, report=report)
+        return evaluate_samples(Detector.load(work.model_file).to(self.device), work.test, start=0.0,
+                                report=report, tags=work.test_tags)
 
     def qualify(self, work: QualifyWork, report: StepReport, check: Callable[[], None]) -> dict[str, Any]:
         """Fine-tunes in the job's work directory, saves the model to `work.out`; returns its
         evaluation."""
         detector, evaluation = qualify_samples(work.parent, work.training, work.test, work.recipe, work.workdir,
-                                               seed=work.seed, threads=self.threads, report=report)
+                                               seed=work.seed, threads=self.threads, report=report,
+                                               tags=work.test_tags, device=self.device)
         detector.save(work.out, work.meta)
         return evaluation
 

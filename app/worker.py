@@ -41,7 +41,7 @@ from typing import Any, Callable, Protocol
 
 import torch
 
-from app.datasets import environment_samples
+from app.datasets import environment_lighting, environment_samples, lighting_tags
 from app.errors import UsageError
 from app.job_compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.settings import WorkerSettings, general_checkpoint
@@ -89,22 +89,26 @@ def default_threads() -> int:
 
 def run_worker(data_dir: str | Path, *, threads: int | None = None, stop_event: threading.Event | None = None,
                name: str | None = None, exit_when_idle: bool = False, max_jobs: int | None = None,
-               ray_address: str | None = None) -> int:
+               ray_address: str | None = None, device: str = "auto") -> int:
     """Run jobs from the data directory's queue until SIGTERM / `stop_event` (or, with
     `exit_when_idle`, until no job is queued or running; with `max_jobs`, after that many).
     `threads` caps torch's threads so a UI on the same machine stays responsive (default: all
     cores but one). With `ray_address` ("auto", HOST:PORT), evaluate and qualify jobs run as
-    Ray tasks of `threads` CPUs each (default 1) on that cluster. Returns the number of jobs
-    this worker finished, failed or handed back."""
+    Ray tasks of `threads` CPUs each (default 1) on that cluster. `device` is where the compute
+    runs (models.device; with Ray: "auto" or "cuda" asks each task for a GPU when the cluster
+    has one). Returns the number of jobs this worker finished, failed or handed back."""
     if threads is not None and threads < 1:
         raise UsageError(f"--threads must be at least 1, got {threads}")
     compute: Compute
     if ray_address is None:
-        compute = LocalCompute(threads or default_threads())
+        from models.device import resolve_device
+
+        resolve_device(device)   # a device that is not here fails now, not in the first job
+        compute = LocalCompute(threads or default_threads(), device)
     else:
         from app.cluster import RayCompute
 
-        compute = RayCompute.connect(ray_address, cpus=threads or 1)
+        compute = RayCompute.connect(ray_address, cpus=threads or 1, device=device)
     threads = threads or default_threads()  # with Ray, for the jobs that stay here (pre-labels)
     stop = stop_event or threading.Event()
     try:
@@ -289,15 +293,17 @@ class Heartbeat:
 
 # --- data from the store ------------------------------------------------------------------------
 
-def test_set(store: Store, env_id: int) -> tuple[list[Sample], str]:
-    """The test quarter's samples and the fingerprint of their labels, read together."""
+def test_set(store: Store, env_id: int) -> tuple[list[Sample], str, list[str] | None]:
+    """The test quarter's samples, the fingerprint of their labels (read together) and each
+    sample's lighting when the quarter has day and night captures (else None)."""
     with store.transaction():
         found = environment_samples(store, env_id, (TEST_QUARTER,))
         fingerprint = store.label_fingerprint(env_id, (TEST_QUARTER,))
+        tags = lighting_tags(found, environment_lighting(store, env_id))
     if not found:
         raise UsageError(f"the test quarter (4) of environment {env_id} has no labelled image; "
                          "label some of its captures instead of skipping them all")
-    return found, fingerprint
+    return found, fingerprint, tags
 
 
 def model_file(results: Results, model: ModelRecord) -> Path:
@@ -336,8 +342,9 @@ def evaluate_job(ctx: JobContext) -> None:
         raise UsageError("this baseline job was queued while no general detector was configured; "
                          "it is queued again by itself now that there is one")
     model = results.model(int(payload["model_id"]))
-    test, fingerprint = test_set(ctx.store, env.id)
-    evaluation = ctx.compute.evaluate(EvaluateWork(model_file(results, model), test), ctx.report_step, ctx.check)
+    test, fingerprint, tags = test_set(ctx.store, env.id)
+    evaluation = ctx.compute.evaluate(EvaluateWork(model_file(results, model), test, tags), ctx.report_step,
+                                      ctx.check)
     with ctx.store.transaction():
         ids = _record_evaluation(results, model, env.id, evaluation, fingerprint, ctx.job.id)
         ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
@@ -356,7 +363,7 @@ def qualify_job(ctx: JobContext) -> None:
     with store.transaction():  # the training labels and their fingerprint, read together
         training = environment_samples(store, env.id, quarters)
         trained_on = training_fingerprint(store, env.id, general, fraction)
-    test, tested_on = test_set(store, env.id)
+    test, tested_on, tags = test_set(store, env.id)
     parent = load_detector(results, general)
     recipe = recipe_for(parent, ctx.settings)
     # One work directory per job, labels and recipe: a retry resumes; a change starts afresh.
@@ -370,7 +377,7 @@ def qualify_job(ctx: JobContext) -> None:
     path = store.data_dir / "models" / f"env-{env.id}" / f"{name.lower()}-job{ctx.job.id}.pt"
     work = QualifyWork(parent, model_file(results, general), training, test, recipe, ctx.settings.seed, workdir,
                        path, {"row": name, "environment": env.name, "train_images": len(training),
-                              "fingerprint": trained_on})
+                              "fingerprint": trained_on}, tags)
     evaluation = ctx.compute.qualify(work, ctx.report_step, ctx.check)
     hours = store.label_hours(env.id, quarters)
     with store.transaction():
@@ -390,7 +397,7 @@ def prelabel_job(ctx: JobContext) -> None:
     payload, results, store = ctx.job.payload, ctx.results, ctx.store
     env = store.environment(int(payload["environment_id"]))
     model = results.model(int(payload["model_id"]))
-    detector = load_detector(results, model)
+    detector = load_detector(results, model).to(ctx.compute.device)
     pending = store.captures_to_prelabel(env.id, model.label)
     for start in range(0, len(pending), PREDICT_BATCH):
         ctx.report(start / max(1, len(pending)))

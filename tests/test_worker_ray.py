@@ -135,7 +135,7 @@ def test_jobs_run_as_ray_tasks_and_a_killed_task_resumes_from_its_epoch_checkpoi
     assert trained.meta["row"] == "QD25" and trained.meta["train_images"] == qualify.result["train_images"]
     assert [h["epoch"] for h in trained.meta["history"]] == list(range(1, EPOCHS + 1))
     assert [r["name"] for r in build_report(store, qualifying)["rows"]] == ["GD", "QD25"]
-    test, _ = local_worker.test_set(store, qualifying.id)
+    test, _, _ = local_worker.test_set(store, qualifying.id)
     for model, job in ((gd, evaluate), (qd, qualify)):
         rows = results.evaluations(model_id=model.id)
         assert sorted(r.mode for r in rows) == sorted(MODES) and {r.job_id for r in rows} == {job.id}

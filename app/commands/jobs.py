@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 
+from app.commands.options import add_device_option
 from storage.results import MODES
 
 
@@ -13,6 +14,7 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     worker.add_argument("--threads", type=int, default=None, metavar="N",
                         help="torch threads for training (default: all cores but one, for the UI); "
                              "with --ray, the CPUs each Ray task asks for (default 1)")
+    add_device_option(worker)
     worker.add_argument("--ray", default=None, metavar="auto|ADDRESS",
                         help="run evaluations and fine-tunings as tasks on this Ray cluster "
                              "(auto: the one `ray start --head` started here; else HOST:PORT)")
@@ -62,7 +64,8 @@ def worker_command(args) -> int:
     if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
-    run_worker(args.data, threads=args.threads, exit_when_idle=args.until_idle, ray_address=args.ray)
+    run_worker(args.data, threads=args.threads, exit_when_idle=args.until_idle, ray_address=args.ray,
+               device=args.device)
     return 0
 
 

@@ -29,6 +29,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     serve.add_argument("--no-worker", action="store_true", help="don't start a worker process")
     serve.add_argument("--ray", default=None, metavar="auto|ADDRESS",
                        help="the worker runs its jobs' compute on this Ray cluster (`doorqual worker --ray`)")
+    serve.add_argument("--device", default="auto", metavar="DEVICE",
+                       help="where the worker trains and evaluates (`doorqual worker --device`; default auto)")
     serve.set_defaults(func=serve_command)
 
     token = subparsers.add_parser("token", help="robot upload tokens")
@@ -168,9 +170,9 @@ def check_bind(host: str, has_users: bool, local_mode: bool) -> None:
                          "`doorqual serve --no-login` to label on this machine without one")
 
 
-def _start_worker(data: str, ray_address: str | None = None) -> subprocess.Popen:
+def _start_worker(data: str, ray_address: str | None = None, device: str = "auto") -> subprocess.Popen:
     ray = ["--ray", ray_address] if ray_address else []
-    return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", "--data", data, *ray])
+    return subprocess.Popen([sys.executable, "-m", "app.cli", "worker", "--data", data, "--device", device, *ray])
 
 
 def _stop_worker(worker: subprocess.Popen | None) -> None:
@@ -220,7 +222,7 @@ def serve_command(args) -> None:
             env = ensure_demo(store)
             sys.stderr.write(f"doorqual serve: demo environment {env.name!r} ready\n")
         ui = start_ui(Path(args.data), port=0)
-        worker = None if args.no_worker else _start_worker(args.data, args.ray)
+        worker = None if args.no_worker else _start_worker(args.data, args.ray, args.device)
         app = create_app(args.data, ui_port=ui.port, local_mode=local_mode)
         server = uvicorn.Server(uvicorn.Config(app, log_level="warning", proxy_headers=True))
         shown = "127.0.0.1" if args.host in ("0.0.0.0", "::") else args.host
