@@ -1,4 +1,6 @@
 """The labelling state machine over a real Store (app/ui/session.py): what a browser tab does."""
+from dataclasses import replace
+
 import cv2
 import numpy as np
 import pytest
@@ -407,3 +409,61 @@ def test_a_suggestion_is_hidden_from_an_iou_of_0_7_with_a_labelled_box():
     under = Suggestion(Box(0, 0, 100, 69, DoorStatus.CLOSED), 0.9, "gd")
     assert shown_suggestions([at], labelled) == [] and shown_suggestions([under], labelled) == [under]
     assert shown_suggestions([at, under], []) == [at]  # near-duplicates: one is shown
+
+
+# ---------------------------------------------------------------------- tightening to the door
+def painted_door(store, capture_id) -> Box:
+    """The bright rectangle `jpeg` paints, as a box on pixel boundaries (found in the image)."""
+    bright = store.image(capture_id)[..., 0] > 120
+    cols, rows = np.flatnonzero(bright.any(axis=0)), np.flatnonzero(bright.any(axis=1))
+    return Box(cols[0], rows[0], cols[-1] + 1, rows[-1] + 1, DoorStatus.CLOSED)
+
+
+def test_t_tightens_the_selected_box_and_ctrl_z_undoes_it(store):
+    from app.ui.keys import KEYMAP
+
+    assert ("T", None, "tighten_selected") in [(k, m, a) for _, k, m, a, _ in KEYMAP]
+    s = session(store)
+    cap = s.capture.id
+    door = painted_door(store, cap)
+    s.click(door.x1 - 5, door.y1 + 4, TOL)
+    s.click(door.x2 + 3.5, door.y2 - 6, TOL)
+    drawn = store.boxes(cap)[0]
+    assert s.selected == 0 and drawn != door
+    s.tighten_selected()
+    assert store.boxes(cap) == [door] and s.selected == 0
+    s.undo()
+    assert store.boxes(cap) == [drawn]
+    s.redo()
+    assert store.boxes(cap) == [door]
+    s.cancel()  # nothing selected: T does nothing
+    versions = store.capture(cap).version
+    s.tighten_selected()
+    assert store.capture(cap).version == versions and s.boxes == [door]
+
+
+def test_tighten_new_boxes_fits_each_drawn_box_and_accepted_suggestion(store):
+    s = session(store)
+    cap = s.capture.id
+    door = painted_door(store, cap)
+    s.set_tighten_new(True)
+    s.click(door.x1 + 3, door.y1 - 6, TOL)
+    s.click(door.x2 - 4, door.y2 + 5, TOL)
+    assert store.boxes(cap) == [door]
+    s.undo()  # the tightening is its own step: first the box as drawn comes back ...
+    assert store.boxes(cap) == [Box(door.x1 + 3, door.y1 - 6, door.x2 - 4, door.y2 + 5, DoorStatus.CLOSED)]
+    s.undo()  # ... then it goes
+    assert store.boxes(cap) == []
+    rough = Box(door.x1 - 4, door.y1 + 5, door.x2 + 6, door.y2 - 3, DoorStatus.OPEN, "prelabel")
+    s.set_suggestions("gd", [Suggestion(rough, 0.9, "gd")])
+    s.accept_all()
+    (accepted,) = store.boxes(cap)
+    assert accepted == replace(door, status=DoorStatus.OPEN) and accepted.source == "prelabel"
+    s.undo()
+    assert store.boxes(cap) == [rough] and s.suggestions == []
+    s.undo()
+    assert store.boxes(cap) == [] and [x.box for x in s.suggestions] == [rough]
+    s.set_tighten_new(False)
+    s.click(door.x1 + 3, door.y1 - 6, TOL)
+    s.click(door.x2 - 4, door.y2 + 5, TOL)
+    assert store.boxes(cap) == [Box(door.x1 + 3, door.y1 - 6, door.x2 - 4, door.y2 + 5, DoorStatus.CLOSED)]

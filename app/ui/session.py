@@ -17,6 +17,7 @@ import numpy as np
 from labeling import Box, DoorStatus
 from labeling.edits import BoxEdits
 from labeling.quarters import LABEL_ORDER
+from labeling.tighten import tighten_box
 from models.metrics import box_iou
 from storage import Store
 from storage.records import Capture, Suggestion
@@ -90,6 +91,10 @@ class LabelSession:
         # the dashed box it un-accepts (and a redo takes it away again).
         self._offered: dict[tuple[Box, ...], list[Suggestion]] = {}
         self.default_status = DoorStatus.CLOSED
+        # "Tighten new boxes": each box drawn or suggestion accepted is fitted to the door's
+        # edges at once (the T key does it for the selected box either way).
+        self.tighten_new = False
+        self._pixels: tuple[int, np.ndarray] | None = None  # (capture id, its image), loaded on demand
         self.notices: list[str] = []
         self.counters = SessionCounters()
         self.saves = SaveQueue(self.store, self.author, self.run_write)
@@ -195,19 +200,26 @@ class LabelSession:
         """A click on suggestion `index`: it becomes an ordinary box (with `status` when
         given), selected; returns the box's index."""
         with self.lock:
-            box = _as_prelabel(self.suggestions.pop(index).box)
-            if status is not None:
-                box = replace(box, status=DoorStatus(status))
-            added = self.history.add(box)
+            added = self._accept(index, status)
+            self._tighten_added([added])
             self._saved_edit(select=added)
             return added
+
+    def _accept(self, index: int, status: DoorStatus | None = None) -> int:
+        """Suggestion `index` added as a box (not saved yet); returns the box's index."""
+        box = _as_prelabel(self.suggestions.pop(index).box)
+        if status is not None:
+            box = replace(box, status=DoorStatus(status))
+        return self.history.add(box)
 
     def _accept_all(self) -> None:
         if not self.suggestions:
             return
         accepted = [_as_prelabel(s.box) for s in self.suggestions]
         self.suggestions = []
+        kept = len(self.boxes)
         self.history.replace_all(self.boxes + accepted)
+        self._tighten_added(range(kept, len(self.boxes)))
         self._saved_edit(select=None)
 
     # ------------------------------------------------------------------ pointer
@@ -227,7 +239,9 @@ class LabelSession:
                 box = geometry.box_from_corners(self.first_corner, (u, v), self.default_status, self.plane)
                 self.first_corner = None
                 if box is not None:
-                    self._saved_edit(select=self.history.add(box))
+                    added = self.history.add(box)
+                    self._tighten_added([added])
+                    self._saved_edit(select=added)
                 return
             hit = None if draw_only else geometry.box_at(self.boxes, u, v, tolerance)
             if hit is not None:
@@ -267,13 +281,16 @@ class LabelSession:
             # (one drag for a box the model drew a little off, instead of drawing it again).
             proposed = [s.box for s in self.suggestions]
             grabbed = geometry.nearest_handle(proposed, u, v, tolerance)
+            # No tightening here: the drag that follows fits the box by hand.
             if grabbed is not None:
-                index = self.accept(grabbed[0])
+                index = self._accept(grabbed[0])
+                self._saved_edit(select=index)
                 self.drag = Drag("resize", (u, v), index, grabbed[1], self.boxes[index])
                 return
             hit = geometry.box_at(proposed, u, v, tolerance)
             if hit is not None:
-                index = self.accept(hit)
+                index = self._accept(hit)
+                self._saved_edit(select=index)
                 self.drag = Drag("move", (u, v), index, None, self.boxes[index])
                 return
             self.selected = None
@@ -301,7 +318,9 @@ class LabelSession:
             if d.preview is None:
                 return
             if d.mode == "draw":
-                self._saved_edit(select=self.history.add(d.preview))
+                added = self.history.add(d.preview)
+                self._tighten_added([added])
+                self._saved_edit(select=added)
             else:
                 self.history.replace(d.index, d.preview)
                 self._saved_edit(select=d.index)
@@ -342,6 +361,38 @@ class LabelSession:
             moved = geometry.nudge_box(self.boxes[self.selected], du, dv, self.plane)
             self.history.replace(self.selected, moved)
             self._saved_edit(select=self.selected)
+
+    def tighten_selected(self) -> None:
+        """T: fit the selected box to the door's edges (`labeling.tighten`: each side moves at
+        most a few pixels; a side with no edge near it stays). One undo step."""
+        with self.lock:
+            self._key()
+            if self.selected is None or self.capture is None:
+                return
+            self.history.replace(self.selected, tighten_box(self.boxes[self.selected], self._image()))
+            self._saved_edit(select=self.selected)
+
+    def set_tighten_new(self, on: bool) -> None:
+        """The "tighten new boxes" setting: fit every box drawn or suggestion accepted from now on."""
+        with self.lock:
+            self.tighten_new = bool(on)
+
+    def _tighten_added(self, indices) -> None:
+        """With `tighten_new`: the boxes just added at `indices` fitted to the door's edges, as an
+        undo step of its own, so Ctrl+Z gives back the box as drawn (and a second one removes it)."""
+        indices = set(indices)
+        if not self.tighten_new or not indices or self.capture is None:
+            return
+        self._offered[tuple(self.boxes)] = list(self.suggestions)  # the step before, for an undo
+        image = self._image()
+        self.history.replace_all([tighten_box(b, image) if i in indices else b
+                                  for i, b in enumerate(self.boxes)])
+
+    def _image(self) -> np.ndarray:
+        """The current capture's pixels (read once per capture)."""
+        if self._pixels is None or self._pixels[0] != self.capture.id:
+            self._pixels = (self.capture.id, self.store.image(self.capture.id))
+        return self._pixels[1]
 
     def undo(self) -> None:
         with self.lock:

@@ -27,6 +27,8 @@ if TYPE_CHECKING:
 log = logging.getLogger(__name__)
 
 NAME_KEY = "doorqual.technician"
+# Kept in the browser like the name: a technician's way of working, not the environment's.
+TIGHTEN_NEW_KEY = "doorqual.tighten_new"
 NAME_RE = re.compile(r"^[\w .@'-]{1,60}$")
 QUARTER_TRIGGERS = {
     4: "the GD baseline: the general detector is evaluated on it",
@@ -55,15 +57,20 @@ class ClientView:
     # ---------------------------------------------------------------- start-up
     def start(self) -> None:
         """Ask for the technician's name unless this browser already told us (thread pool)."""
-        name = None
-        try:
-            name = self.client.local_storage.get_item(NAME_KEY, timeout=5.0)
-        except (RuntimeError, TimeoutError):
-            name = None
+        name = self._stored(NAME_KEY)
+        if name is not None:  # a browser that kept the name may keep the setting (none: no second wait)
+            self.tighten_new.value = self._stored(TIGHTEN_NEW_KEY) == "1"
         if name and NAME_RE.match(name):
             self._begin(name)
         else:
             self._ask_name()
+
+    def _stored(self, key: str) -> str | None:
+        """What this browser's localStorage holds under `key`; None when nothing or no answer."""
+        try:
+            return self.client.local_storage.get_item(key, timeout=5.0)
+        except (RuntimeError, TimeoutError):
+            return None
 
     def _ask_name(self, problem: str = "") -> None:
         modal = self.client.gui.add_modal("Who is labelling?")
@@ -105,6 +112,7 @@ class ClientView:
         if self.session is not None:
             self.session.leave()
         self.session = LabelSession(self.store, env.id, self.author, run_write=self._write)
+        self.session.set_tighten_new(self.tighten_new.value)
         self.session.open(self.session.first_unlabelled())
         self.dashboard.env_id = env.id
         self.mapview.set_environment(env)
@@ -128,8 +136,13 @@ class ClientView:
             self.box_line = gui.add_markdown("")
             buttons = gui.add_button_group("Go", ("Previous", "Next", "No doors"))
             buttons.on_click(self._on_nav_button)
-            edit = gui.add_button_group("Edit", ("Closed", "Open", "Delete", "Undo", "Redo"))
+            edit = gui.add_button_group("Edit", ("Closed", "Open", "Delete", "Tighten", "Undo", "Redo"))
             edit.on_click(self._on_edit_button)
+            self.tighten_new = gui.add_checkbox(
+                "Tighten new boxes", False,
+                hint="Fit each box drawn or suggestion accepted to the door's edges (T: the selected "
+                     "box); Ctrl+Z gives back the box as drawn")
+            self.tighten_new.on_update(self._on_tighten_new)
             more = gui.add_button_group("Boxes", ("Accept all", "Done, next", "Copy previous", "Hide"))
             more.on_click(self._on_more_button)
             self.quarters = gui.add_markdown("")
@@ -158,7 +171,15 @@ class ClientView:
         if value in ("Closed", "Open"):
             self._act("set_status", DoorStatus.CLOSED if value == "Closed" else DoorStatus.OPEN)
         else:
-            self._act({"Delete": "delete_selected", "Undo": "undo", "Redo": "redo"}[value])
+            self._act({"Delete": "delete_selected", "Tighten": "tighten_selected", "Undo": "undo",
+                       "Redo": "redo"}[value])
+
+    async def _on_tighten_new(self, event) -> None:
+        if event.client is None:  # set from here (the stored value), not by the technician
+            return
+        self.client.local_storage.set_item(TIGHTEN_NEW_KEY, "1" if self.tighten_new.value else "0")
+        if self.session is not None:
+            self.session.set_tighten_new(self.tighten_new.value)
 
     async def _on_more_button(self, event) -> None:
         self._act({"Accept all": "accept_all", "Done, next": "accept_all_and_next", "Copy previous": "copy_previous",
