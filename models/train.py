@@ -144,12 +144,15 @@ def best_score(val: dict) -> float:
 
 def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir: "str | Path",
           callback: Callable[[Progress], None] | None = None, threads: int | None = None, seed: int = 0,
-          val_samples: list[Sample] | None = None, real_samples: list[Sample] | None = None,
+          val_samples: "list[Sample] | dict[str, list[Sample]] | None" = None,
+          real_samples: list[Sample] | None = None,
           device: "str | torch.device | None" = None) -> Detector:
     """Train `detector` in place on `samples` with `recipe`; returns it (in eval mode).
 
     real_samples: real photos mixed into every batch at the recipe's `real_share` (their door
-    boxes may lack a status); an epoch is still one pass over `samples`. device: where to train
+    boxes may lack a status); an epoch is still one pass over `samples`. val_samples: held-out
+    samples scored after each epoch, or several named sets {name: samples}: each is a curve
+    (history "val_sets"), the first is "val" and picks best.pt. device: where to train
     (models.device; default the CPU); the detector stays there afterwards."""
     if not samples:
         raise ModelError("no training samples; give at least one labelled image")
@@ -319,7 +322,11 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
         record = {"epoch": epoch + 1, "loss": float(np.mean(epoch_losses)) if epoch_losses else None,
                   "seconds": round(time.monotonic() - started, 1)}
         if val_samples:
-            record["val"] = validate(detector, val_samples, criterion, recipe.batch_size)
+            sets = val_samples if isinstance(val_samples, dict) else {"val": val_samples}
+            scores = {name: validate(detector, held, criterion, recipe.batch_size) for name, held in sets.items()}
+            record["val"] = next(iter(scores.values()))
+            if len(scores) > 1:
+                record["val_sets"] = scores
         history.append(record)
         epoch, done_in_epoch, epoch_losses = epoch + 1, 0, []
         score = best_score(record["val"]) if val_samples else None

@@ -199,3 +199,12 @@ def test_best_score_is_mean_standard_ap():
     from models.train import best_score
 
     assert best_score({"loss": 2.0, "ap50": {"closed": 0.6, "open": None}}) == pytest.approx(0.3)
+
+
+def test_several_held_out_sets_are_each_a_curve_and_the_first_picks_best(tmp_path):
+    import json
+
+    held = {"real": SAMPLES[:2], "sim": SAMPLES[2:4]}
+    train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path, val_samples=held)
+    history = [json.loads(line) for line in (tmp_path / "history.jsonl").read_text().splitlines()]
+    assert all(set(r["val_sets"]) == {"real", "sim"} and r["val"] == r["val_sets"]["real"] for r in history)

@@ -32,7 +32,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     train.add_argument("--real", nargs="*", default=[], metavar="DIR",
                        help="COCO folders of real photos (door boxes may have no status: category 'door'), "
                             "mixed into every batch at the recipe's real_share (doorqual prepare-real writes one)")
-    train.add_argument("--val", nargs="*", default=[], metavar="DIR", help="held-out COCO folders (loss, AP per epoch)")
+    train.add_argument("--val", nargs="*", default=[], metavar="DIR",
+                       help="held-out COCO folders, each its own curve (loss, AP per epoch); the first picks best.pt")
     train.add_argument("--keep", choices=["last", "best"], default="last",
                        help="write the last epoch's weights (default), or with --val the epoch with the "
                             "best held-out AP (then --val is no longer an unseen test)")
@@ -91,7 +92,8 @@ def train_general(args) -> int:
         raise UsageError("--keep best picks the epoch by its held-out AP: give the held-out buildings with --val")
     samples = coco_samples(args.dataset)
     real = coco_samples(args.real) if args.real else None
-    val = coco_samples(args.val) if args.val else None
+    # Each --val folder is its own curve; the first one picks best.pt.
+    val = {str(folder): coco_samples([str(folder)]) for folder in coco_folders(args.val)} if args.val else None
     detector = initial_detector(args)
     recipe = general_recipe(detector.config)
     if args.recipe:
