@@ -5,7 +5,10 @@
 
 The table is the paper's layout (models.protocol.table): GD, QD25, QD50, QD75 (QD100 when
 deployed, flagged as having no honest test set), AP per status with the increment over the row
-above, TP% / FP% / BFD% at rho_c, and the hours of labelling each row's training data cost.
+above, TP% / FP% / BFD% at rho_c, and the hours of labelling each row's training data cost. An
+environment labelled in the active order has its rows by labelled share instead, GD, QD15,
+QD25, QD50, QD75 (QD100), each of the four naming its order ("QD15 (active)"); only models of
+the environment's current order fill them.
 Each row uses the newest fresh evaluation of that row's model on the test quarter (a stale one
 only when there is no fresh one, and then it says so). When the test quarter holds day and night
 captures, each row is also scored on each lighting apart ("by_tag"). Then what each technician
@@ -25,13 +28,14 @@ from app.errors import UsageError
 from app.triggers import TEST_SPLIT
 from labeling.importer import AUTHOR as IMPORT_AUTHOR
 from models import metrics
-from models.protocol import ROW_ORDER, format_by_tag, format_table, fraction, table
+from models.protocol import (TABLE_ROWS, format_by_tag, format_table, fraction, ordered_row, row_label, table,
+                             table_rows_of)
 from storage.quarters import QUARTERS, TEST_QUARTER
 from storage.queue import JobQueue
 from storage.records import TechnicianWork
 from storage.results import EvaluationRecord, ModelRecord, Results
 
-FRACTION_OF = {row: fraction(row) for row in ROW_ORDER}  # % of the building's data each row trains on
+FRACTION_OF = {row: fraction(row) for row in TABLE_ROWS}  # % of the building's data each row trains on
 
 
 def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
@@ -40,12 +44,13 @@ def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
     by lighting); the environment's labelling progress; "technicians" (technician_rows)."""
     if mode not in metrics.MODES:
         raise UsageError(f"unknown evaluation mode {mode!r}; use paper or standard")
+    order = store.environment(environment.id).label_order
     picked = latest_rows(store, environment.id)
     evaluations = {name: document for name, (_, document, _) in picked.items()}
     hours = {q: store.label_hours(environment.id, [q]) for q in QUARTERS}
     sizes = {name: document.get("train_images") for name, (_, document, _) in picked.items()
              if document.get("train_images") is not None}
-    report = table(evaluations, mode=mode, label_hours=hours, train_images=sizes)
+    report = table(evaluations, mode=mode, label_hours=hours, train_images=sizes, order=order)
     for row in report["rows"]:
         model, document, stale = picked[row["name"]]
         row.update({"model_id": model.id, "stale": stale, "evaluated": document["evaluated"]})
@@ -78,9 +83,12 @@ def technician_rows(store, env_id: int) -> list[dict[str, Any]]:
 
 
 def latest_rows(store, env_id: int) -> dict[str, tuple[ModelRecord, dict[str, Any], bool]]:
-    """{row name: (model, evaluate_detector-shaped document, stale)} for the rows that have an
-    evaluation on this environment's test quarter."""
+    """{row name: (model, evaluate_detector-shaped document, stale)} for the rows of the
+    environment's label order that have an evaluation on its test quarter (a row the order
+    picks captures for only from a model trained in that order)."""
     results = Results(store)
+    order = store.environment(env_id).label_order
+    names = table_rows_of(order)
     groups: dict[tuple, dict[str, EvaluationRecord]] = {}
     for evaluation in results.evaluations(environment_id=env_id, split=TEST_SPLIT):
         key = (evaluation.model_id, evaluation.job_id, evaluation.fingerprint)
@@ -96,9 +104,18 @@ def latest_rows(store, env_id: int) -> dict[str, tuple[ModelRecord, dict[str, An
         stale = paper.stale or standard.stale or model.stale
         rank = (not stale, paper.id)  # fresh beats stale, then newest
         name = model.row_name
-        if name in FRACTION_OF and (name not in best or rank > best[name][0]):
+        # The order that picked the row's captures must be the environment's (GD and QD100: none).
+        if name not in names or picked_by(name, order) != picked_by(name, model.label_order):
+            continue
+        if name not in best or rank > best[name][0]:
             best[name] = (rank, model, _document(results, paper, standard), stale)
-    return {name: best[name][1:] for name in ROW_ORDER if name in best}
+    return {name: best[name][1:] for name in names if name in best}
+
+
+def picked_by(name: str, order: str) -> str:
+    """The order that picks row `name`'s training captures when `order` is in force: `order`
+    for the rows it picks, else the protocol's (whose quarters or whole building they are)."""
+    return order if ordered_row(name, order) else "protocol"
 
 
 def _document(results: Results, paper: EvaluationRecord, standard: EvaluationRecord) -> dict[str, Any]:
@@ -137,10 +154,10 @@ def format_report(report: dict[str, Any]) -> str:
         lines.append("no evaluation yet: label the test quarter (4) and let a worker run (`doorqual worker`)")
     else:
         lines.append(format_table(report))
-        hours = ", ".join(f"{r['name']} {r['label_hours']:.2f} h" for r in report["rows"]
+        hours = ", ".join(f"{row_label(r)} {r['label_hours']:.2f} h" for r in report["rows"]
                           if r["label_hours"] is not None)
         lines.append(f"labelling (training data): {hours}; test quarter {report['test_label_hours']:.2f} h")
-        stale = [r["name"] for r in report["rows"] if r["stale"]]
+        stale = [row_label(r) for r in report["rows"] if r["stale"]]
         if stale:
             lines.append(f"stale (labels changed since; a re-run is queued): {', '.join(stale)}")
         by_lighting = format_by_tag(report, "lighting")
@@ -198,8 +215,9 @@ def plot_ap(report: dict[str, Any], path: Path) -> Path:
             if gd is not None:
                 axes.axhline(100 * gd["ap"][status], color=colour, linestyle="--", linewidth=1,
                              label=f"GD baseline ({status})")
+        ticks = sorted({0, 25, 50, 75} | {FRACTION_OF[r["name"]] for r in rows})
         axes.set(xlabel="% of the building's data used for fine-tuning", ylabel=f"AP (%, {report['mode']} mode)",
-                 title=f"{report['environment']}: AP vs labelled data", xticks=[0, 25, 50, 75], ylim=(0, 100))
+                 title=f"{report['environment']}: AP vs labelled data", xticks=ticks, ylim=(0, 100))
     return path
 
 

@@ -5,6 +5,8 @@
 - test quarter (4) complete -> `evaluate` the general detector on it (the GD row);
 - quarters 1..k and 4 complete -> `qualify` k (QD25, QD50, QD75; QD100 as `deploy` when the
   settings ask for it); a model whose test labels changed is `evaluate`d again;
+- in an environment labelled in the active order, a share complete instead of a quarter ->
+  `qualify` that share (QD15, QD25, QD50, QD75; see `share_captures` for when one is);
 - unlabelled captures a model has not seen yet -> `prelabel` them with the best fresh model.
 
 Each result remembers the `fingerprint` of the labels it came from (ids, versions and states of
@@ -19,17 +21,25 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
+from app.datasets import environment_samples
 from app.errors import UsageError
 from app.settings import WorkerSettings, general_checkpoint
 from models import protocol
 from storage.errors import AlreadyExists
 from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, utc
+from storage.records import Capture
 from storage.results import ModelRecord, Results
 
 TEST_SPLIT = f"quarter{TEST_QUARTER}"  # the evaluations rows' name of the test quarter
 # {training fraction (as jobs and model rows name a qualified row): the quarters it trains on}.
 FRACTION_QUARTERS = {protocol.fraction(row): quarters for row, quarters in protocol.TRAINING_QUARTERS.items()}
+# {order: the training fractions whose captures it picks}; QD100 (all four quarters) is the
+# same in every order, and trains on FRACTION_QUARTERS[100].
+ORDER_FRACTIONS = {order: tuple(protocol.fraction(row) for row in rows)
+                   for order, rows in protocol.ORDERED_ROWS.items()}
+# The quarters every share of the active order draws its captures from.
+TRAINING_QUARTERS = FRACTION_QUARTERS[protocol.fraction("QD75")]
 # Lower runs first: suggestions help the technician now, the baseline is quick, training is long.
 PRIORITY = {"prelabel": 0, "evaluate": 1, "qualify": 2, "deploy": 3}
 
@@ -40,9 +50,63 @@ def label_fingerprint(store, env_id: int, quarters: tuple[int, ...]) -> str:
     return store.label_fingerprint(env_id, quarters)
 
 
-def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int) -> str:
-    """Which labels and which general detector a qualified model at `fraction` comes from."""
-    return f"{(general.sha256 or '')[:12]}:{label_fingerprint(store, env_id, FRACTION_QUARTERS[fraction])}"
+def picks_captures(order: str, fraction: int) -> bool:
+    """Whether `order` (not the protocol's quarters) picks the training captures at `fraction`."""
+    return order != protocol.PROTOCOL and fraction in ORDER_FRACTIONS.get(order, ())
+
+
+def share_captures(store, env_id: int, fraction: int) -> list[Capture] | None:
+    """The training captures the active order's row at `fraction` trains on, or None while
+    that share of the building is not complete.
+
+    A share is complete when at least `models.protocol.share_size(fraction, N)` of the N
+    captures of the training quarters are done (labelled or skipped); the row trains on the
+    first that many done, in the order they were first done (`Capture.first_done_at`, which
+    later edits keep), of which the skipped are left out as in the protocol. Labelling more
+    never changes an earlier share's captures; a new capture in the training quarters may make
+    a share need one more.
+    """
+    training = [c for c in store.captures(env_id) if c.quarter in TRAINING_QUARTERS]
+    needed = protocol.share_size(fraction, len(training))
+    done = sorted((c for c in training if c.first_done_at is not None), key=lambda c: (c.first_done_at, c.id))
+    return done[:needed] if needed and len(done) >= needed else None
+
+
+def share_progress(store, env_id: int) -> list[tuple[int, int, int]]:
+    """[(fraction, captures done towards it, captures it needs)] for each row of the active
+    order, smallest first (the needed count is 0 while the training quarters are empty)."""
+    training = [c for c in store.captures(env_id) if c.quarter in TRAINING_QUARTERS]
+    done = sum(1 for c in training if c.first_done_at is not None)
+    return [(fraction, min(done, protocol.share_size(fraction, len(training))),
+             protocol.share_size(fraction, len(training))) for fraction in ORDER_FRACTIONS["active"]]
+
+
+def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int,
+                         order: str = protocol.PROTOCOL) -> str | None:
+    """Which labels and which general detector a qualified model at `fraction` comes from, its
+    training captures picked by `order`; None when an order's share is not complete yet."""
+    if not picks_captures(order, fraction):
+        return f"{(general.sha256 or '')[:12]}:{label_fingerprint(store, env_id, FRACTION_QUARTERS[fraction])}"
+    chosen = share_captures(store, env_id, fraction)
+    if chosen is None:
+        return None
+    return f"{(general.sha256 or '')[:12]}:{order}:{store.captures_fingerprint(c.id for c in chosen)}"
+
+
+def training_samples(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> list:
+    """The labelled captures a qualified model at `fraction` trains on, as models.Sample: its
+    quarters (`environment_samples`), or the share `order` picked (empty while incomplete)."""
+    if not picks_captures(order, fraction):
+        return environment_samples(store, env_id, FRACTION_QUARTERS[fraction])
+    chosen = {c.id for c in share_captures(store, env_id, fraction) or ()}
+    return [s for s in environment_samples(store, env_id, TRAINING_QUARTERS) if s.image_id in chosen]
+
+
+def training_label_hours(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> float:
+    """The hours spent labelling what a qualified model at `fraction` trains on."""
+    if not picks_captures(order, fraction):
+        return store.label_hours(env_id, FRACTION_QUARTERS[fraction])
+    return store.capture_label_hours(c.id for c in share_captures(store, env_id, fraction) or ())
 
 
 @dataclass(frozen=True)
@@ -99,18 +163,29 @@ class Triggers:
             wants.append(Want("evaluate", f"evaluate:{env_id}:GD", {
                 "environment_id": env_id, "model_id": general.id,
                 "fingerprint": f"{general.id}:{test}"}))
+        order = self.store.environment(env_id).label_order
         # QD100 trains on the test quarter too: only when deploying.
         fractions = sorted(f for f in FRACTION_QUARTERS if f < 100 or self.settings.deploy)
+        if order != protocol.PROTOCOL:
+            fractions = [*ORDER_FRACTIONS[order], *(f for f in fractions if f == 100)]
         for fraction in fractions:
-            if not all(counts[q].complete for q in FRACTION_QUARTERS[fraction]):
+            if picks_captures(order, fraction):
+                trained_on = training_fingerprint(self.store, env_id, general, fraction, order)
+                if trained_on is None:
+                    continue
+            elif all(counts[q].complete for q in FRACTION_QUARTERS[fraction]):
+                trained_on = training_fingerprint(self.store, env_id, general, fraction)
+            else:
                 continue
-            trained_on = training_fingerprint(self.store, env_id, general, fraction)
             model = self._model(env_id, fraction, trained_on)
             if model is None:
                 kind = "deploy" if fraction == 100 else "qualify"
-                wants.append(Want(kind, f"{kind}:{env_id}:{fraction}", {
-                    "environment_id": env_id, "fraction": fraction, "general_id": general.id,
-                    "fingerprint": trained_on}))
+                payload = {"environment_id": env_id, "fraction": fraction, "general_id": general.id,
+                           "fingerprint": trained_on}
+                key = f"{kind}:{env_id}:{fraction}"
+                if picks_captures(order, fraction):  # its own job: a protocol one may still be running
+                    payload["order"], key = order, f"{kind}:{env_id}:{order}:{fraction}"
+                wants.append(Want(kind, key, payload))
             elif not self._evaluated(model.id, env_id, test):
                 wants.append(Want("evaluate", f"evaluate:{env_id}:{model.id}", {
                     "environment_id": env_id, "model_id": model.id, "fingerprint": f"{model.id}:{test}"}))
@@ -153,10 +228,12 @@ class Triggers:
                 self._mark_job(evaluation.job_id)
                 marked += 1
         for model in self.results.models(environment_id=env_id, kind="qualified", fresh_only=True):
-            if model.parent_id is None or model.fraction not in FRACTION_QUARTERS:
+            if model.parent_id is None or not (model.fraction in FRACTION_QUARTERS
+                                               or picks_captures(model.label_order, model.fraction)):
                 continue
             parent = self.results.model(model.parent_id)
-            if model.fingerprint != training_fingerprint(self.store, env_id, parent, model.fraction):
+            if model.fingerprint != training_fingerprint(self.store, env_id, parent, model.fraction,
+                                                         model.label_order):
                 self.results.mark_model_stale(model.id)
                 self._mark_job(model.job_id)
                 marked += 1

@@ -18,7 +18,8 @@ rows stay here either way.
 Job kinds (payloads as the triggers write them):
 - `evaluate` {environment_id, model_id}: the model on the environment's test quarter;
 - `qualify` {environment_id, fraction, general_id}: fine-tune the general detector on quarters
-  1..k (QD25/50/75), evaluate on the test quarter;
+  1..k (QD25/50/75), evaluate on the test quarter; with "order": "active", on the share of the
+  building labelled first instead (QD15/25/50/75, app.triggers.share_captures);
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
@@ -45,7 +46,8 @@ from app.datasets import environment_lighting, environment_samples, lighting_tag
 from app.errors import UsageError
 from app.job_compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.settings import WorkerSettings, general_checkpoint
-from app.triggers import FRACTION_QUARTERS, TEST_SPLIT, Triggers, training_fingerprint
+from app.triggers import (FRACTION_QUARTERS, TEST_SPLIT, Triggers, picks_captures, training_fingerprint,
+                          training_label_hours, training_samples)
 from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
 from models import checkpoint
@@ -356,13 +358,16 @@ def qualify_job(ctx: JobContext) -> None:
     payload, results, store = ctx.job.payload, ctx.results, ctx.store
     env = store.environment(int(payload["environment_id"]))
     fraction = int(payload["fraction"])
-    if fraction not in FRACTION_QUARTERS:
+    order = payload.get("order", "protocol")
+    if fraction not in FRACTION_QUARTERS and not picks_captures(order, fraction):
         raise UsageError(f"training fraction must be one of {sorted(FRACTION_QUARTERS)}, got {fraction}")
     general = results.model(int(payload["general_id"]))
-    quarters = FRACTION_QUARTERS[fraction]
     with store.transaction():  # the training labels and their fingerprint, read together
-        training = environment_samples(store, env.id, quarters)
-        trained_on = training_fingerprint(store, env.id, general, fraction)
+        training = training_samples(store, env.id, fraction, order)
+        trained_on = training_fingerprint(store, env.id, general, fraction, order)
+    if trained_on is None:
+        raise UsageError(f"the {fraction} % share of environment {env.name} is no longer complete (new captures "
+                         "arrived); it is queued again once enough of them are labelled")
     test, tested_on, tags = test_set(store, env.id)
     parent = load_detector(results, general)
     recipe = recipe_for(parent, ctx.settings)
@@ -379,11 +384,12 @@ def qualify_job(ctx: JobContext) -> None:
                        path, {"row": name, "environment": env.name, "train_images": len(training),
                               "fingerprint": trained_on}, tags)
     evaluation = ctx.compute.qualify(work, ctx.report_step, ctx.check)
-    hours = store.label_hours(env.id, quarters)
+    hours = training_label_hours(store, env.id, fraction, order)
     with store.transaction():
         model = results.add_model("qualified", path, environment_id=env.id, fraction=fraction,
                                   parent_id=general.id, name=name, recipe=recipe.to_dict(),
-                                  fingerprint=trained_on, label_hours=hours, job_id=ctx.job.id)
+                                  fingerprint=trained_on, label_hours=hours, job_id=ctx.job.id,
+                                  label_order=order if picks_captures(order, fraction) else "protocol")
         ids = _record_evaluation(results, model, env.id, evaluation, tested_on, ctx.job.id)
         ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
                                                    "fingerprint": trained_on, "train_images": len(training),

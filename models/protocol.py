@@ -12,6 +12,11 @@ Each step is its own function so that the worker can run it as its own job and s
     document = table({"GD": gd_eval, "QD25": evaluation, ...})
 
 and `qualify` runs them all in order.
+
+An environment may instead label its training captures in the active order (the test quarter
+still first and random): its table has rows by labelled share of the building, QD15, QD25, QD50
+and QD75, each fine-tuned on the first captures labelled (`share_size` of them), and each row
+says which order picked its captures. The protocol's rows and quarters stay as they are.
 """
 from __future__ import annotations
 
@@ -43,17 +48,70 @@ TRAINING_QUARTERS: dict[str, tuple[int, ...]] = {
 ROW_ORDER = ("GD", "QD25", "QD50", "QD75", "QD100")
 NOT_TESTED = "QD100 is trained on the test quarter too: its scores are not an honest test"
 
+# The orders a building's training captures are labelled in, after its test quarter: the
+# protocol's quarters 1, 2, 3, or ranked by what the latest model does not know and by coverage
+# of the map (app.active_order). storage.records.LABEL_ORDERS keeps a copy.
+ORDERS = ("protocol", "active")
+PROTOCOL = "protocol"
+# The qualified rows whose training captures each order picks. GD trains on nothing and QD100 on
+# all four quarters, whatever the order; QD15 is where the active order is meant to pay off.
+ORDERED_ROWS: dict[str, tuple[str, ...]] = {
+    "protocol": ("QD25", "QD50", "QD75"),
+    "active": ("QD15", "QD25", "QD50", "QD75"),
+}
+# Every row any order's table has, top to bottom.
+TABLE_ROWS = ("GD", "QD15", "QD25", "QD50", "QD75", "QD100")
+# The percent of the building's captures each qualified row is fine-tuned on (as the worker's
+# jobs and storage's model rows name a row); the protocol's agree with their quarters.
+SHARES: dict[str, int] = {"QD15": 15, "QD25": 25, "QD50": 50, "QD75": 75, "QD100": 100}
+# The training quarters' part of the building (75 %): a share is taken of them.
+TRAINING_SHARE = 100 * len(TRAINING_QUARTERS["QD75"]) // len(QUARTERS)
+
 # callback(row, progress): progress is the training Progress of that row's fine-tuning, or
 # None when the row's evaluation on the test quarter starts.
 ProtocolCallback = Callable[[str, "Progress | None"], None]
 
 
 def fraction(row: str) -> int:
-    """The percent of the environment's quarters `row` is fine-tuned on: 0 for GD, 25 for QD25,
-    ... 100 for QD100 (how the worker's jobs and storage's model rows name a qualified row)."""
-    if row not in ROW_ORDER:
-        raise ModelError(f"unknown table row {row!r}; rows are {list(ROW_ORDER)}")
-    return 100 * len(TRAINING_QUARTERS.get(row, ())) // len(QUARTERS)
+    """The percent of the environment's captures `row` is fine-tuned on: 0 for GD, 15 for QD15,
+    25 for QD25, ... 100 for QD100 (how the worker's jobs and storage's model rows name a
+    qualified row)."""
+    if row not in TABLE_ROWS:
+        raise ModelError(f"unknown table row {row!r}; rows are {list(TABLE_ROWS)}")
+    return SHARES.get(row, 0)
+
+
+def table_rows_of(order: str) -> tuple[str, ...]:
+    """The rows of an order's table, top to bottom: GD, the rows the order picks captures for,
+    QD100 (the protocol's: ROW_ORDER)."""
+    if order not in ORDERS:
+        raise ModelError(f"unknown label order {order!r}; orders are {list(ORDERS)}")
+    return ("GD", *ORDERED_ROWS[order], "QD100")
+
+
+def share_size(share: int, training_images: int) -> int:
+    """How many of a building's `training_images` (its training quarters' captures) a row at
+    `share` percent of the building trains on, in the active order: share / 75 of them, rounded
+    half up, at least one (so QD25 is a quarter's worth and QD75 is every training capture,
+    as in the protocol); 0 when there are none."""
+    if not 0 < share <= 100:
+        raise ModelError(f"a share is a percent of the building in (0, 100], got {share}")
+    if training_images <= 0:
+        return 0
+    wanted = int(training_images * min(share, TRAINING_SHARE) / TRAINING_SHARE + 0.5)
+    return max(1, min(training_images, wanted))
+
+
+def ordered_row(name: str, order: str | None) -> bool:
+    """Whether `name` is a row whose captures `order` picked and which is not the protocol's
+    (such a row names its order)."""
+    return order is not None and order != PROTOCOL and name in ORDERED_ROWS.get(order, ())
+
+
+def row_label(row: Mapping[str, Any]) -> str:
+    """A table row's name as printed: with its order when an order other than the protocol's
+    picked its captures ("QD15 (active)")."""
+    return f"{row['name']} ({row['order']})" if row.get("order") else row["name"]
 
 
 def training_samples(quarters: Mapping[int, Sequence[Sample]], row: str) -> list[Sample]:
@@ -138,8 +196,11 @@ def _increment(now: float | None, before: float | None) -> float | None:
 
 
 def row(name: str, evaluation: Mapping[str, Any], *, mode: str = "paper", above: Mapping[str, Any] | None = None,
-        label_hours: float | None = None, train_images: int | None = None) -> dict[str, Any]:
-    """One row of the table from one evaluation (see table_rows); `above` is the previous row."""
+        label_hours: float | None = None, train_images: int | None = None,
+        order: str = PROTOCOL) -> dict[str, Any]:
+    """One row of the table from one evaluation (see table_rows); `above` is the previous row;
+    `order` picked its training captures (a row of an order other than the protocol's says so
+    in "order" and has no "training_quarters")."""
     if mode not in metrics.MODES:
         raise ModelError(f"unknown evaluation mode {mode!r}; use 'paper' or 'standard'")
     ap = dict(evaluation[mode]["ap"])
@@ -157,10 +218,12 @@ def row(name: str, evaluation: Mapping[str, Any], *, mode: str = "paper", above:
         "ap_paper": dict(evaluation["paper"]["ap"]),
         "ap_standard": dict(evaluation["standard"]["ap"]),
         **{key: evaluation["robot"][key] for key in ("gt", "tp", "fp", "bfd", "tp_pct", "fp_pct", "bfd_pct")},
-        "training_quarters": list(TRAINING_QUARTERS.get(name, ())),
+        "training_quarters": None if ordered_row(name, order) else list(TRAINING_QUARTERS.get(name, ())),
         "train_images": train_images,
         "label_hours": label_hours,
     }
+    if ordered_row(name, order):
+        out["order"] = order
     split = tag_scores(evaluation, mode)
     if split is not None:
         out["by_tag"] = split
@@ -196,8 +259,9 @@ def tag_scores(evaluation: Mapping[str, Any], mode: str = "paper") -> dict[str, 
 
 def table_rows(evaluations: Mapping[str, Mapping[str, Any]], *, mode: str = "paper",
                label_hours: Mapping[int, float] | None = None,
-               train_images: Mapping[str, int] | None = None) -> list[dict[str, Any]]:
-    """The table of `qualify --json`, one row per evaluated detector, in GD, QD25 ... order.
+               train_images: Mapping[str, int] | None = None, order: str = PROTOCOL) -> list[dict[str, Any]]:
+    """The table of `qualify --json`, one row per evaluated detector, in GD, QD25 ... order
+    (with `order` "active": GD, QD15, QD25 ..., those four naming their order).
 
     evaluations: {row name: evaluate_on_test(...)}; mode picks which AP fills "ap".
     Each row: "name", "ap" {"closed", "open"} (0..1), "increment" (relative to the row above,
@@ -205,27 +269,30 @@ def table_rows(evaluations: Mapping[str, Mapping[str, Any]], *, mode: str = "pap
     difference), "ap_paper", "ap_standard", "gt", "tp", "fp", "bfd", "tp_pct", "fp_pct",
     "bfd_pct" (0..100 of gt), "training_quarters", "train_images", "label_hours" (hours spent
     labelling its training quarters; GD 0; None when unknown), for QD100 a "note", and when
-    its evaluation was split by tags a "by_tag" (see tag_scores).
+    its evaluation was split by tags a "by_tag" (see tag_scores); a row of the active order has
+    "order" and its label hours only from the caller (quarters do not say what it cost).
     """
-    unknown = sorted(set(evaluations) - set(ROW_ORDER))
+    names = table_rows_of(order)
+    unknown = sorted(set(evaluations) - set(names))
     if unknown:
-        raise ModelError(f"unknown table rows {unknown}; rows are {list(ROW_ORDER)}")
+        raise ModelError(f"unknown table rows {unknown}; rows are {list(names)}")
     rows: list[dict[str, Any]] = []
-    for name in (n for n in ROW_ORDER if n in evaluations):
+    for name in (n for n in names if n in evaluations):
         quarters = TRAINING_QUARTERS.get(name, ())
         hours = None
-        if label_hours is not None and all(q in label_hours for q in quarters):
+        if label_hours is not None and not ordered_row(name, order) and all(q in label_hours for q in quarters):
             hours = float(sum(label_hours[q] for q in quarters))
         rows.append(row(name, evaluations[name], mode=mode, above=rows[-1] if rows else None,
-                        label_hours=hours, train_images=(train_images or {}).get(name)))
+                        label_hours=hours, train_images=(train_images or {}).get(name), order=order))
     return rows
 
 
 def table(evaluations: Mapping[str, Mapping[str, Any]], *, mode: str = "paper",
           label_hours: Mapping[int, float] | None = None,
-          train_images: Mapping[str, int] | None = None) -> dict[str, Any]:
-    """The whole `qualify --json` document: {"rows", "mode", "iou", "rho_c", "test_images", "gt"}."""
-    rows = table_rows(evaluations, mode=mode, label_hours=label_hours, train_images=train_images)
+          train_images: Mapping[str, int] | None = None, order: str = PROTOCOL) -> dict[str, Any]:
+    """The whole `qualify --json` document: {"rows", "mode", "iou", "rho_c", "test_images", "gt"}
+    (see table_rows for `order`)."""
+    rows = table_rows(evaluations, mode=mode, label_hours=label_hours, train_images=train_images, order=order)
     first = next(iter(evaluations.values()), None)
     return {
         "rows": rows,
@@ -381,7 +448,7 @@ def format_table(document: Mapping[str, Any], where: str = "the test quarter") -
     """Two blocks in the paper's layout: AP per status with the increment over the row above
     (relative, as the paper, and in AP points), then GT, TP (TP%), FP (FP%), BFD (BFD%)."""
     mode, rows = document["mode"], document["rows"]
-    w = max([6] + [len(r["name"]) + 1 for r in rows])
+    w = max([6] + [len(row_label(r)) + 1 for r in rows])
     lines = [
         f"AP ({mode} mode, IoU {document['iou']}, rho_c {document['rho_c']}) on {where}: "
         f"{document['test_images']} images, {document['gt']} doors",
@@ -389,7 +456,7 @@ def format_table(document: Mapping[str, Any], where: str = "the test quarter") -
     ]
     for row in rows:
         for k, status in enumerate(metrics.STATUSES):
-            name = row["name"] if k == 0 else ""
+            name = row_label(row) if k == 0 else ""
             lines.append(f"{name:<{w}} {status.capitalize():<7} {_pct(row['ap'][status]):>4} "
                          f"{_increment_text(row['increment'][status]):>10} "
                          f"{_points(row['increment_points'][status]):>5}")
@@ -401,7 +468,7 @@ def format_table(document: Mapping[str, Any], where: str = "the test quarter") -
         return f"{row[kind]} ({'--' if share is None else f'{share:.0f}%'})"
 
     for row in rows:
-        lines.append(f"{row['name']:<{w}} {row['gt']:>5} {count(row, 'tp'):>12} {count(row, 'fp'):>12} "
+        lines.append(f"{row_label(row):<{w}} {row['gt']:>5} {count(row, 'tp'):>12} {count(row, 'fp'):>12} "
                      f"{count(row, 'bfd'):>12}")
     if any(row["name"] == "QD100" for row in rows):
         lines.append(f"note: {NOT_TESTED}")
@@ -414,7 +481,7 @@ def format_by_tag(document: Mapping[str, Any], name: str = "tag") -> str:
     rows = [row for row in document["rows"] if row.get("by_tag")]
     if not rows:
         return ""
-    w = max([6] + [len(r["name"]) + 1 for r in rows])
+    w = max([6] + [len(row_label(r)) + 1 for r in rows])
     t = max([len(name)] + [len(tag) for r in rows for tag in r["by_tag"]])
     lines = [f"by {name} ({document['mode']} mode, rho_c {document['rho_c']})",
              f"{'Exp.':<{w}} {name.capitalize():<{t}} {'Images':>6} {'GT':>5} {'AP closed':>9} {'AP open':>7} "
@@ -427,7 +494,7 @@ def format_by_tag(document: Mapping[str, Any], name: str = "tag") -> str:
     for row in rows:
         for k, (tag, scores) in enumerate(row["by_tag"].items()):
             ap = scores["ap"] or {}
-            lines.append(f"{row['name'] if k == 0 else '':<{w}} {tag:<{t}} {scores['images']:>6} {scores['gt']:>5} "
+            lines.append(f"{row_label(row) if k == 0 else '':<{w}} {tag:<{t}} {scores['images']:>6} {scores['gt']:>5} "
                          f"{_pct(ap.get('closed')):>9} {_pct(ap.get('open')):>7} "
                          f"{count(scores, 'tp'):>12} {count(scores, 'fp'):>12} {count(scores, 'bfd'):>12}")
     return "\n".join(lines)

@@ -65,6 +65,11 @@ def box_problem(box: Box, width: int, height: int) -> str | None:
 
 LABEL_STATES = ("unlabelled", "labelled", "skipped")
 LIGHTING = ("day", "night", "unknown")
+# The orders an environment's training captures can be labelled in after the test quarter: the
+# protocol's quarters 1, 2, 3, or ranked by what the latest model does not know and by coverage
+# of the map. A copy of models.protocol.ORDERS (storage imports nothing of ours);
+# tests/test_protocol_vocabulary.py checks that the two agree.
+LABEL_ORDERS = ("protocol", "active")
 
 
 @dataclass(frozen=True)
@@ -75,6 +80,7 @@ class Environment:
     name: str
     seed: int
     created: str
+    label_order: str = "protocol"  # one of LABEL_ORDERS: what the UI offers after the test quarter
 
 
 @dataclass(frozen=True)
@@ -96,6 +102,9 @@ class Capture:
     camera_height: float | None = None
     lighting: str = "unknown"
     created: str = ""
+    # When it was first labelled or skipped (None while unlabelled); later edits keep it, so it
+    # is the capture's place in the order the building was labelled.
+    first_done_at: str | None = None
 
     @property
     def labelled(self) -> bool:

@@ -1,8 +1,9 @@
 """`Results`: the `models` and `evaluations` rows the worker writes and reports read.
 
 A model row is a checkpoint file (path relative to the data directory when it lies inside it)
-with what made it: kind (general / qualified), environment, training fraction (25/50/75/100),
-parent, recipe, the `fingerprint` of the labels it was trained on and their labelling cost.
+with what made it: kind (general / qualified), environment, training fraction (15/25/50/75/100)
+and the label order that picked its training captures, parent, recipe, the `fingerprint` of the
+labels it was trained on and their labelling cost.
 An evaluation row is one model on one environment's test split in one mode (`paper` /
 `standard`): AP per status, TP/FP/BFD at rho_c (counts and % of GT), the rho_c sweep and the
 fingerprint of the test labels. Both carry the job that made them (one row per job, whatever
@@ -18,12 +19,14 @@ from typing import Any
 
 from storage.errors import StoreError
 from storage.queue import utc
+from storage.records import LABEL_ORDERS
 
 MODEL_KINDS = ("general", "qualified")
 # Copies of the protocol's words (storage imports nothing of ours); tests/test_protocol_vocabulary.py
 # checks them against their owners: the training fractions of models.protocol's qualified rows
-# (QD25 ... QD100, see ModelRecord.row_name) and the evaluation modes of models.metrics.MODES.
-FRACTIONS = (25, 50, 75, 100)
+# (QD15 ... QD100, see ModelRecord.row_name; QD15 is a row of the active order only) and the
+# evaluation modes of models.metrics.MODES.
+FRACTIONS = (15, 25, 50, 75, 100)
 MODES = ("paper", "standard")
 
 
@@ -43,10 +46,13 @@ class ModelRecord:
     label_hours: float | None
     stale: bool
     job_id: int | None
+    # The order that picked its training captures (one of LABEL_ORDERS): the quarters of the
+    # protocol, or the first captures labelled in the active order.
+    label_order: str = "protocol"
 
     @property
     def row_name(self) -> str:
-        """The paper's row name: GD, QD25, QD50, QD75, QD100."""
+        """The table's row name: GD, QD15, QD25, QD50, QD75, QD100."""
         return "GD" if self.kind == "general" else f"QD{self.fraction}"
 
     @property
@@ -102,23 +108,25 @@ class Results:
                   fraction: int | None = None, parent_id: int | None = None, name: str | None = None,
                   sha256: str | None = None, recipe: dict[str, Any] | None = None,
                   fingerprint: str | None = None, label_hours: float | None = None,
-                  job_id: int | None = None) -> ModelRecord:
+                  job_id: int | None = None, label_order: str = "protocol") -> ModelRecord:
         """Record a checkpoint file (it must exist; its sha256 is computed when not given)."""
         if kind not in MODEL_KINDS:
             raise StoreError(f"model kind must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")
         if fraction is not None and fraction not in FRACTIONS:
             raise StoreError(f"training fraction must be one of {FRACTIONS}, got {fraction!r}")
+        if label_order not in LABEL_ORDERS:
+            raise StoreError(f"label order must be one of {', '.join(LABEL_ORDERS)}, got {label_order!r}")
         absolute = self.resolve(path)
         if not absolute.is_file():
             raise StoreError(f"checkpoint {absolute} does not exist; train or copy it first")
         with self.store.transaction() as db:
             cursor = db.execute(
                 "INSERT INTO models (kind, environment_id, fraction, parent_id, name, path, sha256,"
-                " recipe, created, fingerprint, label_hours, job_id)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                " recipe, created, fingerprint, label_hours, job_id, label_order)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 [kind, environment_id, fraction, parent_id, name, self._relative(absolute),
                  sha256 or file_sha256(absolute), None if recipe is None else json.dumps(recipe),
-                 utc(), fingerprint, label_hours, job_id])
+                 utc(), fingerprint, label_hours, job_id, label_order])
             model_id = cursor.lastrowid
         return self.model(model_id)
 
@@ -139,10 +147,11 @@ class Results:
         return _model(self._row("models", model_id, "model"))
 
     def models(self, *, environment_id: int | None = None, kind: str | None = None,
-               fraction: int | None = None, fresh_only: bool = False) -> list[ModelRecord]:
+               fraction: int | None = None, label_order: str | None = None,
+               fresh_only: bool = False) -> list[ModelRecord]:
         """Model rows, oldest first."""
-        rows = self._rows("models", {"environment_id": environment_id, "kind": kind, "fraction": fraction},
-                          fresh_only)
+        rows = self._rows("models", {"environment_id": environment_id, "kind": kind, "fraction": fraction,
+                                     "label_order": label_order}, fresh_only)
         return [_model(row) for row in rows]
 
     def current_model(self, environment_id: int, fraction: int) -> ModelRecord | None:
@@ -254,6 +263,7 @@ def _model(row: dict) -> ModelRecord:
         parent_id=row["parent_id"], name=row["name"], path=row["path"], sha256=row["sha256"],
         recipe=_loads(row["recipe"]), created=row["created"], fingerprint=row["fingerprint"],
         label_hours=row["label_hours"], stale=bool(row["stale"]), job_id=row["job_id"],
+        label_order=row["label_order"],
     )
 
 

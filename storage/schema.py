@@ -224,8 +224,54 @@ CREATE TABLE settings (
 );
 """
 
+# Migration 4, for the active labelling order: the order each environment's training captures
+# are offered in (`label_order`); when each capture was first labelled or skipped
+# (`first_done_at`, kept through later edits: the order the building was labelled in, by which
+# the active order's rows pick their training captures; filled from the label history here);
+# and, on models, the order whose captures a model was trained on, with QD15's training fraction
+# allowed. SQLite cannot change a CHECK in place, so `models` is rebuilt the way SQLite documents
+# it (migrate() runs with foreign keys off, so dropping the old table deletes nothing that refers
+# to it, and checks every reference before it commits).
+SCHEMA_4_ACTIVE_ORDER = """
+ALTER TABLE environments ADD COLUMN label_order TEXT NOT NULL DEFAULT 'protocol'
+    CHECK (label_order IN ('protocol', 'active'));
+
+ALTER TABLE captures ADD COLUMN first_done_at TEXT;
+UPDATE captures SET first_done_at = COALESCE(
+    (SELECT h.saved_at FROM label_history h WHERE h.capture_id = captures.id ORDER BY h.version, h.id LIMIT 1),
+    labelled_at, created)
+    WHERE version > 0;
+CREATE INDEX captures_by_first_done ON captures (environment_id, first_done_at);
+
+CREATE TABLE models_4 (
+    id INTEGER PRIMARY KEY,
+    kind TEXT NOT NULL CHECK (kind IN ('general', 'qualified')),
+    environment_id INTEGER REFERENCES environments(id) ON DELETE SET NULL,
+    fraction INTEGER CHECK (fraction IN (15, 25, 50, 75, 100)),
+    parent_id INTEGER REFERENCES models(id) ON DELETE SET NULL,
+    name TEXT,
+    path TEXT NOT NULL,                   -- checkpoint, relative to the data directory
+    sha256 TEXT,
+    recipe TEXT,                          -- JSON
+    created TEXT NOT NULL,
+    fingerprint TEXT,
+    label_hours REAL,
+    stale INTEGER NOT NULL DEFAULT 0,
+    job_id INTEGER REFERENCES jobs(id) ON DELETE SET NULL,
+    label_order TEXT NOT NULL DEFAULT 'protocol' CHECK (label_order IN ('protocol', 'active'))
+);
+INSERT INTO models_4 (id, kind, environment_id, fraction, parent_id, name, path, sha256, recipe, created,
+                      fingerprint, label_hours, stale, job_id)
+    SELECT id, kind, environment_id, fraction, parent_id, name, path, sha256, recipe, created,
+           fingerprint, label_hours, stale, job_id FROM models;
+DROP TABLE models;
+ALTER TABLE models_4 RENAME TO models;
+CREATE UNIQUE INDEX models_by_job ON models (job_id) WHERE job_id IS NOT NULL;
+CREATE INDEX models_by_environment ON models (environment_id, fraction, id);
+"""
+
 # Append only. Each entry is a script run in one transaction; its index + 1 is the user_version.
-MIGRATIONS: list[str] = [SCHEMA_1, SCHEMA_2_ACCOUNTS, SCHEMA_3_WORKER]
+MIGRATIONS: list[str] = [SCHEMA_1, SCHEMA_2_ACCOUNTS, SCHEMA_3_WORKER, SCHEMA_4_ACTIVE_ORDER]
 
 
 def migrate(conn: sqlite3.Connection) -> int:
@@ -236,23 +282,35 @@ def migrate(conn: sqlite3.Connection) -> int:
     """
     if conn.execute("PRAGMA user_version").fetchone()[0] == len(MIGRATIONS):
         return len(MIGRATIONS)  # the common case: no write lock for every new connection
-    conn.execute("BEGIN IMMEDIATE")
+    # A table rebuilt (the only way to change a CHECK) is dropped and replaced: with foreign keys
+    # on, the drop would delete every row that refers to it. Off for the migration (it can only
+    # change outside a transaction), the references are checked before COMMIT instead.
+    foreign_keys = conn.execute("PRAGMA foreign_keys").fetchone()[0]
+    conn.execute("PRAGMA foreign_keys = OFF")
     try:
-        current = conn.execute("PRAGMA user_version").fetchone()[0]
-        if current > len(MIGRATIONS):
-            raise StoreError(
-                f"the database has schema version {current}, newer than this doorqual "
-                f"({len(MIGRATIONS)}); upgrade doorqual"
-            )
-        for number, script in enumerate(MIGRATIONS[current:], start=current + 1):
-            # executescript would COMMIT first; run the statements one by one inside ours.
-            for statement in _statements(script):
-                conn.execute(statement)
-            conn.execute(f"PRAGMA user_version = {number}")
-        conn.execute("COMMIT")
-    except BaseException:
-        conn.execute("ROLLBACK")
-        raise
+        conn.execute("BEGIN IMMEDIATE")
+        try:
+            current = conn.execute("PRAGMA user_version").fetchone()[0]
+            if current > len(MIGRATIONS):
+                raise StoreError(
+                    f"the database has schema version {current}, newer than this doorqual "
+                    f"({len(MIGRATIONS)}); upgrade doorqual"
+                )
+            for number, script in enumerate(MIGRATIONS[current:], start=current + 1):
+                # executescript would COMMIT first; run the statements one by one inside ours.
+                for statement in _statements(script):
+                    conn.execute(statement)
+                conn.execute(f"PRAGMA user_version = {number}")
+            broken = conn.execute("PRAGMA foreign_key_check").fetchall()
+            if broken:
+                raise StoreError(f"migrating the database would break {len(broken)} reference(s) between its rows "
+                                 f"(the first: table {broken[0][0]}, row {broken[0][1]}); nothing was changed")
+            conn.execute("COMMIT")
+        except BaseException:
+            conn.execute("ROLLBACK")
+            raise
+    finally:
+        conn.execute(f"PRAGMA foreign_keys = {'ON' if foreign_keys else 'OFF'}")
     return len(MIGRATIONS)
 
 

@@ -27,6 +27,7 @@ from storage.errors import AlreadyExists, StaleVersion, StoreError
 from storage.images import ImageFiles, ImageInfo, decode_rgb, probe
 from storage.quarters import QUARTERS, pick_quarter, quarter_key
 from storage.records import (
+    LABEL_ORDERS,
     LABEL_STATES,
     LIGHTING,
     Box,
@@ -180,6 +181,16 @@ class Store:
                 "or list them with `doorqual env list`"
             )
         return _environment(rows[0])
+
+    def set_label_order(self, env_id: int, order: str) -> Environment:
+        """Make `order` (one of LABEL_ORDERS) the order the environment's training captures are
+        offered in after the test quarter; returns the environment as it now is."""
+        if order not in LABEL_ORDERS:
+            raise StoreError(f"label order must be one of {', '.join(LABEL_ORDERS)}, got {order!r}")
+        env = self.environment(int(env_id))
+        with self.transaction() as db:
+            db.execute("UPDATE environments SET label_order = ? WHERE id = ?", [order, env.id])
+        return self.environment(env.id)
 
     def capture_count(self, env_id: int) -> CaptureCount:
         """How many captures the environment has, and how many are labelled or skipped."""
@@ -389,6 +400,17 @@ class Store:
             f" AND quarter IN ({_marks(quarters)}) ORDER BY id", [int(env_id), *quarters]).fetchall()
         return hashlib.sha256(json.dumps([list(r) for r in rows]).encode()).hexdigest()[:16]
 
+    def captures_fingerprint(self, capture_ids: Iterable[int]) -> str:
+        """`label_fingerprint`'s hash over these captures instead of whole quarters: any save or
+        skip of one of them changes it, nothing else does."""
+        wanted = sorted({int(i) for i in capture_ids})
+        rows = []
+        for start in range(0, len(wanted), MAX_PARAMS):
+            chunk = wanted[start:start + MAX_PARAMS]
+            rows += self.db.execute(f"SELECT id, version, state FROM captures WHERE id IN ({_marks(chunk)})"
+                                    " ORDER BY id", chunk).fetchall()
+        return hashlib.sha256(json.dumps([list(r) for r in rows]).encode()).hexdigest()[:16]
+
     def history(self, capture_id: int) -> list[HistoryEntry]:
         """Every box set a save replaced, oldest first."""
         rows = self.db["label_history"].rows_where(
@@ -432,8 +454,8 @@ class Store:
               b.source, author) for b in boxes],
         )
         db.execute(
-            "UPDATE captures SET version = version + 1, state = ?, labelled_by = ?, labelled_at = ?"
-            " WHERE id = ?", [state, author, stamp, capture.id],
+            "UPDATE captures SET version = version + 1, state = ?, labelled_by = ?, labelled_at = ?,"
+            " first_done_at = COALESCE(first_done_at, ?) WHERE id = ?", [state, author, stamp, stamp, capture.id],
         )
 
     # --- labelling cost ----------------------------------------------------------------------
@@ -460,6 +482,17 @@ class Store:
             f" ON c.id = t.capture_id WHERE c.environment_id = ? AND c.quarter IN ({marks})",
             [int(env_id), *quarters],
         ).fetchone()[0]
+        return total / 3600.0
+
+    def capture_label_hours(self, capture_ids: Iterable[int]) -> float:
+        """Person-hours spent labelling these captures."""
+        wanted = sorted({int(i) for i in capture_ids})
+        total = 0.0
+        for start in range(0, len(wanted), MAX_PARAMS):
+            chunk = wanted[start:start + MAX_PARAMS]
+            total += self.db.execute(
+                f"SELECT COALESCE(SUM(seconds), 0) FROM label_time WHERE capture_id IN ({_marks(chunk)})",
+                chunk).fetchone()[0]
         return total / 3600.0
 
     def technician_work(self, env_id: int) -> list[TechnicianWork]:
@@ -557,6 +590,25 @@ class Store:
                        r["score"], r["model"])
             for r in rows
         ]
+
+    def environment_suggestions(self, env_id: int) -> dict[int, list[Suggestion]]:
+        """{capture id: its pre-labels, most confident first} for every capture of the
+        environment that has any (one query, where `suggestions` is one per capture)."""
+        found: dict[int, list[Suggestion]] = {}
+        for r in self.db.execute(
+                "SELECT s.capture_id, s.x1, s.y1, s.x2, s.y2, s.status, s.score, s.model FROM suggestions s"
+                " JOIN captures c ON c.id = s.capture_id WHERE c.environment_id = ?"
+                " ORDER BY s.capture_id, s.score DESC, s.id", [int(env_id)]):
+            found.setdefault(r[0], []).append(
+                Suggestion(Box(r[1], r[2], r[3], r[4], r[5], "prelabel"), r[6], r[7]))
+        return found
+
+    def prelabelled_captures(self, env_id: int) -> set[int]:
+        """Ids of the environment's captures some detector has pre-labelled (`mark_prelabelled`),
+        whether or not it proposed anything there."""
+        return {row[0] for row in self.db.execute(
+            "SELECT DISTINCT p.capture_id FROM prelabelled p JOIN captures c ON c.id = p.capture_id"
+            " WHERE c.environment_id = ?", [int(env_id)])}
 
     def mark_prelabelled(self, capture_id: int, model: str) -> None:
         """Record that detector `model` (its suggestions' model label) has looked at the capture,
@@ -661,7 +713,7 @@ def _box_dict(box: Box) -> dict:
 
 
 def _environment(row: dict) -> Environment:
-    return Environment(row["id"], row["name"], row["seed"], row["created"])
+    return Environment(row["id"], row["name"], row["seed"], row["created"], row["label_order"])
 
 
 def _capture(row: dict) -> Capture:
@@ -671,4 +723,5 @@ def _capture(row: dict) -> Capture:
         width=row["width"], height=row["height"], quarter=row["quarter"], state=row["state"],
         version=row["version"], captured_at=row["captured_at"], robot=row["robot"], pose=pose,
         camera_height=row["camera_height"], lighting=row["lighting"], created=row["created"],
+        first_done_at=row["first_done_at"],
     )

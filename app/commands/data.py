@@ -1,4 +1,4 @@
-"""Data commands: `env create|list`, `import`, `export`, `prepare-real`.
+"""Data commands: `env create|list|set`, `import`, `export`, `prepare-real`.
 
 Handlers open the store at `--data`, call `labeling`, and print through `app.cli.emit`; bad input
 raises StoreError / LabelError / UsageError, which the CLI reports in one line (exit 2).
@@ -12,10 +12,11 @@ from pathlib import Path
 from app.errors import UsageError
 from labeling.exporter import WRITERS
 from labeling.importer import FORMATS
+from storage.records import LABEL_ORDERS
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
-    env = subparsers.add_parser("env", parents=[common], help="create and list environments")
+    env = subparsers.add_parser("env", parents=[common], help="create, list and set up environments")
     actions = env.add_subparsers(dest="env_command", required=True, parser_class=type(env))
     create = actions.add_parser("create", parents=[common], help="create an environment")
     create.add_argument("name", metavar="NAME", help="e.g. lab-floor-1")
@@ -23,6 +24,14 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     create.set_defaults(func=env_create)
     listing = actions.add_parser("list", parents=[common], help="list environments with label progress")
     listing.set_defaults(func=env_list)
+    setter = actions.add_parser("set", parents=[common], help="change an environment's settings")
+    setter.add_argument("name", metavar="NAME")
+    setter.add_argument("--order", required=True, choices=LABEL_ORDERS,
+                        help="what the labelling UI offers after the test quarter: the protocol's quarters 1, 2, 3 "
+                             "(rows QD25, QD50, QD75) or the training captures ranked by what the latest model "
+                             "does not know and by coverage of the map (rows QD15, QD25, QD50, QD75 by labelled "
+                             "share)")
+    setter.set_defaults(func=env_set)
 
     importer = subparsers.add_parser("import", parents=[common],
                                      help="import images, a COCO/VOC/YOLO export or a ROS bag")
@@ -84,12 +93,23 @@ def env_list(args) -> None:
                          "quarters": {q: {"total": c.total, "labelled": c.labelled, "skipped": c.skipped}
                                       for q, c in counts.items()},
                          "label_hours": round(store.label_hours(env.id), 3)})
-    lines = [f"{'name':24} {'captures':>8}  labelled per quarter (Q1 Q2 Q3 Q4)"]
+    lines = [f"{'name':24} {'captures':>8}  {'order':8}  labelled per quarter (Q1 Q2 Q3 Q4)"]
     for row in rows:
         done = "  ".join(f"{q['labelled']}/{q['total']}" for q in row["quarters"].values())
-        lines.append(f"{row['name']:24} {row['captures']:>8}  {done}")
+        lines.append(f"{row['name']:24} {row['captures']:>8}  {row['label_order']:8}  {done}")
     emit(args, {"environments": rows}, "\n".join(lines) if rows else
          "no environments yet; create one with `doorqual env create NAME`")
+
+
+def env_set(args) -> None:
+    from app.cli import emit
+
+    with _store(args) as store:
+        env = store.set_label_order(store.environment(args.name).id, args.order)
+    what = ("the training captures ranked by what the latest model does not know and by coverage of the map; "
+            "report rows QD15, QD25, QD50, QD75 by labelled share" if env.label_order == "active" else
+            "quarters 1, 2, 3 in turn; report rows QD25, QD50, QD75")
+    emit(args, asdict(env), f"environment {env.name}: after the test quarter the labelling UI offers {what}")
 
 
 def import_command(args) -> None:

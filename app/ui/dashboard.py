@@ -16,8 +16,8 @@ import numpy as np
 import viser
 
 from app import deployment
-from app.report import technicians
-from models.protocol import ROW_ORDER, TRAINING_QUARTERS, fraction
+from app.report import picked_by, technicians
+from models.protocol import TRAINING_QUARTERS, fraction, ordered_row, table_rows_of
 from storage import Store
 from storage.quarters import TEST_QUARTER
 from storage.queue import JobQueue
@@ -53,6 +53,12 @@ class Row:
     label_hours: float
     stale: bool
     by_lighting: tuple[LightingScores, ...] = ()  # empty unless the evaluation was split by lighting
+    order: str | None = None  # the order that picked its training captures, when not the protocol's
+
+    @property
+    def label(self) -> str:
+        """The row's name as the table shows it: with its order when that is not the protocol's."""
+        return f"{self.name} ({self.order})" if self.order else self.name
 
 
 def active_jobs(store: Store, limit: int = MAX_JOB_BARS) -> list[dict]:
@@ -63,20 +69,28 @@ def active_jobs(store: Store, limit: int = MAX_JOB_BARS) -> list[dict]:
 
 
 def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[Row]:
-    """The latest evaluation of each model of the protocol on this environment's test quarter,
-    with its scores per lighting when the evaluation was split."""
+    """The latest evaluation of each model of the environment's label order on its test
+    quarter (the protocol's rows, or the active order's by labelled share), with its scores per
+    lighting when the evaluation was split."""
     results = Results(store)
+    order = store.environment(int(env_id)).label_order
+    names = table_rows_of(order)
     models: dict[int, ModelRecord] = {}
     found: dict[str, Row] = {}
     for e in results.evaluations(environment_id=int(env_id), mode=mode):
         if e.model_id not in models:
             models[e.model_id] = results.model(e.model_id)
-        name = models[e.model_id].row_name
-        if name in ROW_QUARTERS:
-            found[name] = Row(name, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct,
-                              store.label_hours(env_id, ROW_QUARTERS[name]), e.stale,
-                              _by_lighting((e.result or {}).get("by_tag") or {}))
-    return [found[n] for n in ROW_ORDER if n in found]
+        model = models[e.model_id]
+        name = model.row_name
+        if name not in names or picked_by(name, order) != picked_by(name, model.label_order):
+            continue
+        if ordered_row(name, order):  # its captures are no quarters: the hours its training recorded
+            hours, shown_order = model.label_hours or 0.0, order
+        else:
+            hours, shown_order = store.label_hours(env_id, ROW_QUARTERS[name]), None
+        found[name] = Row(name, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct, hours, e.stale,
+                          _by_lighting((e.result or {}).get("by_tag") or {}), shown_order)
+    return [found[n] for n in names if n in found]
 
 
 def table_markdown(rows: list[Row]) -> str:
@@ -86,7 +100,7 @@ def table_markdown(rows: list[Row]) -> str:
              "|---|---|---|---|---|---|---|---|---|"]
     previous: Row | None = None
     for r in rows:
-        name = r.name + (" (stale)" if r.stale else "") + (" ¹" if r.name == "QD100" else "")
+        name = r.label + (" (stale)" if r.stale else "") + (" ¹" if r.name == "QD100" else "")
         lines.append("| " + " | ".join([
             name, _pct(r.ap_closed), _delta(r.ap_closed, previous and previous.ap_closed),
             _pct(r.ap_open), _delta(r.ap_open, previous and previous.ap_open),
@@ -119,7 +133,7 @@ def lighting_markdown(rows: list[Row]) -> str:
     for r in split:
         for k, s in enumerate(r.by_lighting):
             lines.append("| " + " | ".join([
-                r.name if k == 0 else "", s.lighting, str(s.images), _pct(s.ap_closed), _pct(s.ap_open),
+                r.label if k == 0 else "", s.lighting, str(s.images), _pct(s.ap_closed), _pct(s.ap_open),
                 _num(s.tp_pct), _num(s.fp_pct), _num(s.bfd_pct)]) + " |")
     return "\n".join(lines)
 
@@ -139,9 +153,8 @@ def technicians_markdown(works: list[TechnicianWork]) -> str:
 
 
 def plot_data(rows: list[Row]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """x = % of the training quarters used (GD = 0), y = AP closed / open in %."""
-    xs = {row: fraction(row) for row in ROW_ORDER if row != "QD100"}  # QD100 has no honest test
-    pts = [(xs[r.name], r.ap_closed, r.ap_open) for r in rows if r.name in xs]
+    """x = % of the building's captures used (GD = 0), y = AP closed / open in %."""
+    pts = [(fraction(r.name), r.ap_closed, r.ap_open) for r in rows if r.name != "QD100"]  # no honest test
     x = np.array([p[0] for p in pts], dtype=np.float64)
     closed = np.array([np.nan if p[1] is None else 100 * p[1] for p in pts], dtype=np.float64)
     opened = np.array([np.nan if p[2] is None else 100 * p[2] for p in pts], dtype=np.float64)

@@ -5,6 +5,10 @@ redraws from its fields; everything a technician can do is here, so it is unit-t
 real Store and no browser. Every change is saved at once, through a `SaveQueue` that checks
 the capture's version (optimistic concurrency); a refused save reloads the other technician's
 boxes and keeps ours one undo step away, so nothing is lost silently.
+
+The order captures are offered in is the environment's setting: the protocol's (the test quarter,
+then quarters 1, 2, 3) or the active order (the test quarter, then the training captures ranked
+by app.active_order, ranked again on every move to the next capture).
 """
 from __future__ import annotations
 
@@ -14,6 +18,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from app.active_order import active_order
 from labeling import Box, DoorStatus
 from labeling.edits import BoxEdits
 from labeling.quarters import LABEL_ORDER
@@ -32,12 +37,24 @@ from app.ui.timer import ActiveTimer
 QUARTER_ORDER = tuple(LABEL_ORDER)
 
 SuggestFn = Callable[[Capture], "tuple[str | None, list[Suggestion]]"]
+# The active order picks only its next few places one by one (each counted as labelled before the
+# next is valued): it is ranked again on every "next", so places further on would be redone.
+ACTIVE_LOOKAHEAD = 32
 
 
 def protocol_order(captures: Sequence[Capture]) -> list[Capture]:
     """Captures in the order the technician labels them: quarter 4, 1, 2, 3, then capture id."""
     rank = {q: i for i, q in enumerate(QUARTER_ORDER)}
     return sorted(captures, key=lambda c: (rank.get(c.quarter, len(rank)), c.id))
+
+
+def capture_order(store: Store, env_id: int, label_order: str, *, labelled_too: Sequence[int] = ()) -> list[int]:
+    """Capture ids in the order the technician is offered them under `label_order`: the
+    protocol's (`protocol_order`) or the active one (`app.active_order.active_order`, which
+    counts `labelled_too` as labelled)."""
+    if label_order == "active":
+        return [c.id for c in active_order(store, env_id, labelled_too=labelled_too, greedy=ACTIVE_LOOKAHEAD)]
+    return [c.id for c in protocol_order(store.captures(env_id))]
 
 
 @dataclass
@@ -76,7 +93,8 @@ class LabelSession:
 
     def __post_init__(self) -> None:
         self.lock = threading.RLock()  # viser runs plain callbacks on a thread pool
-        self.order: list[int] = [c.id for c in protocol_order(self.store.captures(self.environment_id))]
+        self.label_order = self.store.environment(self.environment_id).label_order
+        self.order: list[int] = capture_order(self.store, self.environment_id, self.label_order)
         self.position = -1
         self.capture: Capture | None = None
         self.plane: ImagePlane | None = None
@@ -105,14 +123,33 @@ class LabelSession:
         return self.history.boxes
 
     def refresh_order(self) -> None:
-        """Pick up captures imported since the session began (keeps the current one)."""
+        """Pick up captures imported since the session began and the environment's label order
+        setting (keeps the current one)."""
         current = self.capture.id if self.capture else None
-        self.order = [c.id for c in protocol_order(self.store.captures(self.environment_id))]
+        self.label_order = self.store.environment(self.environment_id).label_order
+        self.order = capture_order(self.store, self.environment_id, self.label_order)
         if current in self.order:
             self.position = self.order.index(current)
 
+    def follow_order(self, finished: int | None = None) -> None:
+        """Before moving on: take a changed label order setting, and in the active order rank
+        again what comes after the current capture (labels saved and models arrived since
+        change it); what came before stays where the technician saw it. `finished`: a capture
+        just labelled whose save may still be on its way."""
+        label_order = self.store.environment(self.environment_id).label_order
+        if label_order != self.label_order:
+            self.refresh_order()
+            return
+        if label_order != "active" or self.position < 0:
+            return
+        kept = self.order[:self.position + 1]
+        seen = set(kept)
+        fresh = capture_order(self.store, self.environment_id, label_order,
+                              labelled_too=[finished] if finished is not None else [])
+        self.order = kept + [cid for cid in fresh if cid not in seen]
+
     def first_unlabelled(self) -> int:
-        """Position of the first capture, in protocol order, nobody has labelled or skipped yet."""
+        """Position of the first capture, in the session's order, nobody has labelled or skipped yet."""
         states = {c.id: c.state for c in self.store.captures(self.environment_id)}
         for i, cid in enumerate(self.order):
             if states.get(cid) == "unlabelled":
@@ -155,7 +192,9 @@ class LabelSession:
 
     def next(self) -> None:
         self._key()
-        self.open(self.position + 1)
+        with self.lock:
+            self.follow_order()
+            self.open(self.position + 1)
 
     def previous(self) -> None:
         self._key()
@@ -442,6 +481,7 @@ class LabelSession:
         and so is an empty list (no doors here) on a capture not labelled yet."""
         if self.capture is not None and (self.history.dirty or self.capture.state != "labelled"):
             self._save()
+        self.follow_order(finished=self.capture.id if self.capture is not None else None)
         self.open(self.position + 1)
 
     # ------------------------------------------------------------------ after each action

@@ -18,6 +18,7 @@ from app.ui.canvas import Canvas
 from app.ui.dashboard import Dashboard
 from app.ui.keys import HELP_MARKDOWN, KEYMAP
 from app.ui.mapview import MapView
+from app.triggers import share_progress
 from app.ui.session import QUARTER_ORDER, LabelSession
 from labeling import DoorStatus
 
@@ -308,8 +309,9 @@ class ClientView:
         cap = s.capture
         state = {"labelled": "labelled ✓", "skipped": "skipped", "unlabelled": "not labelled yet"}
         quarter = "4 (test)" if cap.quarter == 4 else str(cap.quarter)
+        order = " · active order" if s.label_order == "active" else ""
         set_text(self.info, f"**Capture {s.position + 1} / {len(s.order)}** · id {cap.id} · "
-                 f"quarter {quarter} · {state.get(cap.state, cap.state)} · saved v{cap.version}")
+                 f"quarter {quarter} · {state.get(cap.state, cap.state)} · saved v{cap.version}{order}")
         n_open = sum(1 for b in s.boxes if b.status == DoorStatus.OPEN)
         parts = [f"Boxes: {len(s.boxes)} ({n_open} open, {len(s.boxes) - n_open} closed)"]
         if s.selected is not None:
@@ -325,7 +327,8 @@ class ClientView:
         else:
             set_text(self.model_line, f"Suggestions: {len(s.suggestions)} from model `{model}`"
                      + (" · Enter accepts all · Shift+Enter accepts and goes on" if s.suggestions else ""))
-        set_text(self.quarters, quarter_panel(self.store, s.environment_id))
+        set_text(self.quarters, share_panel(self.store, s.environment_id) if s.label_order == "active"
+                 else quarter_panel(self.store, s.environment_id))
 
     def close(self) -> None:
         if self.session is not None:
@@ -347,4 +350,18 @@ def quarter_panel(store, env_id: int) -> str:
         done = c.labelled + c.skipped
         mark = " ✓" if c.complete else ""
         lines.append(f"| {q}{' (test)' if q == 4 else ''} | {done} / {c.total}{mark} | {QUARTER_TRIGGERS[q]} |")
+    return "\n".join(lines)
+
+
+def share_panel(store, env_id: int) -> str:
+    """The active order's progress: the test quarter, then per share of the building the
+    training captures labelled or skipped towards it, and what finishing it triggers."""
+    test = store.quarter_counts(env_id)[4]
+    mark = " ✓" if test.complete else ""
+    lines = ["| labelled | done | when complete |", "|---|---|---|",
+             f"| quarter 4 (test) | {test.labelled + test.skipped} / {test.total}{mark} | {QUARTER_TRIGGERS[4]} |"]
+    for fraction, done, needed in share_progress(store, env_id):
+        mark = " ✓" if needed and done >= needed else ""
+        lines.append(f"| QD{fraction} (active) | {done} / {needed}{mark} | fine-tune on the first {needed} training "
+                     "captures labelled, evaluate on quarter 4 |")
     return "\n".join(lines)

@@ -1,0 +1,355 @@
+"""Experiment: AP against the labelled share of a building, its training captures labelled at
+random (the protocol's quarters) or in the active order (app/active_order.py).
+
+    .venv/bin/python docs/experiments/active_order.py --general models/weights/general-small.pt \\
+        [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
+        [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
+        [--device auto] [--work runs/active-order] [--out FILE.json] [--table-only]
+
+For each dataset (a COCO folder: the held-out simulated buildings 08 and 09 by default, and the
+real validation photos) and seed, the images are split into the quarters `doorqual import` gives
+them in an environment of that seed. Quarter 4 is the test set; the general detector (GD) is
+scored on it. The training captures are then labelled in one of two orders:
+
+- random: the protocol's rows, QD25 = quarter 1, QD50 = 1-2, QD75 = 1-3 (each quarter in its
+  ingest order); QD15 is the first `share_size(15, N)` captures of that order;
+- active: for each share in turn (15, 25, 50, 75) the latest model (GD, then QD15, ...) runs on
+  the unlabelled training captures, its detections kept down to the worker's
+  `prelabel_min_score` as the `prelabel` job stores them, and `app.active_order.rank` (the UI's
+  ranking: uncertainty of the detections, distance on the map from what is labelled, with the
+  images' poses; photos have none) picks the captures that complete the share. The model that
+  ranks the next share is the one just fine-tuned on this one (in the UI it arrives when its job
+  is done; here at once).
+
+Each row fine-tunes the GD on its captures with the qualified recipe of its configuration
+(`models.protocol.fine_tune`, what the worker runs; `--epochs` overrides its epochs) and scores
+it on the test quarter, with the same seed for both orders. Row sizes are `share_size` of the
+training captures, so QD75 is every one of them in both orders: the same captures, given in the
+same order, make the same model, which is trained once and used for both.
+
+Every fine-tuning, evaluation and selection is kept under --work (by general detector, recipe
+and --max-images), so the measurement runs in parts: one dataset, one order, one share, one
+seed at a time, in any order; an active share first makes the shares below it when they are
+not kept yet. Each run prints the table of everything kept so far and writes it as JSON (--out,
+default WORK/results.json): per dataset, order and share the mean and sigma over seeds of AP
+per status (paper and standard mode) and TP / FP / BFD %, and whether the active order reaches
+random QD25's AP (mean of closed and open, paper mode) with 15 % of the building labelled.
+--table-only prints and writes it without running anything.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(ROOT))
+
+DATASETS = {
+    "building_08": ROOT / "datasets/sim-base/building_08",
+    "building_09": ROOT / "datasets/sim-base/building_09",
+    "real-val": ROOT / "datasets/real/val",
+}
+ORDERS = ("random", "active")
+SHARES = (15, 25, 50, 75)
+PREDICT_BATCH = 8
+
+
+@dataclass
+class Building:
+    """One dataset split by one seed: its samples, their poses, the test and training indices."""
+
+    name: str
+    samples: list
+    poses: list
+    test: list[int]
+    pool: list[int]  # the training captures in the protocol's order: quarter 1, 2, 3, each as ingested
+    quarter: list[int]
+
+
+def load_building(name: str, folder: Path, seed: int, max_images: int | None) -> Building:
+    """The dataset's images (the first `max_images`) in the quarters of an environment of `seed`."""
+    from labeling.quarters import ingest_order, split
+    from models.data import load_coco_folder
+
+    samples = load_coco_folder(folder)
+    images = json.loads((folder / "annotations.json").read_text())["images"]
+    poses = [tuple(float(v) for v in img["pose"][:3]) if img.get("pose") else None for img in images]
+    if max_images:
+        samples, poses = samples[:max_images], poses[:max_images]
+    shas = [hashlib.sha256(Path(s.image).read_bytes()).hexdigest() for s in samples]
+    quarter = split(seed, shas)
+    ingested = ingest_order(seed, shas)  # a batch import's capture ids follow this
+    test = [i for i in ingested if quarter[i] == 4]
+    pool = [i for q in (1, 2, 3) for i in ingested if quarter[i] == q]
+    return Building(name, samples, poses, test, pool, quarter)
+
+
+class Run:
+    """The kept results of one general detector, recipe and image limit (the --work tree)."""
+
+    def __init__(self, args, general, recipe):
+        self.args, self.general, self.recipe = args, general, recipe
+        sha = hashlib.sha256(Path(args.general).read_bytes()).hexdigest()
+        recipe_tag = hashlib.sha256(json.dumps(recipe.to_dict(), sort_keys=True).encode()).hexdigest()
+        self.tag = f"gd{sha[:8]}-recipe{recipe_tag[:6]}-n{args.max_images or 'all'}"
+        self.root = Path(args.work) / self.tag
+
+    def place(self, building: Building, seed: int) -> Path:
+        path = self.root / building.name / f"seed{seed}"
+        path.mkdir(parents=True, exist_ok=True)
+        return path
+
+    # --- rows ---------------------------------------------------------------------------------
+
+    def gd(self, building: Building, seed: int) -> dict:
+        """The GD row: the general detector on the test quarter (kept)."""
+        path = self.place(building, seed) / "GD.json"
+        if not path.is_file():
+            print(f"  {building.name} seed {seed}: GD on {len(building.test)} test images", flush=True)
+            path.write_text(json.dumps(self.evaluate(self.general, building), indent=1))
+        return json.loads(path.read_text())
+
+    def row(self, building: Building, seed: int, order: str, share: int) -> dict:
+        """One order's row at `share`: its selection, then its fine-tuning and evaluation (kept)."""
+        path = self.place(building, seed) / f"{order}-QD{share}.json"
+        if path.is_file():
+            return json.loads(path.read_text())
+        chosen = (self.random_selection(building, share) if order == "random"
+                  else self.active_selection(building, seed, share))
+        result = {"dataset": building.name, "seed": seed, "order": order, "share": share,
+                  "selection": [Path(building.samples[i].image).name for i in chosen],
+                  **self.fit(building, seed, chosen)}
+        path.write_text(json.dumps(result, indent=1))
+        return result
+
+    def random_selection(self, building: Building, share: int) -> list[int]:
+        """The protocol's rows: quarters 1, 1-2, 1-3; QD15 the first of quarter 1's captures."""
+        from models import protocol
+
+        row = f"QD{share}"
+        if row in protocol.TRAINING_QUARTERS:
+            return [i for i in building.pool if building.quarter[i] in protocol.TRAINING_QUARTERS[row]]
+        return building.pool[:protocol.share_size(share, len(building.pool))]
+
+    def active_selection(self, building: Building, seed: int, share: int) -> list[int]:
+        """The share below's captures plus those the latest model's ranking adds to complete it."""
+        from app.active_order import rank
+        from models import Detector, protocol
+
+        below = [s for s in SHARES if s < share]
+        if below:
+            previous = self.row(building, seed, "active", below[-1])
+            by_name = {Path(building.samples[i].image).name: i for i in building.pool}
+            labelled = [by_name[name] for name in previous["selection"]]
+            model = Detector.load(self.root / building.name / f"seed{seed}" / f"fit-{previous['fit']}.pt")
+            ranker = f"QD{below[-1]}"
+        else:
+            labelled, model, ranker = [], self.general, "GD"
+        needed = protocol.share_size(share, len(building.pool)) - len(labelled)
+        taken = set(labelled)
+        pending = [i for i in building.pool if i not in taken]
+        if needed >= len(pending):
+            return labelled + pending
+        candidates = self.candidates(model, building, pending)
+        poses = [building.poses[i] for i in labelled if building.poses[i] is not None]
+        picked = rank(candidates, poses, greedy=needed)[:needed]
+        print(f"  {building.name} seed {seed}: active QD{share} adds {len(picked)} captures ranked by "
+              f"the {ranker} model", flush=True)
+        return labelled + picked
+
+    def candidates(self, model, building: Building, pending: list[int]) -> list:
+        """The pending captures as the ranking sees them: pose and the model's uncertainty."""
+        from PIL import Image
+
+        from app.active_order import Candidate, query_uncertainty
+        from app.settings import WorkerSettings
+        from app.ui.suggestions import suggestions_from
+
+        floor = WorkerSettings().prelabel_min_score
+        model.to(self.args.device)
+        out = []
+        for start in range(0, len(pending), PREDICT_BATCH):
+            chunk = pending[start:start + PREDICT_BATCH]
+            pixels = [np.asarray(Image.open(building.samples[i].image).convert("RGB")) for i in chunk]
+            for i, rgb, found in zip(chunk, pixels, model.predict_batch(pixels, floor)):
+                kept = suggestions_from(found, rgb.shape[1], rgb.shape[0], None, floor)
+                out.append(Candidate(i, building.poses[i], query_uncertainty(s.score for s in kept)))
+        return out
+
+    def fit(self, building: Building, seed: int, chosen: list[int]) -> dict:
+        """GD fine-tuned on `chosen` (given in the protocol's order, so equal sets give equal
+        models) and scored on the test quarter; kept by the set, shared between orders."""
+        from models import Detector
+        from models.protocol import fine_tune
+
+        ordered = sorted(chosen, key=building.pool.index)
+        names = [Path(building.samples[i].image).name for i in ordered]
+        key = hashlib.sha256(json.dumps(names).encode()).hexdigest()[:12]
+        place = self.place(building, seed)
+        scores, weights = place / f"fit-{key}.json", place / f"fit-{key}.pt"
+        if not scores.is_file():
+            print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures "
+                  f"({self.recipe.epochs} epochs)", flush=True)
+            started = time.monotonic()
+            detector = fine_tune(self.general, [building.samples[i] for i in ordered], self.recipe,
+                                 place / f"work-{key}", threads=self.args.threads, seed=seed, device=self.args.device)
+            minutes = (time.monotonic() - started) / 60
+            detector.save(weights, {"train_images": len(ordered)})
+            shutil.rmtree(place / f"work-{key}", ignore_errors=True)  # epoch checkpoints: the weights are kept
+            scores.write_text(json.dumps({**self.evaluate(detector, building), "train_minutes": round(minutes, 2)},
+                                         indent=1))
+        return {"fit": key, "train_images": len(ordered), **json.loads(scores.read_text())}
+
+    def evaluate(self, detector, building: Building) -> dict:
+        from models.protocol import evaluate_on_test
+
+        e = evaluate_on_test(detector, [building.samples[i] for i in building.test], threads=self.args.threads,
+                             device=self.args.device)
+        return {"test_images": e["images"], "gt": e["robot"]["gt"], "ap_paper": e["paper"]["ap"],
+                "ap_standard": e["standard"]["ap"],
+                **{k: e["robot"][k] for k in ("tp_pct", "fp_pct", "bfd_pct")}}
+
+
+# --- the table ----------------------------------------------------------------------------------
+
+def mean_ap(ap: dict) -> float | None:
+    values = [v for v in ap.values() if v is not None]
+    return float(np.mean(values)) if values else None
+
+
+def spread(values) -> tuple[float | None, float | None]:
+    values = [v for v in values if v is not None]
+    return (float(np.mean(values)), float(np.std(values))) if values else (None, None)
+
+
+def collect(root: Path) -> list[dict]:
+    """Every kept row under `root` (one --work tag), the GD rows as share 0 of both orders."""
+    rows = []
+    for path in sorted(root.glob("*/seed*/*.json")):
+        if path.name.startswith("fit-"):
+            continue
+        data = json.loads(path.read_text())
+        if path.name == "GD.json":
+            data = {**data, "dataset": path.parent.parent.name, "seed": int(path.parent.name[4:]),
+                    "share": 0, "train_images": 0}
+            rows += [{**data, "order": order} for order in ORDERS]
+        else:
+            rows.append({k: v for k, v in data.items() if k != "selection"})
+    return rows
+
+
+def summarise(rows: list[dict]) -> dict:
+    groups: dict[tuple, list[dict]] = {}
+    for r in rows:
+        groups.setdefault((r["dataset"], r["order"], r["share"]), []).append(r)
+    summary = []
+    for (dataset, order, share), found in sorted(groups.items(), key=lambda g: (g[0][0], ORDERS.index(g[0][1]),
+                                                                                g[0][2])):
+        entry = {"dataset": dataset, "order": order, "share": share, "row": "GD" if share == 0 else f"QD{share}",
+                 "seeds": sorted(r["seed"] for r in found), "train_images": spread(r["train_images"] for r in found)[0]}
+        for mode in ("paper", "standard"):
+            for status in ("closed", "open"):
+                entry[f"ap_{mode}_{status}"] = spread(r[f"ap_{mode}"][status] for r in found)
+            entry[f"ap_{mode}_mean"] = spread(mean_ap(r[f"ap_{mode}"]) for r in found)
+        for kind in ("tp_pct", "fp_pct", "bfd_pct"):
+            entry[kind] = spread(r[kind] for r in found)
+        summary.append(entry)
+    targets = []
+    for dataset in sorted({s["dataset"] for s in summary}):
+        at = {(s["order"], s["share"]): s for s in summary if s["dataset"] == dataset}
+        if ("active", 15) in at and ("random", 25) in at:
+            active, random = at[("active", 15)]["ap_paper_mean"][0], at[("random", 25)]["ap_paper_mean"][0]
+            targets.append({"dataset": dataset, "active_qd15": active, "random_qd25": random,
+                            "reached": active is not None and random is not None and active >= random})
+    return {"summary": summary, "target": targets}
+
+
+def pct(pair) -> str:
+    mean, std = pair
+    return "--" if mean is None else f"{100 * mean:.0f}±{100 * std:.0f}"
+
+
+def points(value: float | None) -> str:
+    return "--" if value is None else f"{100 * value:.1f}"
+
+
+def table_text(document: dict) -> str:
+    lines = [f"{'dataset':12} {'order':7} {'row':5} {'images':>6} {'seeds':>5}  {'paper closed':>12} "
+             f"{'open':>7} {'mean':>7}  {'std closed':>10} {'open':>7} {'mean':>7}  {'TP%':>6} {'FP%':>6} {'BFD%':>6}"]
+    for s in document["summary"]:
+        lines.append(f"{s['dataset']:12} {s['order']:7} {s['row']:5} {s['train_images'] or 0:>6.0f} "
+                     f"{len(s['seeds']):>5}  {pct(s['ap_paper_closed']):>12} {pct(s['ap_paper_open']):>7} "
+                     f"{pct(s['ap_paper_mean']):>7}  {pct(s['ap_standard_closed']):>10} "
+                     f"{pct(s['ap_standard_open']):>7} {pct(s['ap_standard_mean']):>7}  "
+                     + " ".join(f"{'--' if s[k][0] is None else f'{s[k][0]:.0f}':>6}"
+                                for k in ("tp_pct", "fp_pct", "bfd_pct")))
+    for t in document["target"]:
+        lines.append(f"{t['dataset']}: active QD15 {points(t['active_qd15'])} vs random QD25 "
+                     f"{points(t['random_qd25'])} (AP %, mean of closed and open, paper mode, over seeds): "
+                     f"{'reached' if t['reached'] else 'not reached'}")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--general", required=True, help="the general detector checkpoint every row starts from")
+    parser.add_argument("--dataset", nargs="+", default=list(DATASETS),
+                        help=f"COCO folders, or the names {', '.join(DATASETS)} (default all three)")
+    parser.add_argument("--order", nargs="+", choices=ORDERS, default=list(ORDERS))
+    parser.add_argument("--share", nargs="+", type=int, choices=SHARES, default=list(SHARES))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
+    parser.add_argument("--epochs", type=int, default=None, help="override the qualified recipe's epochs")
+    parser.add_argument("--max-images", type=int, default=None, help="only each dataset's first N images (a check)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--device", default="auto")
+    parser.add_argument("--work", default=str(ROOT / "runs/active-order"))
+    parser.add_argument("--out", default=None, help="the JSON results (default WORK/TAG/results.json)")
+    parser.add_argument("--table-only", action="store_true", help="print and write what is kept; run nothing")
+    args = parser.parse_args(argv)
+
+    import torch
+
+    from models import Detector
+    from models.recipes import qualified_recipe
+
+    torch.set_num_threads(args.threads)
+    general = Detector.load(args.general).to(args.device)
+    recipe = qualified_recipe(general.config)
+    if args.epochs is not None:
+        recipe = recipe.with_(epochs=args.epochs)
+    run = Run(args, general, recipe)
+    started = time.monotonic()
+    if not args.table_only:
+        for name in args.dataset:
+            folder = DATASETS.get(name, Path(name))
+            label = name if name in DATASETS else Path(name).name
+            for seed in args.seeds:
+                building = load_building(label, Path(folder), seed, args.max_images)
+                print(f"{label} seed {seed}: {len(building.test)} test, {len(building.pool)} training images",
+                      flush=True)
+                run.gd(building, seed)
+                for order in args.order:
+                    for share in sorted(args.share):
+                        row = run.row(building, seed, order, share)
+                        print(f"  {label} seed {seed} {order} QD{share}: {row['train_images']} images, AP paper "
+                              f"{row['ap_paper']} standard {row['ap_standard']}", flush=True)
+    document = {"general": str(args.general), "recipe": recipe.to_dict(), "max_images": args.max_images,
+                "work": str(run.root), **summarise(collect(run.root)), "runs": collect(run.root)}
+    out = Path(args.out) if args.out else run.root / "results.json"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(document, indent=1) + "\n")
+    print(table_text(document))
+    print(f"wrote {out} ({(time.monotonic() - started) / 60:.1f} min)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
