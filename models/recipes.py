@@ -4,7 +4,7 @@ The `r50` recipes are the paper's (as its released code runs them): AdamW, lr 1e
 backbone 1e-6, weight decay 1e-4, batch 1, constant LR, no clipping, no auxiliary loss, conv1 +
 layer1 frozen, GD 60 epochs, QD 40 epochs. The paper's rates are for fine-tuning COCO weights;
 the `small` general recipe trains from random weights and uses the accelerators measured in
-models/weights/ABLATION.md (each a field here, so an ablation switches it off).
+docs/general-detector/accelerators.md (each a field here, so an ablation switches it off).
 """
 from __future__ import annotations
 
@@ -69,15 +69,17 @@ class Recipe:
         return replace(self, **changes)
 
 
-# From random weights on 2 CPU cores (models/weights/ABLATION.md): rates 20x the paper's,
-# the whole backbone trained, warm-up + cosine decay, clipping, auxiliary decoding losses,
-# batches of 8 at the robot camera's 320x240 with mild rescaling. 8 epochs because buildings,
-# not epochs, are what the detector lacks: on 28 simulated buildings (14,193 images) that is
-# 14,200 steps, 82 min here, and it beat 20 epochs on 8 buildings plus 2 on 28 (the card).
+# From random weights on 2 CPU cores (docs/general-detector/accelerators.md): rates 20x the
+# paper's, the whole backbone trained, warm-up + cosine decay, clipping, auxiliary decoding
+# losses, batches of 8 at the robot camera's 320x240 with mild rescaling. For real cameras
+# (models/weights/README.md, its ablations): real photos take half of every batch (three in
+# four of them with a door), and random crops and camera effects vary what the renderer makes
+# too clean. 5 epochs of 28 simulated buildings (14,000 images) are 17,700 steps.
 SMALL_GENERAL = Recipe(
-    name="small-gd-scratch", epochs=8, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
+    name="small-gd-real", epochs=5, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
     freeze_stem=False, schedule="cosine", warmup_steps=200, clip_max_norm=0.1, aux_loss=True,
     scales=(208, 224, 240, 256, 272), max_size=368,
+    p_crop=0.3, p_camera=0.5, real_share=0.5, real_empty_share=0.25,
 )
 
 # Fine-tuning the small GD on one building's labelled quarter(s): the paper's shape (40 epochs,

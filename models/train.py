@@ -211,7 +211,8 @@ def epoch_batches(n_samples: int, real_doors: "list[bool] | np.ndarray", recipe:
     slots = steps * per_real
 
     def cycled(pool: np.ndarray, count: int) -> np.ndarray:
-        return np.concatenate([rng.permutation(pool) for _ in range(math.ceil(count / max(1, len(pool))))])[:count]
+        rounds = math.ceil(count / max(1, len(pool)))
+        return np.concatenate([rng.permutation(pool) for _ in range(rounds)])[:count] if rounds else pool[:0]
 
     groups = [np.flatnonzero(real_doors), np.flatnonzero(~real_doors)]
     if recipe.real_empty_share < 0 or not all(len(g) for g in groups):

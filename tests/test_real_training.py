@@ -51,7 +51,7 @@ def test_matcher_and_criterion_take_doors_without_status():
 
 
 def test_real_photos_take_their_share_of_every_batch_and_an_epoch_is_one_pass_over_the_rest():
-    recipe = TINY.with_(batch_size=4, real_share=0.25)
+    recipe = TINY.with_(batch_size=4, real_share=0.25, real_empty_share=-1.0)
     batches = epoch_batches(9, [True, False], recipe, seed=0, epoch=0)
     assert len(batches) == 3                                   # 9 simulated images, 3 per batch
     assert sorted(i for b in batches for i in b if i < 9) == list(range(9))
@@ -75,7 +75,7 @@ def test_training_with_real_photos_with_and_without_statuses(tmp_path):
                     real_samples=labelled)
     assert not all(torch.equal(x, y) for x, y in zip(weights(with_status), weights(without)))
     with pytest.raises(ModelError, match="real_share"):
-        train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path / "e", real_samples=real)
+        train(tiny_detector(), SAMPLES, TINY.with_(real_share=0.0), workdir=tmp_path / "e", real_samples=real)
 
 
 def test_random_crop_keeps_doors_it_cuts_to_at_least_half():
@@ -122,7 +122,7 @@ def test_door_ap_ignores_the_status():
 
 def test_real_photos_without_doors_can_be_given_their_share():
     doors = [True] * 5 + [False] * 45                         # a set of mostly negatives
-    recipe = TINY.with_(batch_size=8, real_share=0.5)
+    recipe = TINY.with_(batch_size=8, real_share=0.5, real_empty_share=-1.0)
     natural = [i - 100 for b in epoch_batches(100, doors, recipe, 0, 0) for i in b if i >= 100]
     balanced = [i - 100 for b in epoch_batches(100, doors, recipe.with_(real_empty_share=0.25), 0, 0)
                 for i in b if i >= 100]

@@ -36,6 +36,7 @@ def test_small_recipe_moves_detections_from_the_average_box_to_the_doors(tmp_pat
     held_out = [scene(s) for s in range(200, 204)]
     detector = Detector.build(Detector.build("small").config.with_(input_short=96, input_max=128), seed=0)
     recipe = general_recipe("small").with_(epochs=10, batch_size=4, warmup_steps=10, p_augment=0.0,
+                                           p_crop=0.0, p_camera=0.0,
                                            scales=(96,), max_size=128)
     criterion = build_criterion(2, detector.config.num_queries)
     before = validate(detector, held_out, criterion, 4)["loss"]
