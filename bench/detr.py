@@ -1,6 +1,9 @@
 """Benchmark: our DETR against HuggingFace `transformers`' DetrForObjectDetection, same machine, same run.
 
-    .venv/bin/python -m bench.detr [--repeats N] [--threads T] [--qd-epochs E]
+    .venv/bin/python -m bench.detr [--repeats N] [--threads T] [--qd-epochs E] [--device DEVICE]
+
+On a GPU (`--device cuda`) every timing waits for the GPU to finish (torch.cuda.synchronize),
+and both models run in float32 so the ratio compares like with like.
 
 1. `r50` (the paper's configuration) vs `DetrForObjectDetection` built with the same numbers
    (ResNet-50 bottleneck backbone with frozen BN, layer2-4 trained, d 256, 6+6 layers, 8 heads,
@@ -27,6 +30,7 @@ from bench._common import machine
 from models import Detector, Sample
 from models.backbone import freeze_stem
 from models.criterion import build_criterion
+from models.device import resolve_device
 from models.recipes import qualified_recipe
 from models.train import train
 
@@ -55,21 +59,28 @@ def count(model: torch.nn.Module) -> int:
     return sum(p.numel() for p in model.parameters())
 
 
+DEVICE = torch.device("cpu")   # set by --device
+
+
 def timed(fn) -> float:
+    if DEVICE.type == "cuda":
+        torch.cuda.synchronize(DEVICE)
     start = time.perf_counter()
     fn()
+    if DEVICE.type == "cuda":
+        torch.cuda.synchronize(DEVICE)
     return time.perf_counter() - start
 
 
 def compare(repeats: int) -> None:
     torch.manual_seed(0)
-    ours = Detector.build("r50").model
+    ours = Detector.build("r50").model.to(DEVICE)
     freeze_stem(ours.backbone[0])  # transformers' DETR freezes its ResNet stem and stage 1 alike
-    theirs = hf_detr()
-    x = torch.randn(1, 3, 240, 320)
-    boxes = torch.tensor([[0.3, 0.55, 0.12, 0.5], [0.7, 0.55, 0.12, 0.5]])
-    labels = torch.tensor([0, 1])
-    criterion = build_criterion(2, 10)
+    theirs = hf_detr().to(DEVICE)
+    x = torch.randn(1, 3, 240, 320, device=DEVICE)
+    boxes = torch.tensor([[0.3, 0.55, 0.12, 0.5], [0.7, 0.55, 0.12, 0.5]], device=DEVICE)
+    labels = torch.tensor([0, 1], device=DEVICE)
+    criterion = build_criterion(2, 10).to(DEVICE)
     opt_ours = torch.optim.AdamW([p for p in ours.parameters() if p.requires_grad], lr=1e-5, weight_decay=1e-4)
     opt_theirs = torch.optim.AdamW([p for p in theirs.parameters() if p.requires_grad], lr=1e-5, weight_decay=1e-4)
 
@@ -109,7 +120,7 @@ def compare(repeats: int) -> None:
 
 
 def small_inference(repeats: int) -> None:
-    detector = Detector.build("small")
+    detector = Detector.build("small").to(DEVICE)
     rgb = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
     detector.predict(rgb)
     times = [timed(lambda: detector.predict(rgb)) for _ in range(repeats * 3)]
@@ -134,7 +145,7 @@ def qd_time(epochs: int) -> None:
     samples = quarter()
     detector = Detector.build("small")
     with tempfile.TemporaryDirectory() as workdir:
-        seconds = timed(lambda: train(detector, samples, recipe.with_(epochs=epochs), workdir=workdir))
+        seconds = timed(lambda: train(detector, samples, recipe.with_(epochs=epochs), workdir=workdir, device=DEVICE))
     full = seconds / epochs * recipe.epochs
     print(f"small QD fine-tune of 150 images ({recipe.name}, batch {recipe.batch_size}): {seconds:.0f} s for "
           f"{epochs} epochs measured, {full / 60:.1f} min for the recipe's {recipe.epochs} epochs extrapolated "
@@ -146,10 +157,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--qd-epochs", type=int, default=2)
+    parser.add_argument("--device", default="cpu", help="cpu (default), cuda, cuda:N, mps or auto")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
-    print(f"machine: {machine(f'torch {torch.__version__} with {torch.get_num_threads()} threads')}")
+    global DEVICE
+    DEVICE = resolve_device(args.device)
+    gpu = f", {torch.cuda.get_device_name(DEVICE)}" if DEVICE.type == "cuda" else ""
+    print(f"machine: {machine(f'torch {torch.__version__} with {torch.get_num_threads()} threads, device {DEVICE}{gpu}')}")
     compare(args.repeats)
     small_inference(args.repeats)
     qd_time(args.qd_epochs)
