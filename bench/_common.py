@@ -6,6 +6,7 @@ import os
 import platform
 import sqlite3
 
+import cv2
 import numpy as np
 from PIL import Image
 
@@ -36,3 +37,20 @@ def jpegs(count: int, seed: int) -> list[bytes]:
         Image.fromarray(pixels).save(buffer, "JPEG", quality=85)
         out.append(buffer.getvalue())
     return out
+
+
+DOOR_SCENE_SIZE = W, H = 640, 480   # what the UI tests and bench.ui label
+
+
+def door_scene(i: int) -> bytes:
+    """A corridor-like JPEG with one or two dark door panels (different for every i)."""
+    rng = np.random.default_rng(i)
+    img = np.zeros((H, W, 3), np.uint8)
+    img[:] = (170 + 3 * (i % 10), 175, 185)
+    img[int(H * 0.8):] = (120, 110, 100)
+    x = 60 + 37 * (i % 9)
+    cv2.rectangle(img, (x, 90), (x + 120, 400), (70, 50, 40), -1)
+    if i % 2:
+        cv2.rectangle(img, (x + 220, 110), (x + 300, 390), (40, 60, 90), -1)
+    img = np.clip(img.astype(np.int16) + rng.integers(-6, 7, img.shape), 0, 255).astype(np.uint8)
+    return cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()

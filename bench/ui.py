@@ -26,9 +26,10 @@ import numpy as np
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 from app.ui.suggestions import shipped_model_path  # noqa: E402
-from bench._common import machine  # noqa: E402
-from tests.e2e.browser import browser_page  # noqa: E402
-from tests.e2e.conftest import H, W, door_scene  # noqa: E402
+from bench._common import DOOR_SCENE_SIZE, door_scene, machine  # noqa: E402
+from bench.browser import browser_page  # noqa: E402
+
+W, H = DOOR_SCENE_SIZE
 
 # A technician looks at each capture before the next key; the pause also keeps one
 # measurement from overlapping the next.

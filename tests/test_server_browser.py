@@ -7,7 +7,7 @@ import viser
 
 from app.server import create_app
 from storage.accounts import Accounts
-from tests.e2e import browser
+from bench import browser
 from tests.server_support import LiveServer
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]

@@ -36,10 +36,10 @@ from app.server.schemas import (
     LoginAnswer,
     LoginRequest,
 )
-from labeling.exporter import export_env
+from labeling.exporter import WRITERS, export_env
 from storage import AlreadyExists, Store, StoreError
-from storage.records import Environment
-from storage.results import Results
+from storage.records import LABEL_STATES, Environment
+from storage.results import MODES, Results
 
 try:
     VERSION = importlib.metadata.version("doorqual")
@@ -142,7 +142,7 @@ def list_captures(
     request: Request,
     env: str,
     quarter: int | None = Query(None, ge=1, le=4),
-    state: Literal["unlabelled", "labelled", "skipped"] | None = None,
+    state: Literal[LABEL_STATES] | None = None,
     offset: int = Query(0, ge=0, description="skip this many (in arrival order)"),
     limit: int = Query(1000, ge=1, le=10_000, description="at most this many"),
     principal: Principal = Depends(current),
@@ -233,7 +233,7 @@ def _store_capture(store: Store, environment: Environment, principal: Principal,
     responses={200: {"content": {"application/zip": {}}, "description": "the labels in the chosen format, zipped"}},
 )
 def export_labels(
-    request: Request, env: str, format: Literal["coco", "voc", "yolo"] = "coco",
+    request: Request, env: str, format: Literal[tuple(WRITERS)] = "coco",
     principal: Principal = Depends(technician),
 ) -> Response:
     store = _store(request)
@@ -252,7 +252,7 @@ def export_labels(
 
 @router.get("/environments/{env}/report", response_model=dict)
 def qualification_report(
-    request: Request, env: str, mode: Literal["paper", "standard"] = "paper",
+    request: Request, env: str, mode: Literal[MODES] = "paper",
     principal: Principal = Depends(technician),
 ) -> dict:
     """The qualification table (GD, QD25, ...) as `doorqual report --json` prints it."""
@@ -266,7 +266,7 @@ def qualification_report(
     response_class=FileResponse,
     responses={200: {"content": {"application/octet-stream": {}}, "description": "the deployed checkpoint"}},
 )
-async def download_model(request: Request, env: str, format: Literal["pt", "onnx"] = "pt",
+async def download_model(request: Request, env: str, format: Literal[deployment.FORMATS] = "pt",
                          principal: Principal = Depends(current)) -> FileResponse:
     """The environment's deployed detector (its newest fresh QD100, else its best-trained QD): the
     checkpoint, or with `format=onnx` the file a robot runs with ONNX Runtime (exported on the

@@ -8,10 +8,12 @@ import numpy as np
 
 import pytest
 
+from bench._common import DOOR_SCENE_SIZE
+from bench.browser import browser_page, browsers
 from labeling import Box, DoorStatus
 from storage import Suggestion
-from tests.e2e.browser import browser_page, browsers
-from tests.e2e.conftest import H, W
+
+W, H = DOOR_SCENE_SIZE
 
 pytestmark = pytest.mark.e2e
 PX_TOL = 2.0

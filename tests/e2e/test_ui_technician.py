@@ -17,7 +17,7 @@ import pytest
 
 from app.ui.technician import KEEP_IOU, all_at_once_is_cheaper, iou, sort_suggestions, truth_by_image
 from labeling import Box, DoorStatus
-from tests.e2e.browser import ARTIFACTS, browser_page
+from bench.browser import ARTIFACTS, browser_page
 
 pytestmark = [pytest.mark.e2e, pytest.mark.slow]
 N = int(os.environ.get("DOORQUAL_TECHNICIAN_CAPTURES", 20))
