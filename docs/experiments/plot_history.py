@@ -3,9 +3,9 @@
     .venv/bin/python docs/experiments/plot_history.py RUN.work/history.jsonl OUT.png [--title T]
 
 Reads the `history.jsonl` that `models.train.train` appends to at each epoch's end (training
-loss, and with --val the held-out loss and AP@0.5 per status in both modes) and writes one PNG
-with two panels: losses on the left, AP on the right. It also prints the epoch table in the
-card's Markdown layout.
+loss, and with --val the held-out loss and AP@0.5 per status in both modes, for each --val
+folder) and writes one PNG: losses on the left, then one AP panel per held-out folder. It also
+prints the epoch table of each held-out folder in the card's Markdown layout.
 """
 from __future__ import annotations
 
@@ -35,11 +35,21 @@ def minutes(history: list[dict]) -> list[float]:
     return out
 
 
-def markdown(history: list[dict]) -> str:
+def held_out_sets(history: list[dict]) -> list[str | None]:
+    """The held-out folders of a run, in --val order; [None] for a run with one (only "val")."""
+    names = [name for r in history for name in (r.get("val_sets") or {})]
+    return list(dict.fromkeys(names)) or [None]
+
+
+def held_out(r: dict, name: str | None) -> dict:
+    return (r.get("val_sets") or {}).get(name) or {} if name else r.get("val") or {}
+
+
+def markdown(history: list[dict], name: str | None = None) -> str:
     rows = ["| epoch | training loss | held-out loss | AP@0.5 standard closed / open | paper closed / open | minutes |",
             "|---|---|---|---|---|---|"]
     for r, spent in zip(history, minutes(history)):
-        v = r.get("val") or {}
+        v = held_out(r, name)
         std, paper = v.get("ap50") or {}, v.get("ap50_paper") or {}
         rows.append(f"| {r['epoch']} | {r['loss']:.2f} | {v.get('loss', float('nan')):.2f} | "
                     f"{std.get('closed', 0):.3f} / {std.get('open', 0):.3f} | "
@@ -49,24 +59,30 @@ def markdown(history: list[dict]) -> str:
 
 def plot(history: list[dict], out: Path, title: str) -> None:
     epochs = [r["epoch"] for r in history]
-    figure, (losses, ap) = plt.subplots(1, 2, figsize=(11, 4))
+    sets = held_out_sets(history)
+    figure, (losses, *panels) = plt.subplots(1, 1 + len(sets), figsize=(5.5 * (1 + len(sets)), 4))
     lines = losses.plot(epochs, [r["loss"] for r in history], "o-", label="training (all groups and layers)")
-    held_out = [(r["epoch"], r["val"]["loss"]) for r in history if r.get("val")]
-    if held_out:  # another scale: the inference queries' last layer only
-        twin = losses.twinx()
-        lines += twin.plot(*zip(*held_out), "s-", color="tab:orange", label="held-out (inference queries)")
+    twin = None
+    for name, colour in zip(sets, ("tab:orange", "tab:purple", "tab:brown", "tab:gray")):
+        points = [(r["epoch"], held_out(r, name)["loss"]) for r in history if held_out(r, name)]
+        if points:  # another scale: the inference queries' last layer only
+            twin = twin or losses.twinx()
+            label = f"held-out {Path(name).name if name else ''} (inference queries)"
+            lines += twin.plot(*zip(*points), "s-", color=colour, label=label)
+    if twin:
         twin.set_ylabel("held-out loss")
     losses.set(xlabel="epoch", ylabel="training loss", title="loss")
     losses.legend(lines, [line.get_label() for line in lines], loc="upper right")
-    for key, style, mode in (("ap50", "-", "standard"), ("ap50_paper", "--", "paper (ρc 0.75)")):
-        for status, colour in (("closed", "tab:red"), ("open", "tab:green")):
-            points = [(r["epoch"], r["val"][key][status]) for r in history
-                      if r.get("val") and r["val"].get(key, {}).get(status) is not None]
-            if points:
-                ap.plot(*zip(*points), style, color=colour, marker="o", label=f"{status}, {mode}")
-    ap.set(xlabel="epoch", ylabel="AP@0.5", ylim=(0, 1), title="held-out AP@0.5")
-    ap.grid(alpha=0.3)
-    ap.legend(loc="upper left", fontsize=8)
+    for name, ap in zip(sets, panels):
+        for key, style, mode in (("ap50", "-", "standard"), ("ap50_paper", "--", "paper (ρc 0.75)")):
+            for status, colour in (("closed", "tab:red"), ("open", "tab:green")):
+                points = [(r["epoch"], held_out(r, name)[key][status]) for r in history
+                          if held_out(r, name).get(key, {}).get(status) is not None]
+                if points:
+                    ap.plot(*zip(*points), style, color=colour, marker="o", label=f"{status}, {mode}")
+        ap.set(xlabel="epoch", ylabel="AP@0.5", ylim=(0, 1), title=f"held-out AP@0.5 {name or ''}")
+        ap.grid(alpha=0.3)
+        ap.legend(loc="upper left", fontsize=8)
     figure.suptitle(title)
     figure.tight_layout()
     figure.savefig(out, dpi=100)
@@ -80,7 +96,8 @@ def main() -> None:
     args = parser.parse_args()
     history = read(args.history)
     plot(history, args.out, args.title)
-    print(markdown(history))
+    for name in held_out_sets(history):
+        print(f"\n{name or 'held-out'}:\n{markdown(history, name)}")
 
 
 if __name__ == "__main__":
