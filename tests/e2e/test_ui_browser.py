@@ -38,6 +38,14 @@ def assert_box_at(box: Box, corners, status):
     assert box.status == status
 
 
+def stored_after(store, capture_id, before, timeout_s=10.0):
+    """The capture's stored boxes once they differ from `before` (saves are asynchronous)."""
+    deadline = time.time() + timeout_s
+    while store.boxes(capture_id) == before and time.time() < deadline:
+        time.sleep(0.05)
+    return store.boxes(capture_id)
+
+
 def test_draw_two_boxes_set_status_next_reload_and_find_them_in_sqlite(ui, labelled_store):
     store = labelled_store
     cap = first_capture(store)
@@ -327,3 +335,36 @@ def test_dashboard_shows_rows_by_lighting_and_the_technicians(ui, labelled_store
         tech.wait_text(r"ana\s+1\s+0\.50\s+2\.0\s+1 \(100 %\)")
         tech.wait_text(r"ben\s+1\s+0\.00\s+–\s+0 \(0 %\)")
         tech.shot("19-dashboard-lighting-technicians")
+
+
+def test_tighten_with_t_and_the_tighten_new_boxes_setting(ui, labelled_store):
+    store = labelled_store
+    env = store.environments()[0]
+    cap = first_capture(store)
+    # door_scene(i) paints capture i's first door panel at (x, 90)-(x + 120, 400).
+    i = [c.id for c in store.captures(env.id)].index(cap.id)
+    x = 60 + 37 * (i % 9)
+    door = (x, 90, x + 120, 400)
+    rough = ((x + 5, 85), (x + 114, 405))  # each side 5 or 6 px off
+    with browser_page(ui.url) as tech:
+        tech.sign_in("dee")
+        tech.wait_text(rf"id {cap.id}\b")
+        tech.drag_pixels(*rough, W, H)
+        tech.wait_text(r"Boxes: 1 .*selected #1")
+        (drawn,) = store.boxes(cap.id)
+        assert max(abs(g - w) for g, w in zip((drawn.x1, drawn.y1, drawn.x2, drawn.y2), door)) > 4
+        tech.press("t")
+        (tight,) = stored_after(store, cap.id, [drawn])
+        assert all(abs(g - w) <= PX_TOL for g, w in zip((tight.x1, tight.y1, tight.x2, tight.y2), door)), tight
+        tech.shot("20-tightened-with-t")
+        tech.press("x")
+        tech.wait_text(r"Boxes: 0 ")
+        tech.page.get_by_role("checkbox", name="Tighten new boxes").check()
+        tech.drag_pixels(*rough, W, H)
+        tech.wait_text(r"Boxes: 1 ")
+        (tight,) = store.boxes(cap.id)
+        assert all(abs(g - w) <= PX_TOL for g, w in zip((tight.x1, tight.y1, tight.x2, tight.y2), door)), tight
+        tech.press("Control+z")  # gives back the box as drawn
+        (undone,) = stored_after(store, cap.id, [tight])
+        assert max(abs(g - w) for g, w in zip((undone.x1, undone.y1, undone.x2, undone.y2), door)) > 4
+        tech.shot("21-tighten-new-boxes")
