@@ -71,14 +71,24 @@ class Recipe:
 
 # From random weights on 2 CPU cores (docs/general-detector/accelerators.md): rates 20x the
 # paper's, the whole backbone trained, warm-up + cosine decay, clipping, auxiliary decoding
-# losses, batches of 8 at the robot camera's 320x240 with mild rescaling. For real cameras
-# (models/weights/README.md, its ablations): real photos take half of every batch (three in
-# four of them with a door), and random crops and camera effects vary what the renderer makes
-# too clean. 5 epochs of 28 simulated buildings (14,000 images) are 17,700 steps.
+# losses, batches of 8 at the robot camera's 320x240 with mild rescaling. 8 epochs because
+# buildings, not epochs, are what the detector lacks: 28 simulated buildings (14,100 images)
+# are 14,100 steps, 80 min here. Renders only: with real photos in half of every batch from
+# random weights, 5 epochs scored 0.53 / 0.45 on a never-seen building against 0.73 / 0.74,
+# and hardly better on real photos (the model card); real photos come in a second stage.
 SMALL_GENERAL = Recipe(
-    name="small-gd-real", epochs=5, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
+    name="small-gd-scratch", epochs=8, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
     freeze_stem=False, schedule="cosine", warmup_steps=200, clip_max_norm=0.1, aux_loss=True,
     scales=(208, 224, 240, 256, 272), max_size=368,
+)
+
+# The second stage for real cameras (`train-general --init GD --real DIR --recipe
+# small-gd-real-finetune`): one pass over 8 simulated buildings with real photos taking half
+# of every batch (three in four of them with a door), random crops and camera effects to vary
+# what the renderer makes too clean. About 1,060 steps, 8 min here; what each part measured on
+# the real validation photos is in the model card.
+SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
+    name="small-gd-real-finetune", epochs=1, warmup_steps=100,
     p_crop=0.3, p_camera=0.5, real_share=0.5, real_empty_share=0.25,
 )
 
@@ -100,6 +110,19 @@ RECIPES: dict[str, tuple[Recipe, Recipe]] = {
     "r50": (PAPER_GENERAL, PAPER_QUALIFIED),
     "small": (SMALL_GENERAL, SMALL_QUALIFIED),
 }
+
+
+# Every recipe by its name, for `--recipe NAME`.
+NAMED: dict[str, Recipe] = {r.name: r for r in (PAPER_GENERAL, PAPER_QUALIFIED, SMALL_GENERAL,
+                                                SMALL_GENERAL_REAL_FINETUNE, SMALL_QUALIFIED)}
+
+
+def named_recipe(name: str) -> Recipe:
+    """The recipe called `name` (models.recipes.NAMED)."""
+    if name not in NAMED:
+        raise ModelError(f"no recipe is called {name!r}; known: {', '.join(sorted(NAMED))}, or a JSON "
+                         "object of fields to change")
+    return NAMED[name]
 
 
 def _recipes(config: "str | DetrConfig") -> tuple[Recipe, Recipe]:

@@ -226,3 +226,15 @@ def test_qualify_recipe_overrides_and_bad_json(setup, capsys, tmp_path):
     status, _, err = run(capsys, "qualify", "--dataset", building, "--model", model, "--recipe", '{"rate": 1}',
                          "--data", tmp_path / "data")
     assert status == 2 and "unknown recipe fields ['rate']" in err
+    status, _, err = run(capsys, "qualify", "--dataset", building, "--model", model, "--recipe", "small-qdd",
+                         "--data", tmp_path / "data")
+    assert status == 2 and "no recipe is called 'small-qdd'; known: " in err and "small-qd," in err
+
+
+def test_qualify_takes_a_recipe_by_name(setup, capsys, tmp_path):
+    root, building, model = setup
+    status, out, err = run(capsys, "qualify", "--dataset", building, "--model", model, "--epochs", "1",
+                           "--recipe", "paper-qd", "--threads", "1", "--json", "--data", tmp_path / "data")
+    assert status == 0, err
+    recipe = json.loads(out)["recipe"]
+    assert recipe["name"] == "paper-qd" and recipe["batch_size"] == 1 and recipe["lr"] == 1e-5

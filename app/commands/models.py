@@ -27,8 +27,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                        help="model configuration for a fresh model: a name in models.config.CONFIGS (default small)")
     train.add_argument("--init", metavar="CKPT", help="start from our checkpoint or the official DETR .pth")
     train.add_argument("--epochs", type=int, help="override the recipe's number of epochs")
-    train.add_argument("--recipe", metavar="JSON", default=None,
-                       help='override recipe fields, e.g. \'{"real_share": 0.25, "lr": 1e-4}\' (models/recipes.py)')
+    train.add_argument("--recipe", metavar="NAME|JSON", default=None,
+                       help='a recipe by name (e.g. small-gd-real-finetune, after --init and with --real) or '
+                            'fields to override, e.g. \'{"real_share": 0.25, "lr": 1e-4}\' (models/recipes.py)')
     train.add_argument("--real", nargs="*", default=[], metavar="DIR",
                        help="COCO folders of real photos (door boxes may have no status: category 'door'), "
                             "mixed into every batch at the recipe's real_share (doorqual prepare-real writes one)")

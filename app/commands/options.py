@@ -1,7 +1,9 @@
-"""Options several commands share: `--recipe JSON` (train-general, qualify) changes a recipe's
-fields; `--device` (every command that runs a model) says where its tensors live.
+"""Options several commands share: `--recipe NAME|JSON` (train-general, qualify) picks a named
+recipe or changes a recipe's fields; `--device` (every command that runs a model) says where
+its tensors live.
 
     recipe = recipe_with(general_recipe("small"), '{"lr": 1e-4}')
+    recipe = recipe_with(general_recipe("small"), "small-gd-real-finetune")
 """
 from __future__ import annotations
 
@@ -18,11 +20,18 @@ def add_device_option(parser) -> None:
 
 
 def recipe_with(recipe, overrides: str):
-    """A copy of `recipe` (a models.recipes.Recipe) with the fields of the JSON object
-    `overrides` changed; UsageError for text that is not a JSON object, and unknown fields
-    are refused by name (Recipe.from_dict)."""
-    from models.recipes import Recipe
+    """The recipe called `overrides` (models.recipes.NAMED), or a copy of `recipe` (a
+    models.recipes.Recipe) with the fields of the JSON object `overrides` changed; UsageError
+    for an unknown name or text that is not a JSON object, and unknown fields are refused by
+    name (Recipe.from_dict)."""
+    from models.config import ModelError
+    from models.recipes import Recipe, named_recipe
 
+    if not overrides.lstrip().startswith(("{", "[", '"')):
+        try:
+            return named_recipe(overrides.strip())
+        except ModelError as error:
+            raise UsageError(f"--recipe: {error}") from None
     try:
         changes = json.loads(overrides)
     except ValueError as error:

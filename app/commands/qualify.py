@@ -55,8 +55,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     qualify.add_argument("--seed", type=int, default=0,
                          help="--dataset: seed of the quarter split; both: training seed (default 0)")
     qualify.add_argument("--epochs", type=int, help="override the qualified recipe's epochs (paper: 40)")
-    qualify.add_argument("--recipe", metavar="JSON", default=None,
-                         help='override qualified-recipe fields, e.g. \'{"p_crop": 0.5}\' (models/recipes.py)')
+    qualify.add_argument("--recipe", metavar="NAME|JSON", default=None,
+                         help='a qualified recipe by name (e.g. paper-qd) or fields to override, e.g. '
+                              '\'{"p_crop": 0.5}\' (models/recipes.py)')
     qualify.add_argument("--full", action="store_true",
                          help="also train QD100 on all four quarters (the deployed model; no honest test)")
     qualify.add_argument("--workdir", metavar="DIR",
