@@ -76,7 +76,7 @@ class DetrConfig:
 
 CONFIGS: dict[str, DetrConfig] = {
     "r50": DetrConfig(),
-    # Chosen by measurement (bench/detr.py, models/weights/ABLATION.md): ~2.5 M parameters at
+    # Chosen by measurement (bench/detr.py, docs/general-detector/accelerators.md): ~2.5 M parameters at
     # the robot camera's 320x240. From random weights: trainable BatchNorm (frozen BN would
     # normalise nothing) and 4 query groups during training; anchor queries measured slower
     # here, so they stay a switch, off.

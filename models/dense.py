@@ -7,7 +7,7 @@ This head asks every encoder token, one to many, for the class of the door whose
 cell (closed, open, or background) and the distances from its cell centre to that box's sides —
 an FCOS-style signal that reaches every cell of every image. It is dropped at inference: the
 detector stays a DETR (fixed queries, set prediction, no NMS). Measured before/after in
-`models/weights/ABLATION.md`.
+`docs/general-detector/accelerators.md`.
 """
 from __future__ import annotations
 

@@ -2,7 +2,7 @@
 
     .venv/bin/python docs/experiments/gd_dense_ablation.py NAME EPOCHS LAMBDA [TRAIN_LIMIT]
 
-The script that produced the "base" / "dense" rows of models/weights/ABLATION.md and the interim
+The script that produced the "base" / "dense" rows of docs/general-detector/accelerators.md and the interim
 general detector (`dense 12 1 1500`): one torch thread, seed 0, TRAIN_LIMIT images drawn from
 datasets/sim-v1 buildings 00-07, 150 held-out images of building 08. It keeps the head outside
 the model (as first tried); models/dense.py is the same loss built into the model
