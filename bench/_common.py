@@ -42,15 +42,19 @@ def jpegs(count: int, seed: int) -> list[bytes]:
 DOOR_SCENE_SIZE = W, H = 640, 480   # what the UI tests and bench.ui label
 
 
+def door_panels(i: int) -> list[tuple[int, int, int, int]]:
+    """The door panels door_scene(i) paints, (x1, y1, x2, y2) in pixels: one, or two for odd i."""
+    x = 60 + 37 * (i % 9)
+    return [(x, 90, x + 120, 400)] + ([(x + 220, 110, x + 300, 390)] if i % 2 else [])
+
+
 def door_scene(i: int) -> bytes:
     """A corridor-like JPEG with one or two dark door panels (different for every i)."""
     rng = np.random.default_rng(i)
     img = np.zeros((H, W, 3), np.uint8)
     img[:] = (170 + 3 * (i % 10), 175, 185)
     img[int(H * 0.8):] = (120, 110, 100)
-    x = 60 + 37 * (i % 9)
-    cv2.rectangle(img, (x, 90), (x + 120, 400), (70, 50, 40), -1)
-    if i % 2:
-        cv2.rectangle(img, (x + 220, 110), (x + 300, 390), (40, 60, 90), -1)
+    for (x1, y1, x2, y2), colour in zip(door_panels(i), ((70, 50, 40), (40, 60, 90))):
+        cv2.rectangle(img, (x1, y1), (x2, y2), colour, -1)
     img = np.clip(img.astype(np.int16) + rng.integers(-6, 7, img.shape), 0, 255).astype(np.uint8)
     return cv2.imencode(".jpg", img, [cv2.IMWRITE_JPEG_QUALITY, 90])[1].tobytes()

@@ -112,9 +112,10 @@ RECIPES: dict[str, tuple[Recipe, Recipe]] = {
 }
 
 
-# Every recipe by its name, for `--recipe NAME`.
-NAMED: dict[str, Recipe] = {r.name: r for r in (PAPER_GENERAL, PAPER_QUALIFIED, SMALL_GENERAL,
-                                                SMALL_GENERAL_REAL_FINETUNE, SMALL_QUALIFIED)}
+# Every recipe by its name, for `--recipe NAME`: each configuration's pair, and the stages
+# that no configuration uses by default.
+NAMED: dict[str, Recipe] = {r.name: r for r in (*(r for pair in RECIPES.values() for r in pair),
+                                                SMALL_GENERAL_REAL_FINETUNE)}
 
 
 def named_recipe(name: str) -> Recipe:

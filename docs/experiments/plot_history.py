@@ -42,7 +42,9 @@ def held_out_sets(history: list[dict]) -> list[str | None]:
 
 
 def held_out(r: dict, name: str | None) -> dict:
-    return (r.get("val_sets") or {}).get(name) or {} if name else r.get("val") or {}
+    if name is None:
+        return r.get("val") or {}
+    return (r.get("val_sets") or {}).get(name) or {}
 
 
 def markdown(history: list[dict], name: str | None = None) -> str:

@@ -1,8 +1,6 @@
 """Fixtures of the browser tests: a real store with real JPEG captures, the UI serving it."""
 import os
 
-import cv2
-import numpy as np
 import pytest
 
 from bench import browser

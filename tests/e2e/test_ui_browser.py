@@ -8,7 +8,7 @@ import numpy as np
 
 import pytest
 
-from bench._common import DOOR_SCENE_SIZE
+from bench._common import DOOR_SCENE_SIZE, door_panels
 from bench.browser import browser_page, browsers
 from labeling import Box, DoorStatus
 from storage import Suggestion
@@ -337,25 +337,27 @@ def test_dashboard_shows_rows_by_lighting_and_the_technicians(ui, labelled_store
         tech.shot("19-dashboard-lighting-technicians")
 
 
+def off_by(box: Box, door) -> float:
+    """How far the box's farthest side is from the door's (x1, y1, x2, y2), in pixels."""
+    return max(abs(got - want) for got, want in zip((box.x1, box.y1, box.x2, box.y2), door))
+
+
 def test_tighten_with_t_and_the_tighten_new_boxes_setting(ui, labelled_store):
     store = labelled_store
     env = store.environments()[0]
     cap = first_capture(store)
-    # door_scene(i) paints capture i's first door panel at (x, 90)-(x + 120, 400).
-    i = [c.id for c in store.captures(env.id)].index(cap.id)
-    x = 60 + 37 * (i % 9)
-    door = (x, 90, x + 120, 400)
-    rough = ((x + 5, 85), (x + 114, 405))  # each side 5 or 6 px off
+    door = door_panels([c.id for c in store.captures(env.id)].index(cap.id))[0]
+    rough = ((door[0] + 5, door[1] - 5), (door[2] - 6, door[3] + 5))  # each side 5 or 6 px off
     with browser_page(ui.url) as tech:
         tech.sign_in("dee")
         tech.wait_text(rf"id {cap.id}\b")
         tech.drag_pixels(*rough, W, H)
         tech.wait_text(r"Boxes: 1 .*selected #1")
         (drawn,) = store.boxes(cap.id)
-        assert max(abs(g - w) for g, w in zip((drawn.x1, drawn.y1, drawn.x2, drawn.y2), door)) > 4
+        assert off_by(drawn, door) > 4
         tech.press("t")
         (tight,) = stored_after(store, cap.id, [drawn])
-        assert all(abs(g - w) <= PX_TOL for g, w in zip((tight.x1, tight.y1, tight.x2, tight.y2), door)), tight
+        assert off_by(tight, door) <= PX_TOL, tight
         tech.shot("20-tightened-with-t")
         tech.press("x")
         tech.wait_text(r"Boxes: 0 ")
@@ -363,8 +365,8 @@ def test_tighten_with_t_and_the_tighten_new_boxes_setting(ui, labelled_store):
         tech.drag_pixels(*rough, W, H)
         tech.wait_text(r"Boxes: 1 ")
         (tight,) = store.boxes(cap.id)
-        assert all(abs(g - w) <= PX_TOL for g, w in zip((tight.x1, tight.y1, tight.x2, tight.y2), door)), tight
+        assert off_by(tight, door) <= PX_TOL, tight
         tech.press("Control+z")  # gives back the box as drawn
         (undone,) = stored_after(store, cap.id, [tight])
-        assert max(abs(g - w) for g, w in zip((undone.x1, undone.y1, undone.x2, undone.y2), door)) > 4
+        assert off_by(undone, door) > 4
         tech.shot("21-tighten-new-boxes")
