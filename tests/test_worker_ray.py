@@ -104,16 +104,30 @@ def running_qualify(store, worker: WorkerThread, past_epoch: int, timeout: float
     raise AssertionError(f"the qualify job did not get past epoch {past_epoch} in {timeout} s")
 
 
+def kill_qualify_past(store, worker: WorkerThread, past_epoch: int, timeout: float = 90.0):
+    """SIGKILL the qualify task as soon as its job's progress is beyond `past_epoch` epochs. The
+    task's process is found while it trains, so the kill follows the progress row at once (a
+    /proc scan after it could land an epoch later on a loaded machine); returns the job."""
+    queue, deadline, pid = JobQueue(store), time.monotonic() + timeout, None
+    while time.monotonic() < deadline:
+        pid = pid or next(iter(task_processes("qualify_task")), None)
+        jobs = queue.jobs(kind="qualify", states=["running"])
+        if pid and jobs and jobs[0].epoch is not None and jobs[0].epoch > past_epoch:
+            os.kill(pid, signal.SIGKILL)
+            return jobs[0]
+        assert worker.is_alive(), worker.error
+        time.sleep(0.02)
+    raise AssertionError(f"the qualify task did not get past epoch {past_epoch} in {timeout} s")
+
+
 def test_jobs_run_as_ray_tasks_and_a_killed_task_resumes_from_its_epoch_checkpoint(store, qualifying, cluster,
                                                                                       caplog, tmp_path):
     caplog.set_level(logging.WARNING, logger="doorqual.worker")
     worker = WorkerThread(store, exit_when_idle=True)
     worker.start()
-    running = running_qualify(store, worker, past_epoch=2)
+    running = kill_qualify_past(store, worker, past_epoch=2)
     [workdir] = (store.data_dir / WORK_DIR).iterdir()
     assert (workdir / "last.pt").is_file()  # streamed back by the task, kept on the server
-    [pid] = task_processes("qualify_task")
-    os.kill(pid, signal.SIGKILL)
     worker.finish()
 
     queue, results = JobQueue(store), Results(store)
