@@ -3,8 +3,11 @@
 DoorDetect (Arduengo et al. 2019: Open Images V4 photos, CC BY 2.0, annotations CC BY 4.0; and
 MCIndoor20000) is a flat YOLO folder — `images/NAME.jpg`, `labels/NAME.txt`, `classes.txt` —
 with boxes of room doors, handles, cabinet doors and refrigerator doors, but no open/closed
-status. `STATUS_FILE` holds the statuses this project labelled for its room doors (how: see
-docs/real-photos.md). `write_real_sets` turns the folder into two COCO folders:
+status, and it boxes an open door by its leaf. `STATUS_FILE` holds the statuses this project
+labelled for its room doors and `DOORWAY_FILE` the doorways of its open doors (how: see
+docs/real-photos.md): an open door's box is its doorway, frame included, united with its leaf
+(or the leaves of a double door, one box), as the simulator boxes it, so a detector trained on
+renders and photos learns one rule. `write_real_sets` turns the folder into two COCO folders:
 
     OUT/val/    room-door photos of the validation split whose every door has a status:
                 categories closed and open; never for training
@@ -35,6 +38,10 @@ from labeling.errors import LabelError
 STATUS_FILE = Path(__file__).with_name("real") / "doordetect-status.csv"
 STATUS_COLUMNS = ("image", "door", "status", "first", "second")
 STATUS_VALUES = ("closed", "open", "unsure", "not_door")
+DOORWAY_FILE = Path(__file__).with_name("real") / "doordetect-doorways.csv"
+# x1..y2: the doorway's frame in percent of the image's width and height, empty where the frame
+# cannot be seen (the leaf's box stays); same_as: the door whose row holds a shared doorway.
+DOORWAY_COLUMNS = ("image", "door", "x1", "y1", "x2", "y2", "same_as")
 ROOM_DOOR = "door"           # DoorDetect's class name for a room door
 UNKNOWN_NAME = "door"        # our COCO category for a door with no status
 CATEGORIES = [{"id": 0, "name": "closed", "supercategory": "door"},
@@ -98,19 +105,86 @@ def read_doordetect(folder: "str | Path") -> list[RealImage]:
     return images
 
 
+def csv_rows(path: Path, columns: tuple[str, ...]):
+    """(line number, row dict) of a label CSV whose header must be `columns`."""
+    with open(path, newline="") as handle:
+        reader = csv.DictReader(handle)
+        if tuple(reader.fieldnames or ()) != columns:
+            raise LabelError(f"{path}: columns must be {','.join(columns)}, got {reader.fieldnames}")
+        yield from enumerate(reader, start=2)
+
+
 def read_statuses(path: "str | Path" = STATUS_FILE) -> dict[tuple[str, int], str]:
     """{(image, door index): status} from a status CSV (`STATUS_COLUMNS`)."""
     path = Path(path)
     statuses = {}
-    with open(path, newline="") as handle:
-        reader = csv.DictReader(handle)
-        if tuple(reader.fieldnames or ()) != STATUS_COLUMNS:
-            raise LabelError(f"{path}: columns must be {','.join(STATUS_COLUMNS)}, got {reader.fieldnames}")
-        for line, row in enumerate(reader, start=2):
-            if row["status"] not in STATUS_VALUES:
-                raise LabelError(f"{path} line {line}: status {row['status']!r} is not one of {STATUS_VALUES}")
-            statuses[(row["image"], int(row["door"]))] = row["status"]
+    for line, row in csv_rows(path, STATUS_COLUMNS):
+        if row["status"] not in STATUS_VALUES:
+            raise LabelError(f"{path} line {line}: status {row['status']!r} is not one of {STATUS_VALUES}")
+        statuses[(row["image"], int(row["door"]))] = row["status"]
     return statuses
+
+
+@dataclass(frozen=True)
+class Doorway:
+    """One open door's row in a doorway file: its frame (fractions of the image, x1 y1 x2 y2) or
+    the door it shares a doorway with; neither: the frame is not visible."""
+
+    frame: "tuple[float, float, float, float] | None" = None
+    same_as: "int | None" = None
+
+
+def read_doorways(path: "str | Path" = DOORWAY_FILE) -> dict[tuple[str, int], Doorway]:
+    """{(image, door index): Doorway} from a doorway CSV (`DOORWAY_COLUMNS`)."""
+    path = Path(path)
+    doorways = {}
+    for line, row in csv_rows(path, DOORWAY_COLUMNS):
+        corners = [row[c].strip() for c in ("x1", "y1", "x2", "y2")]
+        try:
+            frame = tuple(float(c) / 100 for c in corners) if all(corners) else None
+            same_as = int(row["same_as"]) if row["same_as"].strip() else None
+            door = int(row["door"])
+        except ValueError:
+            raise LabelError(f"{path} line {line}: door, x1..y2 and same_as must be numbers") from None
+        if any(corners) and frame is None:
+            raise LabelError(f"{path} line {line}: give all four of x1, y1, x2, y2 or none")
+        if frame and not (0 <= frame[0] < frame[2] <= 1 and 0 <= frame[1] < frame[3] <= 1):
+            raise LabelError(f"{path} line {line}: the frame must satisfy 0 <= x1 < x2 <= 100 "
+                             f"and 0 <= y1 < y2 <= 100 (percent of the image)")
+        if frame and same_as is not None:
+            raise LabelError(f"{path} line {line}: a row has a frame or a same_as, not both")
+        doorways[(row["image"], door)] = Doorway(frame, same_as)
+    return doorways
+
+
+def open_door_boxes(image: RealImage, labels: list, doorways: dict[tuple[str, int], Doorway]) -> list:
+    """The image's [(box, label)] with each open door boxed by its doorway (module docstring):
+    a door whose row names a frame gets the union of that frame, its leaf and the leaves that
+    share it; a door that shares another's doorway is dropped into it; others keep their box."""
+    def row(k):
+        doorway = doorways.get((image.name, k))
+        if doorway and labels[k] != "open":
+            raise LabelError(f"{image.name} door {k} has a doorway row but its status is {labels[k]!r}; "
+                             f"doorways are for open doors")
+        return doorway
+
+    rows = [row(k) for k in range(len(image.doors))]
+    for k, doorway in enumerate(rows):
+        if doorway and doorway.same_as is not None and not (
+                0 <= doorway.same_as < len(rows) and rows[doorway.same_as] and rows[doorway.same_as].frame):
+            raise LabelError(f"{image.name} door {k}: same_as {doorway.same_as} is not an open door with a frame")
+    out = []
+    for k, (leaf, label) in enumerate(zip(image.doors, labels)):
+        doorway = rows[k]
+        if doorway and doorway.same_as is not None:
+            continue
+        if doorway and doorway.frame:
+            fx1, fy1, fx2, fy2 = doorway.frame
+            parts = [leaf, (fx1 * image.width, fy1 * image.height, fx2 * image.width, fy2 * image.height)]
+            parts += [image.doors[j] for j, other in enumerate(rows) if other and other.same_as == k]
+            leaf = tuple(round(f(p[i] for p in parts), 2) for i, f in ((0, min), (1, min), (2, max), (3, max)))
+        out.append((leaf, label))
+    return out
 
 
 def write_coco(folder: Path, entries: list[tuple[RealImage, list[tuple[tuple[float, ...], str]]]],
@@ -138,19 +212,22 @@ def write_coco(folder: Path, entries: list[tuple[RealImage, list[tuple[tuple[flo
     return counts
 
 
-def write_real_sets(source: "str | Path", out: "str | Path", status_file: "str | Path" = STATUS_FILE) -> dict:
-    """DoorDetect folder -> OUT/val and OUT/train COCO folders (module docstring); -> counts."""
+def write_real_sets(source: "str | Path", out: "str | Path", status_file: "str | Path" = STATUS_FILE,
+                    doorway_file: "str | Path | None" = DOORWAY_FILE) -> dict:
+    """DoorDetect folder -> OUT/val and OUT/train COCO folders (module docstring); -> counts.
+    doorway_file None: open doors keep DoorDetect's leaf boxes."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise LabelError(f"--out {out} is not empty; give a new folder")
     statuses = read_statuses(status_file)
+    doorways = read_doorways(doorway_file) if doorway_file else {}
     val, train, left_out = [], [], 0
     (out / "backgrounds").mkdir(parents=True, exist_ok=True)
     for image in read_doordetect(source):
         if not image.doors:
             shutil.copyfile(image.path, out / "backgrounds" / image.path.name)
         labels = [statuses.get((image.name, k)) for k in range(len(image.doors))]
-        doors = [(box, label) for box, label in zip(image.doors, labels) if label != "not_door"]
+        doors = [(box, label) for box, label in open_door_boxes(image, labels, doorways) if label != "not_door"]
         if split_of(image.name) == "val" and image.doors:
             if all(label in ("closed", "open") for _, label in doors) and doors:
                 val.append((image, doors))

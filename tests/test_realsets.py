@@ -12,7 +12,8 @@ from PIL import Image
 
 from app.cli import main
 from labeling import LabelError
-from labeling.realsets import STATUS_FILE, STATUS_VALUES, read_statuses, split_of, write_real_sets
+from labeling.realsets import (DOORWAY_COLUMNS, DOORWAY_FILE, STATUS_FILE, STATUS_VALUES, read_doorways,
+                               read_statuses, split_of, write_real_sets)
 
 VAL_NAME, TRAIN_NAME = "0000000000000002", "0000000000000000"   # split by their SHA-256
 
@@ -36,6 +37,19 @@ def statuses(path: Path, rows: list[tuple]) -> Path:
         writer.writerow(["image", "door", "status", "first", "second"])
         writer.writerows(rows)
     return path
+
+
+def doorways(path: Path, rows: list[tuple]) -> Path:
+    with open(path, "w", newline="") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(DOORWAY_COLUMNS)
+        writer.writerows(rows)
+    return path
+
+
+def val_boxes(out: Path) -> list[tuple[int, list[float]]]:
+    document = json.loads((out / "val" / "annotations.json").read_text())
+    return [(a["category_id"], [round(v, 2) for v in a["bbox"]]) for a in document["annotations"]]
 
 
 def test_split_is_a_rule_on_the_name():
@@ -72,6 +86,43 @@ def test_doors_without_a_label_train_as_doors_of_unknown_status(tmp_path):
     assert counts["val"]["images"] == 0 and counts["train"]["unknown"] == 1
 
 
+def test_an_open_door_is_boxed_by_its_doorway_and_leaf(tmp_path):
+    source = doordetect(tmp_path / "dd")   # val photo 80x60 px: leaves x 16-32 and 48-64, y 6-54
+    one_open = statuses(tmp_path / "s.csv", [(VAL_NAME, 0, "open", "open", ""), (VAL_NAME, 1, "closed", "closed", "")])
+    frame = doorways(tmp_path / "d.csv", [(VAL_NAME, 0, 10, 5, 45, 95, "")])   # percent of the image
+    write_real_sets(source, tmp_path / "out", one_open, frame)
+    # union of the frame (x 8-36, y 3-57) and the leaf; the closed door keeps DoorDetect's box
+    assert val_boxes(tmp_path / "out") == [(1, [8.0, 3.0, 28.0, 54.0]), (0, [48.0, 6.0, 16.0, 48.0])]
+    write_real_sets(source, tmp_path / "leaf", one_open, None)
+    assert val_boxes(tmp_path / "leaf")[0] == (1, [16.0, 6.0, 16.0, 48.0])
+    not_seen = doorways(tmp_path / "n.csv", [(VAL_NAME, 0, "", "", "", "", "")])   # no frame visible
+    write_real_sets(source, tmp_path / "kept", one_open, not_seen)
+    assert val_boxes(tmp_path / "kept") == val_boxes(tmp_path / "leaf")
+
+
+def test_a_double_door_open_is_one_doorway_box(tmp_path):
+    source = doordetect(tmp_path / "dd")
+    both_open = statuses(tmp_path / "s.csv", [(VAL_NAME, 0, "open", "open", ""), (VAL_NAME, 1, "open", "open", "")])
+    shared = doorways(tmp_path / "d.csv", [(VAL_NAME, 0, 30, 20, 70, 80, ""), (VAL_NAME, 1, "", "", "", "", 0)])
+    counts = write_real_sets(source, tmp_path / "out", both_open, shared)
+    assert counts["val"]["open"] == 1
+    assert val_boxes(tmp_path / "out") == [(1, [16.0, 6.0, 48.0, 48.0])]   # frame x 24-56 and both leaves
+
+
+@pytest.mark.parametrize("rows, message", [
+    ([(VAL_NAME, 1, 10, 5, 45, 95, "")], "its status is 'closed'"),
+    ([(VAL_NAME, 0, "", "", "", "", 1)], "same_as 1 is not an open door with a frame"),
+    ([(VAL_NAME, 0, 10, 5, 45, "", "")], "all four"),
+    ([(VAL_NAME, 0, 45, 5, 10, 95, "")], "x1 < x2"),
+    ([(VAL_NAME, 0, 10, 5, 45, 95, 1)], "not both"),
+])
+def test_doorway_rows_that_cannot_hold(tmp_path, rows, message):
+    source = doordetect(tmp_path / "dd")
+    one_open = statuses(tmp_path / "s.csv", [(VAL_NAME, 0, "open", "open", ""), (VAL_NAME, 1, "closed", "closed", "")])
+    with pytest.raises(LabelError, match=message):
+        write_real_sets(source, tmp_path / "out", one_open, doorways(tmp_path / "d.csv", rows))
+
+
 def test_cli_prepare_real_and_its_errors(tmp_path, capsys):
     source = doordetect(tmp_path / "dd")
     labels = statuses(tmp_path / "s.csv", [(VAL_NAME, 0, "open", "open", "open"),
@@ -82,6 +133,18 @@ def test_cli_prepare_real_and_its_errors(tmp_path, capsys):
     assert Path(document["sheet"]).is_file() and document["backgrounds"] == 1
     assert main(["prepare-real", str(tmp_path), "--out", str(tmp_path / "o2")]) == 2
     assert "not a DoorDetect folder" in capsys.readouterr().err
+    frame = doorways(tmp_path / "d.csv", [(VAL_NAME, 0, 10, 5, 45, 95, "")])
+    assert main(["prepare-real", str(source), "--out", str(tmp_path / "o3"), "--statuses", str(labels),
+                 "--doorways", str(frame)]) == 0
+    assert main(["prepare-real", str(source), "--out", str(tmp_path / "o4"), "--statuses", str(labels),
+                 "--leaf-boxes"]) == 0
+    assert val_boxes(tmp_path / "o3")[0] == (1, [8.0, 3.0, 28.0, 54.0])
+    assert val_boxes(tmp_path / "o4")[0] == (1, [16.0, 6.0, 16.0, 48.0])
+    bad = doorways(tmp_path / "b.csv", [(VAL_NAME, 1, 10, 5, 45, 95, "")])
+    capsys.readouterr()
+    assert main(["prepare-real", str(source), "--out", str(tmp_path / "o5"), "--statuses", str(labels),
+                 "--doorways", str(bad)]) == 2
+    assert "doorways are for open doors" in capsys.readouterr().err
 
 
 def test_the_committed_status_labels_are_well_formed():
@@ -93,3 +156,13 @@ def test_the_committed_status_labels_are_well_formed():
     assert double and all(split_of(r["image"]) == "val" for r in double)
     agreed = [r for r in double if r["first"] == r["second"]]
     assert all(r["status"] == r["first"] for r in agreed)
+
+
+def test_the_committed_doorways_cover_every_open_door():
+    open_doors = {key for key, status in read_statuses().items() if status == "open"}
+    rows = read_doorways()
+    assert set(rows) == open_doors                            # every open door was looked at
+    framed = {key for key, row in rows.items() if row.frame}
+    assert len(framed) >= len(open_doors) // 2
+    assert all((image, row.same_as) in framed for (image, _), row in rows.items() if row.same_as is not None)
+    assert len(list(csv.DictReader(open(DOORWAY_FILE)))) == len(rows)

@@ -64,6 +64,13 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     real.add_argument("--statuses", metavar="CSV", default=None,
                       help="door statuses (columns image,door,status,first,second; default: the ones "
                            "doorqual ships, labelled for DoorDetect)")
+    doorways = real.add_mutually_exclusive_group()
+    doorways.add_argument("--doorways", metavar="CSV", default=None,
+                          help="open doors' doorway frames (columns image,door,x1,y1,x2,y2,same_as; default: "
+                               "the ones doorqual ships): an open door is boxed by doorway and leaf, as the "
+                               "simulator boxes it")
+    doorways.add_argument("--leaf-boxes", action="store_true",
+                          help="keep DoorDetect's boxes of open doors' leaves (no doorway file)")
     real.add_argument("--sheet", action="store_true", help="also write val-sheet.png, a sample of labelled crops")
     real.set_defaults(func=prepare_real_command)
 
@@ -138,9 +145,10 @@ def export_command(args) -> None:
 
 def prepare_real_command(args) -> None:
     from app.cli import emit
-    from labeling.realsets import STATUS_FILE, status_sheet, write_real_sets
+    from labeling.realsets import DOORWAY_FILE, STATUS_FILE, status_sheet, write_real_sets
 
-    counts = write_real_sets(args.source, args.out, args.statuses or STATUS_FILE)
+    doorways = None if args.leaf_boxes else args.doorways or DOORWAY_FILE
+    counts = write_real_sets(args.source, args.out, args.statuses or STATUS_FILE, doorways)
     if args.sheet:
         counts["sheet"] = str(status_sheet(Path(args.out) / "val", Path(args.out) / "val-sheet.png"))
     val, train = counts["val"], counts["train"]
