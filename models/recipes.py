@@ -83,12 +83,12 @@ SMALL_GENERAL = Recipe(
 )
 
 # The second stage for real cameras (`train-general --init GD --real DIR --recipe
-# small-gd-real-finetune`): one pass over 8 simulated buildings with real photos taking half
-# of every batch (three in four of them with a door), random crops and camera effects to vary
-# what the renderer makes too clean. About 1,060 steps, 8 min here; what each part measured on
-# the real validation photos is in the model card.
+# small-gd-real-finetune`): three passes over 8 simulated buildings with real photos taking
+# half of every batch (three in four of them with a door), random crops and camera effects to
+# vary what the renderer makes too clean. About 3,170 steps, 23 min here; one pass found closed
+# doors in real photos 3 to 4 points less often (the model card, with what each part measured).
 SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
-    name="small-gd-real-finetune", epochs=1, warmup_steps=100,
+    name="small-gd-real-finetune", epochs=3, warmup_steps=100,
     p_crop=0.3, p_camera=0.5, real_share=0.5, real_empty_share=0.25,
 )
 

@@ -155,12 +155,12 @@ def test_recipes_are_plain_data_with_the_papers_defaults():
         Recipe.from_dict({"learning_rate": 1})
 
 
-def test_the_real_camera_stage_is_the_scratch_recipe_with_real_photos_for_one_pass():
+def test_the_real_camera_stage_is_the_scratch_recipe_with_real_photos_for_three_passes():
     from models.recipes import NAMED, named_recipe
 
     scratch, real = general_recipe("small"), named_recipe("small-gd-real-finetune")
     assert scratch.real_share == 0 and scratch.p_crop == 0 and scratch.p_camera == 0
-    assert (real.epochs, real.real_share, real.real_empty_share, real.p_crop, real.p_camera) == (1, 0.5, 0.25, 0.3, 0.5)
+    assert (real.epochs, real.real_share, real.real_empty_share, real.p_crop, real.p_camera) == (3, 0.5, 0.25, 0.3, 0.5)
     assert real.with_(**{k: getattr(scratch, k) for k in ("name", "epochs", "warmup_steps", "real_share",
                                                           "real_empty_share", "p_crop", "p_camera")}) == scratch
     assert set(NAMED) >= {"paper-gd", "paper-qd", "small-gd-scratch", "small-gd-real-finetune", "small-qd"}
