@@ -161,18 +161,17 @@ def open_door_boxes(image: RealImage, labels: list, doorways: dict[tuple[str, in
     """The image's [(box, label)] with each open door boxed by its doorway (module docstring):
     a door whose row names a frame gets the union of that frame, its leaf and the leaves that
     share it; a door that shares another's doorway is dropped into it; others keep their box."""
-    def row(k):
-        doorway = doorways.get((image.name, k))
+    rows = [doorways.get((image.name, k)) for k in range(len(image.doors))]
+    shared: dict[int, list[int]] = {}   # door with the frame -> the doors that share its doorway
+    for k, doorway in enumerate(rows):
         if doorway and labels[k] != "open":
             raise LabelError(f"{image.name} door {k} has a doorway row but its status is {labels[k]!r}; "
                              f"doorways are for open doors")
-        return doorway
-
-    rows = [row(k) for k in range(len(image.doors))]
-    for k, doorway in enumerate(rows):
-        if doorway and doorway.same_as is not None and not (
-                0 <= doorway.same_as < len(rows) and rows[doorway.same_as] and rows[doorway.same_as].frame):
-            raise LabelError(f"{image.name} door {k}: same_as {doorway.same_as} is not an open door with a frame")
+        if doorway and doorway.same_as is not None:
+            host = doorway.same_as
+            if not (0 <= host < len(rows) and rows[host] and rows[host].frame):
+                raise LabelError(f"{image.name} door {k}: same_as {host} is not an open door with a frame")
+            shared.setdefault(host, []).append(k)
     out = []
     for k, (leaf, label) in enumerate(zip(image.doors, labels)):
         doorway = rows[k]
@@ -181,7 +180,7 @@ def open_door_boxes(image: RealImage, labels: list, doorways: dict[tuple[str, in
         if doorway and doorway.frame:
             fx1, fy1, fx2, fy2 = doorway.frame
             parts = [leaf, (fx1 * image.width, fy1 * image.height, fx2 * image.width, fy2 * image.height)]
-            parts += [image.doors[j] for j, other in enumerate(rows) if other and other.same_as == k]
+            parts += [image.doors[j] for j in shared.get(k, [])]
             leaf = tuple(round(f(p[i] for p in parts), 2) for i, f in ((0, min), (1, min), (2, max), (3, max)))
         out.append((leaf, label))
     return out
