@@ -54,6 +54,9 @@ class Recipe:
     real_statuses: bool = True
     # The share of those real photos that show no door (hard negatives); -1: as the set has them.
     real_empty_share: float = -1.0
+    # Of the real photos with a door (when real_empty_share >= 0), the share drawn from those
+    # showing an open door; -1: as the set has them.
+    real_open_share: float = -1.0
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

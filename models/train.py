@@ -23,7 +23,7 @@ import torch
 
 from models import checkpoint, metrics
 from models.backbone import freeze_stem
-from models.classes import UNKNOWN_STATUS
+from models.classes import STATUSES, UNKNOWN_STATUS
 from models.config import ModelError
 from models.criterion import build_criterion
 from models.data import Sample, augment, camera_effects, collate, normalise, random_crop, resize_to, target
@@ -190,14 +190,15 @@ def run_fingerprint(model: torch.nn.Module, samples: list[Sample]) -> str:
 
 
 def epoch_batches(n_samples: int, real_doors: "list[bool] | np.ndarray", recipe: Recipe, seed: int,
-                  epoch: int) -> list[np.ndarray]:
+                  epoch: int, real_open: "list[bool] | np.ndarray | None" = None) -> list[np.ndarray]:
     """One epoch's batches, as indices into samples + real_samples.
 
     An epoch is one pass over the (simulated) samples in a seeded order; with real photos
     (`real_doors`: whether each shows a door), each batch also takes `round(batch_size *
     real_share)` of them, drawn in their own seeded order (cycled: a small real set is seen many
     times an epoch); with `real_empty_share` >= 0, that share of them from the photos without a
-    door and the rest from those with one.
+    door and the rest from those with one, and of those, with `real_open_share` >= 0, that share
+    from the photos showing an open door (`real_open`: whether each does).
     """
     order = np.random.default_rng([seed, epoch]).permutation(n_samples)
     real_doors = np.asarray(real_doors, dtype=bool)
@@ -215,12 +216,22 @@ def epoch_batches(n_samples: int, real_doors: "list[bool] | np.ndarray", recipe:
         return np.concatenate([rng.permutation(pool) for _ in range(rounds)])[:count] if rounds else pool[:0]
 
     groups = [np.flatnonzero(real_doors), np.flatnonzero(~real_doors)]
+    opened = np.zeros(n_real, bool) if real_open is None else np.asarray(real_open, dtype=bool) & real_doors
+    door_groups = [np.flatnonzero(opened), np.flatnonzero(real_doors & ~opened)]
+
+    def door_photos(count: int) -> np.ndarray:
+        if recipe.real_open_share < 0 or not all(len(g) for g in door_groups):
+            return cycled(groups[0], count)
+        drawn, is_open = np.empty(count, dtype=np.int64), rng.random(count) < recipe.real_open_share
+        drawn[is_open], drawn[~is_open] = cycled(door_groups[0], int(is_open.sum())), cycled(door_groups[1], int((~is_open).sum()))
+        return drawn
+
     if recipe.real_empty_share < 0 or not all(len(g) for g in groups):
         real = cycled(np.arange(n_real), slots)
     else:
         empty = rng.random(slots) < recipe.real_empty_share
         real = np.empty(slots, dtype=np.int64)
-        real[~empty], real[empty] = cycled(groups[0], int((~empty).sum())), cycled(groups[1], int(empty.sum()))
+        real[~empty], real[empty] = door_photos(int((~empty).sum())), cycled(groups[1], int(empty.sum()))
     real = n_samples + real
     return [np.concatenate([order[b * per_sample:(b + 1) * per_sample], real[b * per_real:(b + 1) * per_real]])
             for b in range(steps)]
@@ -250,7 +261,8 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     optimizer = torch.optim.AdamW(groups, lr=recipe.lr, weight_decay=recipe.weight_decay)
 
     real_doors = [len(s.labels) > 0 for s in real_samples]
-    steps_per_epoch = len(epoch_batches(len(samples), real_doors, recipe, seed, 0))
+    real_open = [bool((np.asarray(s.labels) == STATUSES.index("open")).any()) for s in real_samples]
+    steps_per_epoch = len(epoch_batches(len(samples), real_doors, recipe, seed, 0, real_open))
     total_steps = steps_per_epoch * recipe.epochs
     epoch, done_in_epoch, history, epoch_losses = 0, 0, [], []
     best = None  # {"epoch", "score"} of workdir/best.pt
@@ -282,7 +294,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     # eta stays defined when a run resumes right at an epoch's end (a stop on its last step).
     started, steps_this_run, eta = time.monotonic(), 0, 0.0
     while epoch < recipe.epochs:
-        batches = epoch_batches(len(samples), real_doors, recipe, seed, epoch)
+        batches = epoch_batches(len(samples), real_doors, recipe, seed, epoch, real_open)
         model.train()
         ready = EpochBatches(pool, batches, done_in_epoch, recipe, seed, epoch, cfg.input_short, cfg.input_max)
         workers = loader_workers(device)

@@ -129,3 +129,15 @@ def test_real_photos_without_doors_can_be_given_their_share():
     assert len(natural) == len(balanced) == 100
     assert sum(doors[i] for i in natural) == 10                # 5 of 50, two passes
     assert 60 <= sum(doors[i] for i in balanced) <= 90         # about 3 in 4 now show a door
+
+
+def test_real_photos_with_an_open_door_can_be_given_their_share():
+    doors = [True] * 20 + [False] * 20
+    opened = [True] * 2 + [False] * 38                         # 2 of the 20 door photos show an open door
+    recipe = TINY.with_(batch_size=8, real_share=0.5, real_empty_share=0.25)
+    drawn = lambda r: [i - 200 for b in epoch_batches(200, doors, r, 0, 0, opened) for i in b if i >= 200]
+    as_set, open_heavy = drawn(recipe), drawn(recipe.with_(real_open_share=0.4))
+    assert as_set == [i - 200 for b in epoch_batches(200, doors, recipe, 0, 0) for i in b if i >= 200]
+    door_draws = [i for i in open_heavy if doors[i]]
+    assert 0.3 <= sum(opened[i] for i in door_draws) / len(door_draws) <= 0.5   # about 2 in 5, not 1 in 10
+    assert sum(not doors[i] for i in open_heavy) == sum(not doors[i] for i in as_set)  # negatives untouched
