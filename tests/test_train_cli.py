@@ -56,6 +56,8 @@ def test_train_general_then_predict(tmp_path, capsys):
     (["train-general", "--dataset", "{tmp}/nowhere", "--out", "{tmp}/x.pt"], "no annotations.json"),
     (["train-general", "--dataset", "{tmp}/b", "--out", "{tmp}/x.pt", "--epochs", "0"], "--epochs must be"),
     (["train-general", "--dataset", "{tmp}/b", "--out", "{tmp}/x.pt", "--keep", "best"], "give the held-out buildings with --val"),
+    (["train-general", "--dataset", "{tmp}/b", "--out", "{tmp}/x.pt", "--input", "384x288"], "write SHORTxLONGEST"),
+    (["train-general", "--dataset", "{tmp}/b", "--out", "{tmp}/x.pt", "--input", "288"], "write SHORTxLONGEST"),
     (["predict", "--model", "{tmp}/missing.pt", "{tmp}/b/images/0.png"], "does not exist"),
     (["predict", "--model", "{tmp}/b/annotations.json", "{tmp}/b/images/0.png"], "not a readable torch checkpoint"),
 ])
@@ -96,3 +98,15 @@ def test_predict_unreadable_image(tmp_path, capsys):
     (tmp_path / "bad.jpg").write_bytes(b"nope")
     assert main(["predict", "--model", str(path), str(tmp_path / "bad.jpg"), "--data", str(tmp_path / "d")]) == 2
     assert "cannot read image" in capsys.readouterr().err
+
+
+def test_input_size_is_set_on_a_fresh_or_a_loaded_detector(tmp_path, capsys):
+    write_coco(tmp_path / "building_00", n=2)
+    init = Detector.build("small").save(tmp_path / "init.pt")
+    out = tmp_path / "gd.pt"
+    status = main(["train-general", "--dataset", str(tmp_path), "--init", str(init), "--input", "288x384",
+                   "--out", str(out), "--epochs", "1", "--threads", "1", "--data", str(tmp_path / "d")])
+    assert status == 0
+    config = Detector.load(out).config
+    assert (config.input_short, config.input_max) == (288, 384)
+    assert Detector.load(init).config.input_short == 240       # the starting checkpoint is left as it was

@@ -26,6 +26,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     train.add_argument("--config", default=None, metavar="NAME",
                        help="model configuration for a fresh model: a name in models.config.CONFIGS (default small)")
     train.add_argument("--init", metavar="CKPT", help="start from our checkpoint or the official DETR .pth")
+    train.add_argument("--input", metavar="SHORTxLONGEST", default=None,
+                       help="the detector's input: shorter image side and longest side in pixels, e.g. "
+                            "288x384 (default: the config's, or the --init checkpoint's)")
     train.add_argument("--epochs", type=int, help="override the recipe's number of epochs")
     train.add_argument("--recipe", metavar="NAME|JSON", default=None,
                        help='a recipe by name (e.g. small-gd-real-finetune, after --init and with --real) or '
@@ -62,11 +65,28 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     export.set_defaults(func=export_model)
 
 
+def input_size(text: str) -> tuple[int, int]:
+    """--input SHORTxLONGEST, e.g. 288x384."""
+    short, _, longest = text.lower().partition("x")
+    if not (short.isdigit() and longest.isdigit()) or not 32 <= int(short) <= int(longest):
+        raise UsageError(f"--input {text!r}: write SHORTxLONGEST in pixels, the shorter side at least 32 "
+                         "and at most the longest, e.g. 288x384")
+    return int(short), int(longest)
+
+
 def initial_detector(args):
+    from models import Detector
+
+    detector = Detector.build(args.config or "small", seed=args.seed) if not args.init else loaded_detector(args)
+    if args.input:  # the input size is pre-processing only: any weights take it
+        short, longest = input_size(args.input)
+        detector.model.config = detector.config.with_(input_short=short, input_max=longest)
+    return detector
+
+
+def loaded_detector(args):
     from models import Detector, ModelError
 
-    if not args.init:
-        return Detector.build(args.config or "small", seed=args.seed)
     try:
         detector = Detector.load(args.init)
     except ModelError as error:
