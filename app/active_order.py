@@ -17,7 +17,13 @@ they are, on the map, from what is labelled already:
   nearest labelled training capture: hypot(dx, dy) + YAW_METRES * |dyaw| / pi (turning round
   on the spot shows a view as new as walking YAW_METRES). With nothing labelled yet every g is
   1; a capture without a pose (photos) gets NO_POSE_COVERAGE, so without poses the order is
-  by uncertainty alone.
+  by uncertainty alone (and by capture id while u does not count, below). `rank(...,
+  coverage="facility")` values coverage another way, for measuring (COVERAGES below).
+
+Until COVERAGE_FIRST_SHARE % of the building's training captures are labelled, the weight of u is
+0: with so few labels, a ranking by coverage alone taught the model more than one that also
+chased its uncertain captures, which are the odd views a few labels cannot generalise from
+(bench/README.md, "Active order against random order"); after that, both count.
 
 The ranking is greedy: the best capture is taken, counted as labelled (its neighbours' D
 shrink), and the rest are valued again, so one uncertain room does not take all the next
@@ -32,12 +38,20 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from models.protocol import share_size
 from storage.quarters import TEST_QUARTER
 from storage.records import Capture
 
 UNCERTAINTY_WEIGHT = 0.5
+COVERAGE_FIRST_SHARE = 15
 YAW_METRES = 2.0
 NO_POSE_COVERAGE = 0.5
+# How coverage is valued: "nearest" (g above: the farthest capture from what is labelled) or
+# "facility" (how much nearer to a labelled capture every candidate gets, each distance capped
+# at COVER_METRES: favours the middle of many similar views over a lone far one).
+COVERAGES = ("nearest", "facility")
+COVERAGE = "nearest"
+COVER_METRES = 3.0
 
 
 @dataclass(frozen=True)
@@ -48,6 +62,12 @@ class Candidate:
     capture_id: int
     pose: tuple[float, float, float] | None
     uncertainty: float | None
+
+
+def uncertainty_weight(labelled: int, training: int) -> float:
+    """The weight of u once `labelled` of the building's `training` captures are labelled: 0
+    below COVERAGE_FIRST_SHARE % of them, UNCERTAINTY_WEIGHT from there."""
+    return 0.0 if labelled < share_size(COVERAGE_FIRST_SHARE, training) else UNCERTAINTY_WEIGHT
 
 
 def query_uncertainty(scores: Iterable[float]) -> float:
@@ -71,7 +91,7 @@ def pose_distances(poses: np.ndarray, others: np.ndarray) -> np.ndarray:
 
 
 def rank(candidates: Sequence[Candidate], labelled_poses: Sequence[tuple[float, float, float]] = (), *,
-         greedy: int | None = None, weight: float = UNCERTAINTY_WEIGHT) -> list[int]:
+         greedy: int | None = None, weight: float = UNCERTAINTY_WEIGHT, coverage: str = COVERAGE) -> list[int]:
     """The candidates' capture ids, the one to label first first (see the module's formula).
 
     `labelled_poses`: the poses of the training captures labelled so far. The first `greedy`
@@ -91,28 +111,41 @@ def rank(candidates: Sequence[Candidate], labelled_poses: Sequence[tuple[float, 
     nearest = np.full(n, np.inf)
     if len(labelled) and posed.any():
         nearest[posed] = pose_distances(poses[posed], labelled).min(axis=1)
+    if coverage not in COVERAGES:
+        raise ValueError(f"coverage {coverage!r}: one of {', '.join(COVERAGES)}")
+    between = None
+    if coverage == "facility":
+        between = np.full((n, n), np.inf)
+        between[np.ix_(posed, posed)] = pose_distances(poses[posed], poses[posed])
     remaining = np.ones(n, bool)
     order: list[int] = []
     steps = n if greedy is None else max(0, min(int(greedy), n))
     for _ in range(steps):
-        best = int(np.argmax(np.where(remaining, _values(u, nearest, posed, remaining, weight), -np.inf)))
+        values = _values(u, nearest, posed, remaining, weight, between)
+        best = int(np.argmax(np.where(remaining, values, -np.inf)))
         order.append(best)
         remaining[best] = False
         if posed[best]:
             nearest = np.minimum(nearest, pose_distances(poses, poses[best:best + 1])[:, 0])
     if remaining.any():
-        values = _values(u, nearest, posed, remaining, weight)
+        values = _values(u, nearest, posed, remaining, weight, between)
         rest = [i for i in range(n) if remaining[i]]
         order += sorted(rest, key=lambda i: -values[i])  # stable: ties keep their order
     return [candidates[i].capture_id for i in order]
 
 
 def _values(u: np.ndarray, nearest: np.ndarray, posed: np.ndarray, remaining: np.ndarray,
-            weight: float) -> np.ndarray:
-    """value(c) for every candidate, the coverage g normalised over the remaining posed ones."""
+            weight: float, between: np.ndarray | None = None) -> np.ndarray:
+    """value(c) for every candidate, the coverage g normalised over the remaining posed ones;
+    with `between` (the candidates' pose distances [n, n]) the facility coverage instead."""
     coverage = np.full(len(u), NO_POSE_COVERAGE)
     pool = posed & remaining
-    if pool.any():
+    if pool.any() and between is not None:
+        covered = np.minimum(nearest, COVER_METRES)[posed]                     # [P] now
+        gain = np.maximum(covered[:, None] - between[np.ix_(posed, posed)], 0.0).sum(axis=0)
+        top = gain[pool[posed]].max()
+        coverage[posed] = gain / top if top > 0 else 0.0
+    elif pool.any():
         distances = nearest[pool]
         if np.isinf(distances).all():
             coverage[posed] = 1.0
@@ -152,5 +185,7 @@ def active_order(store, env_id: int, *, labelled_too: Iterable[int] = (), greedy
     candidates = candidates_from([c for c in pending if c.id not in extra], store.environment_suggestions(env_id),
                                  store.prelabelled_captures(env_id))
     by_id = {c.id: c for c in pending}
-    ranked = [by_id[i] for i in rank(candidates, labelled_poses, greedy=greedy)]
+    labelled = sum(1 for c in training if c.labelled or c.id in extra)
+    weight = uncertainty_weight(labelled, len(training))
+    ranked = [by_id[i] for i in rank(candidates, labelled_poses, greedy=greedy, weight=weight)]
     return test + done + [c for c in pending if c.id in extra] + ranked

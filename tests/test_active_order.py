@@ -12,7 +12,8 @@ import cv2
 import numpy as np
 import pytest
 
-from app.active_order import (YAW_METRES, Candidate, active_order, pose_distances, query_uncertainty, rank)
+from app.active_order import (COVERAGE_FIRST_SHARE, UNCERTAINTY_WEIGHT, YAW_METRES, Candidate, active_order,
+                              pose_distances, query_uncertainty, rank, uncertainty_weight)
 from app.cli import main
 from app.report import build_report, format_report
 from app.settings import WorkerSettings
@@ -78,6 +79,24 @@ def test_greedy_places_then_the_rest_by_value():
     assert rank(candidates, [(0.0, 0.0, 0.0)], greedy=1)[0] == 5
     assert sorted(rank(candidates, greedy=0)) == list(range(6))
     assert rank([]) == []
+
+
+def test_facility_coverage_prefers_the_middle_of_many_views_to_a_lone_far_one():
+    # a cluster of five views around x = 0 and one view alone at x = 30 m; nothing labelled
+    cluster = [Candidate(i, (x, 0.0, 0.0), 0.0) for i, x in enumerate([-1.0, -0.5, 0.0, 0.5, 1.0])]
+    lone = Candidate(9, (30.0, 0.0, 0.0), 0.0)
+    assert rank([*cluster, lone], greedy=1, weight=0.0, coverage="nearest")[0] == 0   # every g is 1: a tie
+    order = rank([*cluster, lone], weight=0.0, coverage="facility")
+    assert order[0] == 2                   # the middle covers the most of the cluster
+    assert order[1] == 9                   # then the lone view: the cluster is covered already
+    with pytest.raises(ValueError, match="coverage"):
+        rank([*cluster, lone], coverage="everywhere")
+
+
+def test_facility_coverage_counts_what_is_labelled():
+    candidates = [Candidate(i, (x, 0.0, 0.0), 0.0) for i, x in enumerate([0.5, 10.0, 10.5, 11.0])]
+    # x = 0 is labelled: 0.5 m is covered already, the three views around 10.5 m are not
+    assert rank(candidates, [(0.0, 0.0, 0.0)], weight=0.0, coverage="facility")[0] == 2
 
 
 # --- shares of the building ----------------------------------------------------------------------
@@ -151,13 +170,27 @@ def test_active_order_puts_the_test_quarter_first_then_what_is_done_then_the_ran
         posed.mark_prelabelled(c.id, "gd@1")
     posed.save_suggestions(unsure.id, [Suggestion(Box(10, 10, 60, 90, 0), 0.5),
                                        Suggestion(Box(100, 10, 160, 90, 1), 0.45)], model="gd@1")
+    # Below 15 % of the 12 training captures labelled (2): coverage alone, the uncertain one
+    # counts for nothing (with nothing labelled every place is as far: the first comes first).
+    assert protocol.share_size(COVERAGE_FIRST_SHARE, len(pool)) == 2
     order = [c.id for c in active_order(posed, env.id)]
-    assert order[:4] == test and order[4] == unsure.id
-    # Far from the uncertain one next: the corridor's far end from it.
-    rest = [c for c in pool if c.id != unsure.id]
-    farthest = max(rest, key=lambda c: abs(c.pose[0] - unsure.pose[0]))
-    assert order[5] == farthest.id
+    assert order[:4] == test and order[4] == pool[0].id and sorted(order) == sorted(c.id for c in captures)
+    # With 2 labelled, uncertainty counts: the uncertain one first, then far from it.
+    done = [max(pool, key=lambda c: c.pose[0]), min(pool, key=lambda c: c.pose[0])]
+    for c in done:
+        posed.save_boxes(c.id, [Box(1, 1, 50, 50, 0)], author="ana", base_version=0)
+    order = [c.id for c in active_order(posed, env.id)]
+    assert order[:6] == test + [c.id for c in done] and order[6] == unsure.id
+    rest = [c for c in pool if c not in done and c.id != unsure.id]
+    farthest = max(rest, key=lambda c: min(abs(c.pose[0] - o.pose[0]) for o in [unsure, *done]))
+    assert order[7] == farthest.id
     assert sorted(order) == sorted(c.id for c in captures)
+
+
+def test_uncertainty_counts_from_the_first_share_on():
+    assert uncertainty_weight(0, 248) == uncertainty_weight(49, 248) == 0.0
+    assert uncertainty_weight(50, 248) == uncertainty_weight(200, 248) == UNCERTAINTY_WEIGHT
+    assert protocol.share_size(COVERAGE_FIRST_SHARE, 248) == 50
 
 
 def test_stored_suggestions_and_marks_per_environment(posed):
@@ -223,13 +256,15 @@ def test_active_setting_switches_the_uis_order(posed):
     posed.set_label_order(env.id, "active")
     s = session(posed)
     assert s.label_order == "active" and s.capture.quarter == 4
-    seen = walk(s, 5)
+    seen = walk(s, 7)
     assert [posed.capture(i).quarter for i in seen[:4]] == [4, 4, 4, 4]  # the test quarter stays first
-    assert seen[4] == unsure.id  # then what the model is least sure of
-    farthest = max((c for c in pool if c.id != unsure.id), key=lambda c: abs(c.pose[0] - unsure.pose[0]))
-    assert seen[5] == farthest.id  # then the far end of the corridor from what is labelled
+    # The first 15 % (2 of 12) by coverage alone: every place is as far at first, so the first;
+    # then the far end of the corridor from it.
+    assert seen[4] == pool[0].id
+    assert seen[5] == max(pool, key=lambda c: abs(c.pose[0] - pool[0].pose[0])).id
+    assert unsure.id not in seen[4:6] and seen[6] == unsure.id  # then what the model is least sure of
     s.previous()
-    assert s.capture.id == seen[4]  # what came before stays where it was
+    assert s.capture.id == seen[6]  # what came before stays where it was
     # Back to the protocol: the next move follows it again.
     posed.set_label_order(env.id, "protocol")
     s.next()

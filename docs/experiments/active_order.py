@@ -4,7 +4,7 @@ random (the protocol's quarters) or in the active order (app/active_order.py).
     .venv/bin/python docs/experiments/active_order.py --general models/weights/general-small.pt \\
         [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
         [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
-        [--device auto] [--work runs/active-order] [--out FILE.json] [--table-only]
+        [--ranking WEIGHT:COVERAGE] [--device auto] [--work runs/active-order] [--out FILE.json] [--table-only]
 
 For each dataset (a COCO folder: the held-out simulated buildings 08 and 09 by default, and the
 real validation photos) and seed, the images are split into the quarters `doorqual import` gives
@@ -19,7 +19,10 @@ scored on it. The training captures are then labelled in one of two orders:
   ranking: uncertainty of the detections, distance on the map from what is labelled, with the
   images' poses; photos have none) picks the captures that complete the share. The model that
   ranks the next share is the one just fine-tuned on this one (in the UI it arrives when its job
-  is done; here at once).
+  is done; here at once). By default the uncertainty weight is the app's
+  (`uncertainty_weight`: 0 for the first 15 %, then `UNCERTAINTY_WEIGHT`); `--ranking
+  0.5:facility` fixes the weight and picks the coverage (`rank`'s `weight` and `coverage`). The
+  rows are named by these settings, e.g. `active-cover15-w0.5-nearest`, `active-w0-facility`.
 
 Each row fine-tunes the GD on its captures with the qualified recipe of its configuration
 (`models.protocol.fine_tune`, what the worker runs; `--epochs` overrides its epochs) and scores
@@ -101,6 +104,8 @@ class Run:
         recipe_tag = hashlib.sha256(json.dumps(recipe.to_dict(), sort_keys=True).encode()).hexdigest()
         self.tag = f"gd{sha[:8]}-recipe{recipe_tag[:6]}-n{args.max_images or 'all'}"
         self.root = Path(args.work) / self.tag
+        self.weight, self.coverage = args.ranking
+        self.active = active_name(self.weight, self.coverage)
 
     def place(self, building: Building, seed: int) -> Path:
         path = self.root / building.name / f"seed{seed}"
@@ -141,12 +146,12 @@ class Run:
 
     def active_selection(self, building: Building, seed: int, share: int) -> list[int]:
         """The share below's captures plus those the latest model's ranking adds to complete it."""
-        from app.active_order import rank
+        from app.active_order import rank, uncertainty_weight
         from models import Detector, protocol
 
         below = [s for s in SHARES if s < share]
         if below:
-            previous = self.row(building, seed, "active", below[-1])
+            previous = self.row(building, seed, self.active, below[-1])
             by_name = {Path(building.samples[i].image).name: i for i in building.pool}
             labelled = [by_name[name] for name in previous["selection"]]
             model = Detector.load(self.root / building.name / f"seed{seed}" / f"fit-{previous['fit']}.pt")
@@ -160,8 +165,9 @@ class Run:
             return labelled + pending
         candidates = self.candidates(model, building, pending)
         poses = [building.poses[i] for i in labelled if building.poses[i] is not None]
-        picked = rank(candidates, poses, greedy=needed)[:needed]
-        print(f"  {building.name} seed {seed}: active QD{share} adds {len(picked)} captures ranked by "
+        weight = uncertainty_weight(len(labelled), len(building.pool)) if self.weight is None else self.weight
+        picked = rank(candidates, poses, greedy=needed, weight=weight, coverage=self.coverage)[:needed]
+        print(f"  {building.name} seed {seed}: {self.active} QD{share} adds {len(picked)} captures ranked by "
               f"the {ranker} model", flush=True)
         return labelled + picked
 
@@ -230,20 +236,45 @@ def spread(values) -> tuple[float | None, float | None]:
     return (float(np.mean(values)), float(np.std(values))) if values else (None, None)
 
 
+def active_name(weight: float | None, coverage: str) -> str:
+    """The rows' order name of an active ranking, by its settings, so that rows kept under one
+    default stay named right when the default changes: "active-w0-nearest" for a fixed weight,
+    "active-cover15-w0.5-nearest" for the app's (coverage alone for the first 15 %)."""
+    from app.active_order import COVERAGE_FIRST_SHARE, UNCERTAINTY_WEIGHT
+
+    if weight is None:
+        return f"active-cover{COVERAGE_FIRST_SHARE}-w{UNCERTAINTY_WEIGHT:g}-{coverage}"
+    return f"active-w{weight:g}-{coverage}"
+
+
+def ranking(text: str) -> tuple[float, str]:
+    """--ranking WEIGHT:COVERAGE, e.g. 0:facility."""
+    from app.active_order import COVERAGES
+
+    weight, _, coverage = text.partition(":")
+    if coverage not in COVERAGES:
+        raise argparse.ArgumentTypeError(f"{text!r}: write WEIGHT:COVERAGE, COVERAGE one of {', '.join(COVERAGES)}")
+    return float(weight), coverage
+
+
+def order_key(order: str) -> tuple[int, str]:
+    return (ORDERS.index(order) if order in ORDERS else len(ORDERS), order)
+
+
 def collect(root: Path) -> list[dict]:
-    """Every kept row under `root` (one --work tag), the GD rows as share 0 of both orders."""
-    rows = []
+    """Every kept row under `root` (one --work tag), the GD rows as share 0 of every order."""
+    rows, gd = [], []
     for path in sorted(root.glob("*/seed*/*.json")):
         if path.name.startswith("fit-"):
             continue
         data = json.loads(path.read_text())
         if path.name == "GD.json":
-            data = {**data, "dataset": path.parent.parent.name, "seed": int(path.parent.name[4:]),
-                    "share": 0, "train_images": 0}
-            rows += [{**data, "order": order} for order in ORDERS]
+            gd.append({**data, "dataset": path.parent.parent.name, "seed": int(path.parent.name[4:]),
+                       "share": 0, "train_images": 0})
         else:
             rows.append({k: v for k, v in data.items() if k != "selection"})
-    return rows
+    orders = {"random"} | {r["order"] for r in rows}
+    return rows + [{**data, "order": order} for data in gd for order in sorted(orders, key=order_key)]
 
 
 def summarise(rows: list[dict]) -> dict:
@@ -251,8 +282,7 @@ def summarise(rows: list[dict]) -> dict:
     for r in rows:
         groups.setdefault((r["dataset"], r["order"], r["share"]), []).append(r)
     summary = []
-    for (dataset, order, share), found in sorted(groups.items(), key=lambda g: (g[0][0], ORDERS.index(g[0][1]),
-                                                                                g[0][2])):
+    for (dataset, order, share), found in sorted(groups.items(), key=lambda g: (g[0][0], order_key(g[0][1]), g[0][2])):
         entry = {"dataset": dataset, "order": order, "share": share, "row": "GD" if share == 0 else f"QD{share}",
                  "seeds": sorted(r["seed"] for r in found), "train_images": spread(r["train_images"] for r in found)[0]}
         for mode in ("paper", "standard"):
@@ -265,10 +295,11 @@ def summarise(rows: list[dict]) -> dict:
     targets = []
     for dataset in sorted({s["dataset"] for s in summary}):
         at = {(s["order"], s["share"]): s for s in summary if s["dataset"] == dataset}
-        if ("active", 15) in at and ("random", 25) in at:
-            active, random = at[("active", 15)]["ap_paper_mean"][0], at[("random", 25)]["ap_paper_mean"][0]
-            targets.append({"dataset": dataset, "active_qd15": active, "random_qd25": random,
-                            "reached": active is not None and random is not None and active >= random})
+        for order in sorted({o for o, _ in at if o != "random"}, key=order_key):
+            if (order, 15) in at and at[(order, 15)]["seeds"] and ("random", 25) in at:
+                active, random = at[(order, 15)]["ap_paper_mean"][0], at[("random", 25)]["ap_paper_mean"][0]
+                targets.append({"dataset": dataset, "order": order, "active_qd15": active, "random_qd25": random,
+                                "reached": active is not None and random is not None and active >= random})
     return {"summary": summary, "target": targets}
 
 
@@ -282,17 +313,17 @@ def points(value: float | None) -> str:
 
 
 def table_text(document: dict) -> str:
-    lines = [f"{'dataset':12} {'order':7} {'row':5} {'images':>6} {'seeds':>5}  {'paper closed':>12} "
+    lines = [f"{'dataset':12} {'order':20} {'row':5} {'images':>6} {'seeds':>5}  {'paper closed':>12} "
              f"{'open':>7} {'mean':>7}  {'std closed':>10} {'open':>7} {'mean':>7}  {'TP%':>6} {'FP%':>6} {'BFD%':>6}"]
     for s in document["summary"]:
-        lines.append(f"{s['dataset']:12} {s['order']:7} {s['row']:5} {s['train_images'] or 0:>6.0f} "
+        lines.append(f"{s['dataset']:12} {s['order']:20} {s['row']:5} {s['train_images'] or 0:>6.0f} "
                      f"{len(s['seeds']):>5}  {pct(s['ap_paper_closed']):>12} {pct(s['ap_paper_open']):>7} "
                      f"{pct(s['ap_paper_mean']):>7}  {pct(s['ap_standard_closed']):>10} "
                      f"{pct(s['ap_standard_open']):>7} {pct(s['ap_standard_mean']):>7}  "
                      + " ".join(f"{'--' if s[k][0] is None else f'{s[k][0]:.0f}':>6}"
                                 for k in ("tp_pct", "fp_pct", "bfd_pct")))
     for t in document["target"]:
-        lines.append(f"{t['dataset']}: active QD15 {points(t['active_qd15'])} vs random QD25 "
+        lines.append(f"{t['dataset']}: {t['order']} QD15 {points(t['active_qd15'])} vs random QD25 "
                      f"{points(t['random_qd25'])} (AP %, mean of closed and open, paper mode, over seeds): "
                      f"{'reached' if t['reached'] else 'not reached'}")
     return "\n".join(lines)
@@ -308,6 +339,8 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0, 1, 2])
     parser.add_argument("--epochs", type=int, default=None, help="override the qualified recipe's epochs")
     parser.add_argument("--max-images", type=int, default=None, help="only each dataset's first N images (a check)")
+    parser.add_argument("--ranking", type=ranking, default=None, metavar="WEIGHT:COVERAGE",
+                        help="the active ranking's uncertainty weight and coverage (default the app's)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--work", default=str(ROOT / "runs/active-order"))
@@ -320,6 +353,9 @@ def main(argv=None) -> int:
     from models import Detector
     from models.recipes import qualified_recipe
 
+    from app.active_order import COVERAGE
+
+    args.ranking = args.ranking or (None, COVERAGE)
     torch.set_num_threads(args.threads)
     general = Detector.load(args.general).to(args.device)
     recipe = qualified_recipe(general.config)
@@ -336,7 +372,7 @@ def main(argv=None) -> int:
                 print(f"{label} seed {seed}: {len(building.test)} test, {len(building.pool)} training images",
                       flush=True)
                 run.gd(building, seed)
-                for order in args.order:
+                for order in (run.active if o == "active" else o for o in args.order):
                     for share in sorted(args.share):
                         row = run.row(building, seed, order, share)
                         print(f"  {label} seed {seed} {order} QD{share}: {row['train_images']} images, AP paper "
