@@ -22,8 +22,8 @@ they are, on the map, from what is labelled already:
 
 Until COVERAGE_FIRST_SHARE % of the building's training captures are labelled, the weight of u is
 0: with so few labels, a ranking by coverage alone taught the model more than one that also
-chased its uncertain captures, which are the odd views a few labels cannot generalise from
-(bench/README.md, "Active order against random order"); after that, both count.
+chased its uncertain captures (probably the odd views, which a few labels cannot generalise
+from; bench/README.md, "Active order against random order"); after that, both count.
 
 The ranking is greedy: the best capture is taken, counted as labelled (its neighbours' D
 shrink), and the rest are valued again, so one uncertain room does not take all the next
@@ -113,10 +113,7 @@ def rank(candidates: Sequence[Candidate], labelled_poses: Sequence[tuple[float, 
         nearest[posed] = pose_distances(poses[posed], labelled).min(axis=1)
     if coverage not in COVERAGES:
         raise ValueError(f"coverage {coverage!r}: one of {', '.join(COVERAGES)}")
-    between = None
-    if coverage == "facility":
-        between = np.full((n, n), np.inf)
-        between[np.ix_(posed, posed)] = pose_distances(poses[posed], poses[posed])
+    between = pose_distances(poses[posed], poses[posed]) if coverage == "facility" else None
     remaining = np.ones(n, bool)
     order: list[int] = []
     steps = n if greedy is None else max(0, min(int(greedy), n))
@@ -137,12 +134,12 @@ def rank(candidates: Sequence[Candidate], labelled_poses: Sequence[tuple[float, 
 def _values(u: np.ndarray, nearest: np.ndarray, posed: np.ndarray, remaining: np.ndarray,
             weight: float, between: np.ndarray | None = None) -> np.ndarray:
     """value(c) for every candidate, the coverage g normalised over the remaining posed ones;
-    with `between` (the candidates' pose distances [n, n]) the facility coverage instead."""
+    with `between` (the posed candidates' pose distances [P, P]) the facility coverage instead."""
     coverage = np.full(len(u), NO_POSE_COVERAGE)
     pool = posed & remaining
     if pool.any() and between is not None:
         covered = np.minimum(nearest, COVER_METRES)[posed]                     # [P] now
-        gain = np.maximum(covered[:, None] - between[np.ix_(posed, posed)], 0.0).sum(axis=0)
+        gain = np.maximum(covered[:, None] - between, 0.0).sum(axis=0)     # [P] if each were added
         top = gain[pool[posed]].max()
         coverage[posed] = gain / top if top > 0 else 0.0
     elif pool.any():
