@@ -178,11 +178,10 @@ def active_order(store, env_id: int, *, labelled_too: Iterable[int] = (), greedy
     training = [c for c in captures if c.quarter != TEST_QUARTER]
     done = sorted((c for c in training if c.state != "unlabelled"), key=lambda c: (c.first_done_at or "", c.id))
     pending = [c for c in training if c.state == "unlabelled"]
-    labelled_poses = [c.pose for c in training if c.pose is not None and (c.labelled or c.id in extra)]
+    labelled = [c for c in training if c.labelled or c.id in extra]
     candidates = candidates_from([c for c in pending if c.id not in extra], store.environment_suggestions(env_id),
                                  store.prelabelled_captures(env_id))
     by_id = {c.id: c for c in pending}
-    labelled = sum(1 for c in training if c.labelled or c.id in extra)
-    weight = uncertainty_weight(labelled, len(training))
-    ranked = [by_id[i] for i in rank(candidates, labelled_poses, greedy=greedy, weight=weight)]
+    ranked = [by_id[i] for i in rank(candidates, [c.pose for c in labelled if c.pose is not None], greedy=greedy,
+                                     weight=uncertainty_weight(len(labelled), len(training)))]
     return test + done + [c for c in pending if c.id in extra] + ranked

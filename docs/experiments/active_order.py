@@ -296,7 +296,7 @@ def summarise(rows: list[dict]) -> dict:
     for dataset in sorted({s["dataset"] for s in summary}):
         at = {(s["order"], s["share"]): s for s in summary if s["dataset"] == dataset}
         for order in sorted({o for o, _ in at if o != "random"}, key=order_key):
-            if (order, 15) in at and at[(order, 15)]["seeds"] and ("random", 25) in at:
+            if (order, 15) in at and ("random", 25) in at:
                 active, random = at[(order, 15)]["ap_paper_mean"][0], at[("random", 25)]["ap_paper_mean"][0]
                 targets.append({"dataset": dataset, "order": order, "active_qd15": active, "random_qd25": random,
                                 "reached": active is not None and random is not None and active >= random})
