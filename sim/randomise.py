@@ -43,6 +43,28 @@ class Randomisation:
     composite_share: float = 0.15         # views whose doors are pasted onto a photo
     open_angles: tuple[float, float] = (20.0, 110.0)  # doors open from ajar-but-passable to wide
 
+    @classmethod
+    def from_dict(cls, data: dict) -> "Randomisation":
+        """A randomisation from its fields (lists for the ranges); SimError names an unknown
+        field or a value of the wrong kind."""
+        fields = cls.__dataclass_fields__
+        unknown = sorted(set(data) - set(fields))
+        if unknown:
+            raise SimError(f"unknown randomisation fields {unknown}; known: {sorted(set(fields) - {'photos'})}")
+        made = {}
+        for name, value in data.items():
+            default = getattr(cls, name)
+            if isinstance(default, tuple):
+                if not (isinstance(value, list) and len(value) == 2 and all(isinstance(v, (int, float)) for v in value)):
+                    raise SimError(f"{name} is a range: give two numbers, e.g. {list(default)}")
+                value = tuple(type(default[0])(v) for v in value)
+            elif isinstance(default, float):
+                if isinstance(value, bool) or not isinstance(value, (int, float)):
+                    raise SimError(f"{name} is a number, e.g. {default}; got {value!r}")
+                value = float(value)
+            made[name] = value
+        return cls(**made)
+
     def photo_files(self) -> list[Path]:
         if not self.photos:
             return []

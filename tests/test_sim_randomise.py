@@ -99,3 +99,23 @@ def test_cli_randomise_with_photos_and_its_errors(photos, tmp_path):
     missing = doorqual("simulate", "--out", str(tmp_path / "y"), *SMALL, "--randomise", "--photos",
                        str(tmp_path / "nowhere"))
     assert missing.returncode == 2 and "not a folder" in missing.stderr
+
+
+def test_cli_randomise_fields_change_the_look_and_bad_ones_are_one_line(photos, tmp_path):
+    # Composites alone: no textures, colours, tints or distractors.
+    only = {"composite_share": 1, "photo_share": 0, "pattern_share": 0, "any_colour_share": 0,
+            "distractors": [0, 0], "light_tint": 0, "light_gain": [1, 1], "open_angles": [60, 110]}
+    run = doorqual("simulate", "--out", str(tmp_path / "c"), *SMALL, "--randomise", json.dumps(only),
+                   "--photos", str(photos), "--json")
+    assert run.returncode == 0, run.stderr
+    [annotations] = (tmp_path / "c").glob("*/annotations.json")
+    written = json.loads(annotations.read_text())["info"]["config"]["randomise"]
+    assert written["composite_share"] == 1.0 and written["distractors"] == [0, 0]
+    assert written["open_angles"] == [60.0, 110.0] and written["photos"] == str(photos.resolve())
+    for text, says in (('{"composite": 0.3}', "unknown randomisation fields ['composite']"),
+                       ('{"distractors": 3}', "distractors is a range: give two numbers"),
+                       ('{"light_tint": "red"}', "light_tint is a number"),
+                       ("0.3", "is not a JSON object")):
+        bad = doorqual("simulate", "--out", str(tmp_path / "bad"), *SMALL, "--randomise", text)
+        assert bad.returncode == 2 and says in bad.stderr and len(bad.stderr.strip().splitlines()) == 1, bad.stderr
+        assert not (tmp_path / "bad").exists()

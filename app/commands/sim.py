@@ -37,9 +37,11 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
                      help="also write preview.png contact sheets (open green, closed red)")
     sim.add_argument("--workers", type=int, default=None, metavar="P",
                      help="rendering processes (default: 2 or the cores there are)")
-    sim.add_argument("--randomise", action="store_true",
+    sim.add_argument("--randomise", nargs="?", const="{}", default=None, metavar="JSON",
                      help="domain randomisation: textures, any colours, tinted lights, floating distractors, "
-                          "doors open from 20 degrees (for detectors that must work on real cameras)")
+                          "doors open from 20 degrees (for detectors that must work on real cameras); "
+                          "JSON changes its fields, e.g. '{\"composite_share\": 0.3, \"distractors\": [0, 0]}' "
+                          "(sim/randomise.py)")
     sim.add_argument("--photos", metavar="DIR",
                      help="with --randomise: door-free photos for textures and for pasting doors onto "
                           "(doorqual prepare-real writes backgrounds/)")
@@ -67,14 +69,26 @@ def simulate_command(args) -> None:
 
     if args.workers is not None and args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
-    if args.photos and not args.randomise:
+    if args.photos and args.randomise is None:
         raise UsageError("--photos are textures for --randomise: add --randomise or drop --photos")
     config = None
-    if args.randomise:
+    if args.randomise is not None:
         from sim.dataset import CaptureConfig
+        from sim.errors import SimError
         from sim.randomise import Randomisation
 
-        randomisation = Randomisation(photos=str(Path(args.photos).resolve()) if args.photos else None)
+        try:
+            changes = json.loads(args.randomise)
+        except ValueError:
+            changes = None
+        if not isinstance(changes, dict):
+            raise UsageError(f"--randomise {args.randomise!r} is not a JSON object; give the fields to change, "
+                             "e.g. '{\"composite_share\": 0.3}'")
+        try:
+            randomisation = Randomisation.from_dict(
+                {**changes, "photos": str(Path(args.photos).resolve()) if args.photos else None})
+        except SimError as error:
+            raise UsageError(f"--randomise: {error}") from None
         randomisation.photo_files()  # a wrong folder fails here, not in a worker
         config = CaptureConfig(randomise=randomisation)
 
