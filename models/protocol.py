@@ -141,16 +141,21 @@ def _check_quarters(quarters: Mapping[int, Sequence[Sample]], rows: Sequence[str
 
 def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, workdir: "str | Path", *,
               callback: Callable[[Progress], None] | None = None, threads: int | None = None,
-              seed: int = 0, device: "str | None" = None) -> Detector:
+              seed: int = 0, device: "str | None" = None, pseudo: Sequence[Sample] = ()) -> Detector:
     """A qualified detector: a copy of `general` trained on `samples`; `general` is untouched.
 
     Always starts from the GD weights with a fresh optimizer (the paper's recipe); `workdir`
     keeps the epoch checkpoints, so a stopped fine-tuning resumes there. A callback raising
     models.train.Stop ends it after saving, and Stop is raised again here so that nobody
-    mistakes a half-trained model for a finished one.
+    mistakes a half-trained model for a finished one. `pseudo`: pseudo-labelled captures
+    (models.pseudo_labels), taking the recipe's `pseudo_share` of every batch when it is above 0;
+    an epoch stays one pass over `samples`.
     """
     if not samples:
         raise ModelError("no training samples for fine-tuning; label at least one image of quarter 1")
+    pseudo = list(pseudo) if recipe.pseudo_share > 0 else []
+    if pseudo:  # the labelled captures and the pseudo-labelled ones share each batch as renders and real photos do
+        recipe = recipe.with_(real_share=recipe.pseudo_share)
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     detector = Detector(copy.deepcopy(general.model), copy.deepcopy(general.meta))
@@ -167,7 +172,7 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
 
     started = time.monotonic()
     detector = train(detector, list(samples), recipe, workdir=workdir, callback=relay, threads=threads, seed=seed,
-                     device=device or general.device)
+                     device=device or general.device, real_samples=pseudo)
     if stopped:
         raise Stop(f"fine-tuning stopped at epoch {stopped[0].epoch}; run it again with {workdir} to resume")
     detector.meta.update({

@@ -57,6 +57,10 @@ class Recipe:
     # Of the real photos with a door (when real_empty_share >= 0), the share drawn from those
     # showing an open door; -1: as the set has them.
     real_open_share: float = -1.0
+    # Fine-tuning with pseudo-labelled captures (models/pseudo_labels.py) beside the labelled ones:
+    # the share of each batch drawn from them (0 = none), and the score their boxes need.
+    pseudo_share: float = 0.0
+    pseudo_min_score: float = 0.7
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
