@@ -63,10 +63,12 @@ class ShippedSample:
 
 @dataclass(frozen=True)
 class EpochCheckpoint:
-    """The work directory's `last.pt` after an epoch, streamed back from the task."""
+    """A checkpoint of the work directory (`path` inside it, e.g. last.pt) after an epoch,
+    streamed back from the task."""
 
     epoch: int
     data: bytes
+    path: str = "last.pt"
 
 
 @dataclass(frozen=True)
@@ -133,17 +135,16 @@ class RayCompute:
         """Fine-tunes on the cluster, resuming from the job's last epoch checkpoint; writes each
         epoch checkpoint into the job's work directory and the model to `work.out`. Returns
         its evaluation."""
-        last = work.workdir / "last.pt"
+        resume = {str(p.relative_to(work.workdir)): p.read_bytes() for p in work.workdir.glob("**/last.pt")}
         stream = qualify_task.options(**task_options(self.cpus, self.gpu)).remote(
             work.parent_file.read_bytes(), ship(work.training), ship(work.test), work.recipe.to_dict(),
-            work.seed, self.cpus, last.read_bytes() if last.is_file() else None, work.meta, work.test_tags,
-            self.device)
+            work.seed, self.cpus, resume or None, work.meta, work.test_tags, self.device, ship(work.unlabelled))
         with closing(_events(stream, check)) as events:
             for event in events:
                 if isinstance(event, Step):
                     report(event)
                 elif isinstance(event, EpochCheckpoint):
-                    write_atomically(last, event.data)
+                    write_atomically(work.workdir / event.path, event.data)
                 elif isinstance(event, Finished):
                     write_atomically(work.out, event.weights)
                     return event.evaluation
@@ -256,10 +257,12 @@ def evaluate_task(weights: bytes, test: list[ShippedSample], threads: int, tags:
 
 @ray.remote
 def qualify_task(parent: bytes, training: list[ShippedSample], test: list[ShippedSample], recipe: dict[str, Any],
-                 seed: int, threads: int, resume: bytes | None, meta: dict[str, Any],
-                 tags: list[str] | None = None, device: str = "cpu") -> Iterator[Any]:
+                 seed: int, threads: int, resume: dict[str, bytes] | None, meta: dict[str, Any],
+                 tags: list[str] | None = None, device: str = "cpu",
+                 unlabelled: list[ShippedSample] = ()) -> Iterator[Any]:
     """Streams `Step`s and an `EpochCheckpoint` after each epoch, then `Finished(evaluation,
-    weights)`: the qualified detector's checkpoint file with `meta`."""
+    weights)`: the qualified detector's checkpoint file with `meta`. `resume`: the job's work
+    directory's checkpoints so far, by their paths in it."""
     from models import Detector
     from models.recipes import Recipe
 
@@ -269,18 +272,21 @@ def qualify_task(parent: bytes, training: list[ShippedSample], test: list[Shippe
         # Image files again, not decoded arrays: training fingerprints its set by the files'
         # bytes, so a checkpoint resumes here and on a local worker alike.
         train_samples, test_samples = _unpack(training, root / "train"), _unpack(test, root / "test")
+        others = _unpack(list(unlabelled), root / "unlabelled")
         workdir = root / "work"
-        if resume is not None:
-            _write(workdir / "last.pt", resume)
+        for path, data in (resume or {}).items():
+            _write(workdir / path, data)
 
         def compute(report: StepReport) -> Finished:
             detector, evaluation = qualify_samples(general, train_samples, test_samples, Recipe.from_dict(recipe),
                                                    workdir, seed=seed, threads=threads, report=report, tags=tags,
-                                                   device=device)
+                                                   device=device, unlabelled=others)
             return Finished(evaluation, detector.save(root / "qualified.pt", meta).read_bytes())
 
         def checkpoint_of(step: Step) -> EpochCheckpoint | None:
-            return EpochCheckpoint(step.epoch, (workdir / "last.pt").read_bytes()) if step.checkpointed else None
+            if not step.checkpointed:
+                return None
+            return EpochCheckpoint(step.epoch, (workdir / step.checkpoint).read_bytes(), step.checkpoint)
 
         yield from _run_streaming(compute, threads, checkpoint_of)
 

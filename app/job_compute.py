@@ -5,14 +5,14 @@ rows itself.
 
     evaluation = evaluate_samples(detector, test, start=0.0, report=print)
     detector, evaluation = qualify_samples(general, training, test, recipe, workdir, seed=0,
-                                           threads=1, report=print)
+                                           threads=1, report=print, unlabelled=others)
 
 `report` receives a `Step` after each batch or training step; raising models.train.Stop from
 it ends the compute (training saves its checkpoint first).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Callable
 
@@ -34,7 +34,8 @@ class Step:
     loss: float | None = None
     eta_s: float | None = None
     force: bool = False            # write it now, not at the next heartbeat
-    checkpointed: bool = False     # an epoch ended and its last.pt is in the work directory
+    checkpointed: bool = False     # an epoch ended and its checkpoint is in the work directory
+    checkpoint: str = "last.pt"    # that checkpoint's path inside the work directory
 
 
 StepReport = Callable[[Step], None]
@@ -63,6 +64,7 @@ class QualifyWork:
     out: Path                 # where the qualified model's checkpoint goes
     meta: dict[str, Any]      # written into that checkpoint
     test_tags: list[str] | None = None
+    unlabelled: list[Sample] = field(default_factory=list)  # training captures outside the row, to pseudo-label
 
 
 def evaluate_samples(detector: Detector, test: list[Sample], *, start: float, report: StepReport,
@@ -83,20 +85,45 @@ def evaluate_samples(detector: Detector, test: list[Sample], *, start: float, re
 
 def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample], recipe: Recipe, workdir: Path, *,
                     seed: int, threads: int | None, report: StepReport, tags: list[str] | None = None,
-                    device: str = "cpu") -> tuple[Detector, dict[str, Any]]:
+                    device: str = "cpu", unlabelled: list[Sample] = ()) -> tuple[Detector, dict[str, Any]]:
     """Fine-tune a copy of `parent` on `training` on `device` (epoch checkpoints in `workdir`,
     resumed from there), then evaluate it on `test`. Returns (the qualified detector, its
-    evaluation)."""
+    evaluation).
+
+    With `unlabelled` captures and a recipe whose `pseudo_share` is above 0, it is self-training
+    in two fine-tunings from `parent`: a teacher on `training` alone (in workdir/teacher), whose
+    confident detections of `unlabelled` become pseudo-labels (models.pseudo_labels), then the
+    qualified detector on `training` with them (in workdir/student)."""
     from models.protocol import fine_tune
+    from models.pseudo_labels import pseudo_samples
 
-    def on_progress(progress: Progress) -> None:
-        if progress.last_step_of_epoch:
-            return  # its epoch's end, checkpoint saved, is reported (and can stop the job) next
-        report(Step(TRAINING_SHARE * progress.fraction, progress.epoch, progress.epochs, progress.loss,
-                    progress.eta_s, force=progress.epoch_done, checkpointed=progress.epoch_done))
+    def relay(start: float, share: float, folder: str) -> Callable[[Progress], None]:
+        """Progress of one fine-tuning that is `share` of the training, after `start` of it."""
+        checkpoint, after = (f"{folder}/last.pt" if folder else "last.pt"), 1 - start - share
 
-    detector = fine_tune(parent, training, recipe, workdir, callback=on_progress, threads=threads, seed=seed,
-                         device=device)
+        def on_progress(progress: Progress) -> None:
+            if progress.last_step_of_epoch:
+                return  # its epoch's end, checkpoint saved, is reported (and can stop the job) next
+            # The ETA counts the fine-tuning still to come after this one, at this one's speed.
+            stage_s = progress.eta_s / (1 - progress.fraction) if progress.fraction < 1 else 0.0
+            report(Step(TRAINING_SHARE * (start + share * progress.fraction), progress.epoch, progress.epochs,
+                        progress.loss, progress.eta_s + stage_s * after / share, force=progress.epoch_done,
+                        checkpointed=progress.epoch_done, checkpoint=checkpoint))
+        return on_progress
+
+    def tune(pseudo_labelled: list[Sample], run_recipe: Recipe, folder: str, start: float, share: float) -> Detector:
+        return fine_tune(parent, training, run_recipe, workdir / folder, callback=relay(start, share, folder),
+                         threads=threads, seed=seed, device=device, pseudo=pseudo_labelled)
+
+    if recipe.pseudo_share > 0 and unlabelled:
+        # The student's epochs take 1 / (1 - pseudo_share) times the teacher's steps.
+        teacher_share = (1 - recipe.pseudo_share) / (2 - recipe.pseudo_share)
+        teacher = tune([], recipe.with_(pseudo_share=0.0), "teacher", 0.0, teacher_share)
+        pseudo = pseudo_samples(teacher, unlabelled, min_score=recipe.pseudo_min_score)
+        detector = tune(pseudo, recipe, "student", teacher_share, 1 - teacher_share)
+        detector.meta.update({"pseudo_images": len(pseudo), "unlabelled_images": len(unlabelled)})
+    else:
+        detector = tune([], recipe, "", 0.0, 1.0)
     return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report, tags=tags)
 
 
@@ -120,7 +147,7 @@ class LocalCompute:
         evaluation."""
         detector, evaluation = qualify_samples(work.parent, work.training, work.test, work.recipe, work.workdir,
                                                seed=work.seed, threads=self.threads, report=report,
-                                               tags=work.test_tags, device=self.device)
+                                               tags=work.test_tags, device=self.device, unlabelled=work.unlabelled)
         detector.save(work.out, work.meta)
         return evaluation
 

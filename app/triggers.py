@@ -102,6 +102,21 @@ def training_samples(store, env_id: int, fraction: int, order: str = protocol.PR
     return [s for s in environment_samples(store, env_id, TRAINING_QUARTERS) if s.image_id in chosen]
 
 
+def unlabelled_samples(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> list:
+    """The training captures outside the row at `fraction` that a self-training fine-tune may
+    pseudo-label (app.job_compute.qualify_samples), as models.Sample without boxes: for a row
+    `order` picked, every capture of the training quarters it does not train on (their labels,
+    when they have some by now, unused; skipped ones left out); for the protocol's rows none, so
+    that they stay the paper's quarters exactly."""
+    from models import Sample
+
+    if not picks_captures(order, fraction):
+        return []
+    chosen = {c.id for c in share_captures(store, env_id, fraction) or ()}
+    return [Sample(str(store.image_path(c.id)), [], [], image_id=c.id) for c in store.captures(env_id)
+            if c.quarter in TRAINING_QUARTERS and c.id not in chosen and c.state != "skipped"]
+
+
 def training_label_hours(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> float:
     """The hours spent labelling what a qualified model at `fraction` trains on."""
     if not picks_captures(order, fraction):

@@ -19,7 +19,9 @@ Job kinds (payloads as the triggers write them):
 - `evaluate` {environment_id, model_id}: the model on the environment's test quarter;
 - `qualify` {environment_id, fraction, general_id}: fine-tune the general detector on quarters
   1..k (QD25/50/75), evaluate on the test quarter; with "order": "active", on the share of the
-  building labelled first instead (QD15/25/50/75, app.triggers.share_captures);
+  building labelled first instead (QD15/25/50/75, app.triggers.share_captures), and on
+  pseudo-labels of the other training captures when the recipe's `pseudo_share` is above 0
+  (app.job_compute.qualify_samples);
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
@@ -47,7 +49,7 @@ from app.errors import UsageError
 from app.job_compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.settings import WorkerSettings, general_checkpoint
 from app.triggers import (FRACTION_QUARTERS, TEST_SPLIT, Triggers, picks_captures, training_fingerprint,
-                          training_label_hours, training_samples)
+                          training_label_hours, training_samples, unlabelled_samples)
 from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
 from models import checkpoint
@@ -321,12 +323,13 @@ def load_detector(results: Results, model: ModelRecord) -> Detector:
 
 
 def resume_point(workdir: Path) -> tuple[int, int] | None:
-    """(epochs done, steps done in the next) of the work directory's checkpoint, or None."""
-    last = workdir / "last.pt"
-    if not last.is_file():
-        return None
-    run = checkpoint.load_file(last).get("train", {})
-    return int(run.get("epoch", 0)), int(run.get("step_in_epoch", 0))
+    """(epochs done, steps done in the next) of the work directory's latest checkpoint (a
+    self-training job's student's once it has one, else its teacher's), or None."""
+    for last in (workdir / "last.pt", workdir / "student" / "last.pt", workdir / "teacher" / "last.pt"):
+        if last.is_file():
+            run = checkpoint.load_file(last).get("train", {})
+            return int(run.get("epoch", 0)), int(run.get("step_in_epoch", 0))
+    return None
 
 
 def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
@@ -364,6 +367,7 @@ def qualify_job(ctx: JobContext) -> None:
     general = results.model(int(payload["general_id"]))
     with store.transaction():  # the training labels and their fingerprint, read together
         training = training_samples(store, env.id, fraction, order)
+        others = unlabelled_samples(store, env.id, fraction, order)
         trained_on = training_fingerprint(store, env.id, general, fraction, order)
     if trained_on is None:
         raise UsageError(f"the {fraction} % share of environment {env.name} is no longer complete (new captures "
@@ -382,7 +386,7 @@ def qualify_job(ctx: JobContext) -> None:
     path = store.data_dir / "models" / f"env-{env.id}" / f"{name.lower()}-job{ctx.job.id}.pt"
     work = QualifyWork(parent, model_file(results, general), training, test, recipe, ctx.settings.seed, workdir,
                        path, {"row": name, "environment": env.name, "train_images": len(training),
-                              "fingerprint": trained_on}, tags)
+                              "fingerprint": trained_on}, tags, others)
     evaluation = ctx.compute.qualify(work, ctx.report_step, ctx.check)
     hours = training_label_hours(store, env.id, fraction, order)
     with store.transaction():

@@ -101,10 +101,13 @@ SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
 
 # Fine-tuning the small GD on one building's labelled quarter(s): the paper's shape (40 epochs,
 # from the GD weights, a fresh optimizer, stem frozen) at rates for a model trained at 2e-4.
+# Where the rest of the building is given too (the active order's rows), its pseudo-labels take
+# half of every batch: with 15 % of a building labelled that gained 1 to 5 points of paper AP
+# in every order tried, on two never-seen buildings (bench/README.md).
 SMALL_QUALIFIED = Recipe(
     name="small-qd", epochs=40, batch_size=4, lr=5e-5, lr_backbone=5e-6, weight_decay=1e-4,
     freeze_stem=True, schedule="constant", clip_max_norm=0.1, aux_loss=True,
-    scales=(208, 224, 240, 256, 272), max_size=368,
+    scales=(208, 224, 240, 256, 272), max_size=368, pseudo_share=0.5,
 )
 
 

@@ -7,6 +7,7 @@ import json
 import math
 import re
 import sqlite3
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -403,6 +404,46 @@ def test_a_worker_trains_the_active_shares(store, env, active):
     report = build_report(store, env)
     assert [(r["name"], r.get("order"), r["train_images"]) for r in report["rows"]] == [
         ("GD", None, None), ("QD15", "active", 2), ("QD25", "active", 3)]
+
+
+def test_the_captures_outside_an_active_share_are_what_self_training_pseudo_labels(store, env, active):
+    from app.triggers import unlabelled_samples
+
+    label(store, store.captures(env.id, quarter=4), active)
+    pool = [c for c in store.captures(env.id) if c.quarter != 4]
+    label(store, [pool[9], pool[2]], active)
+    store.skip(pool[5].id, author="ana")
+    label(store, [pool[0]], active)  # labelled, but after the share: its labels are not QD15's
+    others = unlabelled_samples(store, env.id, 15, "active")
+    assert sorted(s.image_id for s in others) == sorted(c.id for c in pool if c not in (pool[9], pool[2], pool[5]))
+    assert all(s.boxes.shape == (0, 4) for s in others)                    # no labels go with them
+    assert all(Path(s.image) == store.image_path(s.image_id) for s in others)
+    assert unlabelled_samples(store, env.id, 25, "protocol") == []         # the paper's rows stay as they are
+
+
+@pytest.mark.slow
+def test_an_active_share_self_trains_when_the_recipe_gives_pseudo_labels_a_share(store, env, active):
+    import torch
+
+    from app.worker import model_file, run_worker
+    from models import Detector
+    from tests.worker_support import tiny_general, tiny_settings
+
+    torch.set_num_threads(1)
+    tiny_general(store)
+    # Score 0: every detection of the (random) teacher is a box, so every other capture is used.
+    tiny_settings(store, batch_size=4, recipe={"pseudo_share": 0.5, "pseudo_min_score": 0.0})
+    label(store, store.captures(env.id, quarter=4), active)
+    pool = [c for c in store.captures(env.id) if c.quarter != 4]
+    label(store, [pool[9], pool[2]], active)
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)
+    [model] = Results(store).models(environment_id=env.id, kind="qualified")
+    meta = Detector.load(model_file(Results(store), model)).meta
+    assert (meta["unlabelled_images"], meta["pseudo_images"]) == (len(pool) - 2, len(pool) - 2)
+    assert meta["recipe"]["real_share"] == 0.5 and meta["real_images"] == len(pool) - 2
+    assert meta["train_images"] == 2
+    assert [(r["name"], r.get("order"), r["train_images"]) for r in build_report(store, env)["rows"]] == [
+        ("GD", None, None), ("QD15", "active", 2)]
 
 
 # --- the command line and an old database ------------------------------------------------------

@@ -169,6 +169,47 @@ def test_jobs_run_as_ray_tasks_and_a_killed_task_resumes_from_its_epoch_checkpoi
         assert torch.equal(tensor, ray_state[name]), name
 
 
+def test_a_self_training_task_killed_in_its_student_resumes_there_and_equals_a_local_run(store, env, cluster,
+                                                                                          tmp_path):
+    from app.triggers import training_samples, unlabelled_samples
+
+    truth = add_scenes(store, env.id, 16, seed=8)
+    label_quarter(store, env.id, 4, truth)
+    store.set_label_order(env.id, "active")
+    pool = [c for c in store.captures(env.id) if c.quarter != 4]
+    for capture in pool[:2]:  # QD15 of 12 training captures
+        store.save_boxes(capture.id, truth[capture.id], author="ana", base_version=capture.version)
+    tiny_general(store)
+    tiny_settings(store, epochs=EPOCHS, batch_size=2, recipe={"pseudo_share": 0.5, "pseudo_min_score": 0.0})
+    worker = WorkerThread(store, exit_when_idle=True)
+    worker.start()
+    deadline, pid, student = time.monotonic() + 120, None, None
+    while student is None or not student.is_file():  # the student's first epoch, streamed back
+        assert time.monotonic() < deadline and worker.is_alive(), worker.error
+        pid = pid or next(iter(task_processes("qualify_task")), None)
+        student = next(iter((store.data_dir / WORK_DIR).glob("*/student/last.pt")), None)
+        time.sleep(0.02)
+    os.kill(pid, signal.SIGKILL)
+    worker.finish()
+
+    [qualify] = JobQueue(store).jobs(kind="qualify")
+    assert (qualify.state, qualify.attempts) == ("done", 2)
+    assert qualify.result["resumed_from"][0] >= 1        # from the student's checkpoint, not the start
+    results = Results(store)
+    [qd] = results.models(kind="qualified")
+    trained = Detector.load(results.resolve(qd.path))
+    assert trained.meta["pseudo_images"] == trained.meta["unlabelled_images"] == len(pool) - 2
+    general = Detector.load(results.resolve(results.models(kind="general")[0].path))
+    test, _, _ = local_worker.test_set(store, env.id)
+    here, _ = qualify_samples(general, training_samples(store, env.id, 15, "active"), test,
+                              local_worker.recipe_for(general, WorkerSettings.load(store)), tmp_path / "here",
+                              seed=0, threads=1, report=lambda step: None,
+                              unlabelled=unlabelled_samples(store, env.id, 15, "active"))
+    ray_state = trained.model.state_dict()
+    for name, tensor in here.model.state_dict().items():
+        assert torch.equal(tensor, ray_state[name]), name
+
+
 def test_a_stopped_worker_hands_its_job_back_and_the_next_resumes_it(store, qualifying, cluster):
     worker = WorkerThread(store)
     worker.start()

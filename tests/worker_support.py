@@ -76,10 +76,11 @@ def tiny_general(store) -> None:
     Detector.build(get_config("small").with_(**TINY_INPUT)).save(store.data_dir / LOCAL_GENERAL)
 
 
-def tiny_settings(store, *, epochs: int = 1, batch_size: int = 2, **changes) -> None:
-    """Worker settings for tests: a 1-2 epoch recipe at the tiny input, no debounce, fast polls."""
+def tiny_settings(store, *, epochs: int = 1, batch_size: int = 2, recipe: dict | None = None, **changes) -> None:
+    """Worker settings for tests: a 1-2 epoch recipe at the tiny input (with `recipe`'s other
+    fields), no debounce, fast polls."""
     from app.settings import WorkerSettings
 
-    recipe = {"epochs": epochs, "batch_size": batch_size, "scales": [96], "max_size": 128}
+    recipe = {"epochs": epochs, "batch_size": batch_size, "scales": [96], "max_size": 128, **(recipe or {})}
     WorkerSettings(**{"qualified_recipe": recipe, "debounce_s": 0.0, "poll_s": 0.1, "heartbeat_s": 0.3,
                       "prelabel": False, **changes}).save(store)
