@@ -73,3 +73,23 @@ def test_fine_tuning_takes_the_pseudo_labels_at_their_share_of_every_batch(tmp_p
     off = fine_tune(general, labelled, TINY.with_(batch_size=4, pseudo_share=0.0), tmp_path / "c", pseudo=pseudo)
     plain = fine_tune(general, labelled, TINY.with_(batch_size=4), tmp_path / "d")
     assert all(torch.equal(a, b) for a, b in zip(weights(off), weights(plain)))
+
+
+def test_self_training_reports_one_progress_bar_over_teacher_and_student(tmp_path):
+    from app.job_compute import TRAINING_SHARE, qualify_samples
+
+    labelled, others, test = [scene(i) for i in range(4)], [scene(20 + i) for i in range(4)], [scene(30)]
+    recipe = TINY.with_(epochs=2, batch_size=2, pseudo_share=0.5, pseudo_min_score=0.0)
+    steps = []
+    detector, evaluation = qualify_samples(tiny_general(), labelled, test, recipe, tmp_path, seed=0, threads=1,
+                                           report=steps.append, unlabelled=others)
+    training = [s for s in steps if s.epoch is not None]
+    fractions = [s.fraction for s in training]
+    assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(TRAINING_SHARE)
+    # The teacher's 2 epochs of 2 steps are a third of the training, the student's 2 of 4 the rest.
+    ends = [(s.checkpoint, round(s.fraction / TRAINING_SHARE, 3)) for s in training if s.checkpointed]
+    assert ends == [("teacher/last.pt", 0.167), ("teacher/last.pt", 0.333),
+                    ("student/last.pt", 0.667), ("student/last.pt", 1.0)]
+    assert (tmp_path / "teacher" / "last.pt").is_file() and (tmp_path / "student" / "last.pt").is_file()
+    assert detector.meta["pseudo_images"] == detector.meta["unlabelled_images"] == 4
+    assert evaluation["images"] == 1
