@@ -367,7 +367,7 @@ def qualify_job(ctx: JobContext) -> None:
     general = results.model(int(payload["general_id"]))
     with store.transaction():  # the training labels and their fingerprint, read together
         training = training_samples(store, env.id, fraction, order)
-        others = unlabelled_samples(store, env.id, fraction, order)
+        unlabelled = unlabelled_samples(store, env.id, fraction, order)
         trained_on = training_fingerprint(store, env.id, general, fraction, order)
     if trained_on is None:
         raise UsageError(f"the {fraction} % share of environment {env.name} is no longer complete (new captures "
@@ -375,8 +375,11 @@ def qualify_job(ctx: JobContext) -> None:
     test, tested_on, tags = test_set(store, env.id)
     parent = load_detector(results, general)
     recipe = recipe_for(parent, ctx.settings)
-    # One work directory per job, labels and recipe: a retry resumes; a change starts afresh.
-    run = json.dumps([trained_on, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
+    others = unlabelled if recipe.pseudo_share > 0 else []  # what a self-training row pseudo-labels
+    # One work directory per job, labels and recipe (and the captures it pseudo-labels): a retry
+    # resumes; a change starts afresh.
+    run = json.dumps([trained_on, recipe.to_dict(), ctx.settings.seed]
+                     + ([[s.image_id for s in others]] if others else []), sort_keys=True)
     tag = hashlib.sha256(run.encode()).hexdigest()[:10]
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{tag}"
     resumed = resume_point(workdir)
