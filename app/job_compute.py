@@ -90,10 +90,12 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
     resumed from there), then evaluate it on `test`. Returns (the qualified detector, its
     evaluation).
 
-    With `unlabelled` captures and a recipe whose `pseudo_share` is above 0, it is self-training
-    in two fine-tunings from `parent`: a teacher on `training` alone (in workdir/teacher), whose
-    confident detections of `unlabelled` become pseudo-labels (models.pseudo_labels), then the
-    qualified detector on `training` with them (in workdir/student)."""
+    With `unlabelled` captures and a recipe whose `pseudo_share` is above 0, it is self-training,
+    every fine-tuning from `parent`: a teacher on `training` alone (in workdir/teacher), whose
+    confident detections of `unlabelled` become pseudo-labels (models.pseudo_labels), then a
+    student on `training` with them (in workdir/student); with `pseudo_rounds` above 1 that
+    student is the next round's teacher (workdir/student2, ...). The last student is the
+    qualified detector."""
     from models.protocol import fine_tune
     from models.pseudo_labels import pseudo_samples
 
@@ -116,15 +118,22 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
                          threads=threads, seed=seed, device=device, pseudo=pseudo_labelled)
 
     if recipe.pseudo_share > 0 and unlabelled:
-        # The student's epochs take 1 / (1 - pseudo_share) times the teacher's steps.
-        teacher_share = (1 - recipe.pseudo_share) / (2 - recipe.pseudo_share)
-        teacher = tune([], recipe.with_(pseudo_share=0.0), "teacher", 0.0, teacher_share)
-        pseudo = pseudo_samples(teacher, unlabelled, min_score=recipe.pseudo_min_score)
-        detector = tune(pseudo, recipe, "student", teacher_share, 1 - teacher_share)
+        # A student's epochs take 1 / (1 - pseudo_share) times the teacher's steps.
+        work = [1.0] + [1 / (1 - recipe.pseudo_share)] * recipe.pseudo_rounds
+        starts = [sum(work[:k]) / sum(work) for k in range(len(work))]
+        detector = tune([], recipe.with_(pseudo_share=0.0), "teacher", 0.0, work[0] / sum(work))
+        for k in range(1, len(work)):
+            pseudo = pseudo_samples(detector, unlabelled, min_score=recipe.pseudo_min_score)
+            detector = tune(pseudo, recipe, student_folder(k), starts[k], work[k] / sum(work))
         detector.meta.update({"pseudo_images": len(pseudo), "unlabelled_images": len(unlabelled)})
     else:
         detector = tune([], recipe, "", 0.0, 1.0)
     return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report, tags=tags)
+
+
+def student_folder(round_: int) -> str:
+    """Where round `round_` (1, 2, ...) of self-training keeps its checkpoints in a job's work directory."""
+    return "student" if round_ == 1 else f"student{round_}"
 
 
 class LocalCompute:

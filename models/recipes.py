@@ -58,9 +58,11 @@ class Recipe:
     # showing an open door; -1: as the set has them.
     real_open_share: float = -1.0
     # Fine-tuning with pseudo-labelled captures (models/pseudo_labels.py) beside the labelled ones:
-    # the share of each batch drawn from them (0 = none), and the score their boxes need.
+    # the share of each batch drawn from them (0 = none), the score their boxes need, and how
+    # many times the model they trained becomes the teacher of the next (app.job_compute).
     pseudo_share: float = 0.0
     pseudo_min_score: float = 0.7
+    pseudo_rounds: int = 1              # each round's model pseudo-labels anew for the next
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -75,21 +75,25 @@ def test_fine_tuning_takes_the_pseudo_labels_at_their_share_of_every_batch(tmp_p
     assert all(torch.equal(a, b) for a, b in zip(weights(off), weights(plain)))
 
 
-def test_self_training_reports_one_progress_bar_over_teacher_and_student(tmp_path):
+@pytest.mark.parametrize("rounds, ends", [
+    (1, [("teacher", 0.167), ("teacher", 0.333), ("student", 0.667), ("student", 1.0)]),
+    (2, [("teacher", 0.1), ("teacher", 0.2), ("student", 0.4), ("student", 0.6), ("student2", 0.8),
+         ("student2", 1.0)]),
+])
+def test_self_training_reports_one_progress_bar_over_teacher_and_students(tmp_path, rounds, ends):
     from app.job_compute import TRAINING_SHARE, qualify_samples
 
     labelled, others, test = [scene(i) for i in range(4)], [scene(20 + i) for i in range(4)], [scene(30)]
-    recipe = TINY.with_(epochs=2, batch_size=2, pseudo_share=0.5, pseudo_min_score=0.0)
+    recipe = TINY.with_(epochs=2, batch_size=2, pseudo_share=0.5, pseudo_min_score=0.0, pseudo_rounds=rounds)
     steps = []
     detector, evaluation = qualify_samples(tiny_general(), labelled, test, recipe, tmp_path, seed=0, threads=1,
                                            report=steps.append, unlabelled=others)
     training = [s for s in steps if s.epoch is not None]
     fractions = [s.fraction for s in training]
     assert fractions == sorted(fractions) and fractions[-1] == pytest.approx(TRAINING_SHARE)
-    # The teacher's 2 epochs of 2 steps are a third of the training, the student's 2 of 4 the rest.
-    ends = [(s.checkpoint, round(s.fraction / TRAINING_SHARE, 3)) for s in training if s.checkpointed]
-    assert ends == [("teacher/last.pt", 0.167), ("teacher/last.pt", 0.333),
-                    ("student/last.pt", 0.667), ("student/last.pt", 1.0)]
-    assert (tmp_path / "teacher" / "last.pt").is_file() and (tmp_path / "student" / "last.pt").is_file()
+    # The teacher's 2 epochs take 2 steps each, every student's 4 (half of each batch is pseudo-labels).
+    assert [(s.checkpoint, round(s.fraction / TRAINING_SHARE, 3)) for s in training if s.checkpointed] == [
+        (f"{folder}/last.pt", at) for folder, at in ends]
+    assert all((tmp_path / folder / "last.pt").is_file() for folder, _ in ends)
     assert detector.meta["pseudo_images"] == detector.meta["unlabelled_images"] == 4
     assert evaluation["images"] == 1

@@ -4,7 +4,8 @@ random (the protocol's quarters) or in the active order (app/active_order.py).
     .venv/bin/python docs/experiments/active_order.py --general models/weights/general-small.pt \\
         [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
         [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
-        [--ranking WEIGHT:COVERAGE] [--device auto] [--work runs/active-order] [--out FILE.json] [--table-only]
+        [--ranking WEIGHT:COVERAGE] [--pseudo [--pseudo-share F] [--pseudo-min-score S]] \
+        [--device auto] [--work runs/active-order] [--out FILE.json] [--table-only]
 
 For each dataset (a COCO folder: the held-out simulated buildings 08 and 09 by default, and the
 real validation photos) and seed, the images are split into the quarters `doorqual import` gives
@@ -29,6 +30,13 @@ Each row fine-tunes the GD on its captures with the qualified recipe of its conf
 it on the test quarter, with the same seed for both orders. Row sizes are `share_size` of the
 training captures, so QD75 is every one of them in both orders: the same captures, given in the
 same order, make the same model, which is trained once and used for both.
+
+With --pseudo each order also has a self-trained row, named e.g. `random+pseudo0.5@0.7`
+(share of each batch @ the score the boxes need): the same captures, the row's model (the
+teacher) pseudo-labels every other training capture (models.pseudo_labels), and the GD is
+fine-tuned on both, as the worker's active rows are (app.job_compute.qualify_samples). With
+--pseudo 2, `random+pseudo0.5@0.7+pseudo0.5@0.7` is the same again with that self-trained
+model as the teacher.
 
 Every fine-tuning, evaluation and selection is kept under --work (by general detector, recipe
 and --max-images), so the measurement runs in parts: one dataset, one order, one share, one
@@ -101,7 +109,9 @@ class Run:
     def __init__(self, args, general, recipe):
         self.args, self.general, self.recipe = args, general, recipe
         sha = hashlib.sha256(Path(args.general).read_bytes()).hexdigest()
-        recipe_tag = hashlib.sha256(json.dumps(recipe.to_dict(), sort_keys=True).encode()).hexdigest()
+        # Named by the fields set away from Recipe's defaults, so a field added later keeps the tree.
+        fields = {k: v for k, v in recipe.to_dict().items() if v != getattr(type(recipe), k)}
+        recipe_tag = hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
         self.tag = f"gd{sha[:8]}-recipe{recipe_tag[:6]}-n{args.max_images or 'all'}"
         self.root = Path(args.work) / self.tag
         self.weight, self.coverage = args.ranking
@@ -127,11 +137,18 @@ class Run:
         path = self.place(building, seed) / f"{order}-QD{share}.json"
         if path.is_file():
             return json.loads(path.read_text())
-        chosen = (self.random_selection(building, share) if order == "random"
-                  else self.active_selection(building, seed, share))
+        base, _, pseudo = order.rpartition("+")
+        if pseudo:  # the base row's captures, then its model's pseudo-labels of the rest
+            labelled = self.row(building, seed, base, share)
+            by_name = {Path(building.samples[i].image).name: i for i in building.pool}
+            chosen = [by_name[name] for name in labelled["selection"]]
+            fitted = self.fit(building, seed, chosen, teacher=labelled["fit"])
+        else:
+            chosen = (self.random_selection(building, share) if order == "random"
+                      else self.active_selection(building, seed, share))
+            fitted = self.fit(building, seed, chosen)
         result = {"dataset": building.name, "seed": seed, "order": order, "share": share,
-                  "selection": [Path(building.samples[i].image).name for i in chosen],
-                  **self.fit(building, seed, chosen)}
+                  "selection": [Path(building.samples[i].image).name for i in chosen], **fitted}
         path.write_text(json.dumps(result, indent=1))
         return result
 
@@ -190,28 +207,43 @@ class Run:
                 out.append(Candidate(i, building.poses[i], query_uncertainty(s.score for s in kept)))
         return out
 
-    def fit(self, building: Building, seed: int, chosen: list[int]) -> dict:
+    def fit(self, building: Building, seed: int, chosen: list[int], teacher: str | None = None) -> dict:
         """GD fine-tuned on `chosen` (given in the protocol's order, so equal sets give equal
-        models) and scored on the test quarter; kept by the set, shared between orders."""
+        models) and scored on the test quarter; kept by the set, shared between orders. With
+        `teacher` (a kept fit on the same captures), the other training captures are added as
+        that model's pseudo-labels (models.pseudo_labels) at the --pseudo settings."""
         from models import Detector
         from models.protocol import fine_tune
+        from models.pseudo_labels import pseudo_samples
 
         ordered = sorted(chosen, key=building.pool.index)
         names = [Path(building.samples[i].image).name for i in ordered]
+        recipe, pseudo = self.recipe, []
+        if teacher:
+            recipe = recipe.with_(pseudo_share=self.args.pseudo_share, pseudo_min_score=self.args.pseudo_min_score)
+            names += [teacher, recipe.pseudo_share, recipe.pseudo_min_score]
         key = hashlib.sha256(json.dumps(names).encode()).hexdigest()[:12]
         place = self.place(building, seed)
         scores, weights = place / f"fit-{key}.json", place / f"fit-{key}.pt"
         if not scores.is_file():
-            print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures "
-                  f"({self.recipe.epochs} epochs)", flush=True)
             started = time.monotonic()
-            detector = fine_tune(self.general, [building.samples[i] for i in ordered], self.recipe,
-                                 place / f"work-{key}", threads=self.args.threads, seed=seed, device=self.args.device)
+            if teacher:
+                taken = set(chosen)
+                rest = [building.samples[i] for i in building.pool if i not in taken]
+                model = Detector.load(place / f"fit-{teacher}.pt").to(self.args.device)
+                pseudo = pseudo_samples(model, rest, min_score=recipe.pseudo_min_score)
+            print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures "
+                  f"({recipe.epochs} epochs)" + (f" and {len(pseudo)} pseudo-labelled ones" if teacher else ""),
+                  flush=True)
+            detector = fine_tune(self.general, [building.samples[i] for i in ordered], recipe,
+                                 place / f"work-{key}", threads=self.args.threads, seed=seed, device=self.args.device,
+                                 pseudo=pseudo)
             minutes = (time.monotonic() - started) / 60
             detector.save(weights, {"train_images": len(ordered)})
             shutil.rmtree(place / f"work-{key}", ignore_errors=True)  # epoch checkpoints: the weights are kept
-            scores.write_text(json.dumps({**self.evaluate(detector, building), "train_minutes": round(minutes, 2)},
-                                         indent=1))
+            extra = {"pseudo_images": len(pseudo), "pseudo_boxes": int(sum(len(s.labels) for s in pseudo))} if teacher else {}
+            scores.write_text(json.dumps({**self.evaluate(detector, building), "train_minutes": round(minutes, 2),
+                                          **extra}, indent=1))
         return {"fit": key, "train_images": len(ordered), **json.loads(scores.read_text())}
 
     def evaluate(self, detector, building: Building) -> dict:
@@ -341,6 +373,13 @@ def main(argv=None) -> int:
     parser.add_argument("--max-images", type=int, default=None, help="only each dataset's first N images (a check)")
     parser.add_argument("--ranking", type=ranking, default=None, metavar="WEIGHT:COVERAGE",
                         help="the active ranking's uncertainty weight and coverage (default the app's)")
+    parser.add_argument("--pseudo", type=int, nargs="?", const=1, default=0, metavar="ROUNDS",
+                        help="also each order with its model's pseudo-labels of the other training captures; "
+                             "ROUNDS > 1: again with the self-trained model as the teacher (default 1)")
+    parser.add_argument("--pseudo-share", type=float, default=None,
+                        help="their share of every batch (default the recipe's)")
+    parser.add_argument("--pseudo-min-score", type=float, default=None,
+                        help="the score their boxes need (default the recipe's)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--work", default=str(ROOT / "runs/active-order"))
@@ -361,6 +400,9 @@ def main(argv=None) -> int:
     recipe = qualified_recipe(general.config)
     if args.epochs is not None:
         recipe = recipe.with_(epochs=args.epochs)
+    args.pseudo_share = recipe.pseudo_share if args.pseudo_share is None else args.pseudo_share
+    if args.pseudo_min_score is None:
+        args.pseudo_min_score = recipe.pseudo_min_score
     run = Run(args, general, recipe)
     started = time.monotonic()
     if not args.table_only:
@@ -372,7 +414,10 @@ def main(argv=None) -> int:
                 print(f"{label} seed {seed}: {len(building.test)} test, {len(building.pool)} training images",
                       flush=True)
                 run.gd(building, seed)
-                for order in (run.active if o == "active" else o for o in args.order):
+                orders = [run.active if o == "active" else o for o in args.order]
+                suffix = f"+pseudo{args.pseudo_share:g}@{args.pseudo_min_score:g}"
+                orders = [o + suffix * rounds for o in orders for rounds in range(args.pseudo + 1)]
+                for order in orders:
                     for share in sorted(args.share):
                         row = run.row(building, seed, order, share)
                         print(f"  {label} seed {seed} {order} QD{share}: {row['train_images']} images, AP paper "
