@@ -4,7 +4,7 @@ random (the protocol's quarters) or in the active order (app/active_order.py).
     .venv/bin/python docs/experiments/active_order.py --general models/weights/general-small.pt \\
         [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
         [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
-        [--ranking WEIGHT:COVERAGE] [--pseudo [--pseudo-share F] [--pseudo-min-score S]] \
+        [--ranking WEIGHT:COVERAGE] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S]] \\
         [--device auto] [--work runs/active-order] [--out FILE.json] [--table-only]
 
 For each dataset (a COCO folder: the held-out simulated buildings 08 and 09 by default, and the
