@@ -179,6 +179,7 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
         "kind": "qualified",
         "parent": general.meta.get("init") or general.meta.get("kind", "general"),
         "fine_tune_seconds": round(time.monotonic() - started, 1),
+        "pseudo_images": detector.meta.pop("real_images", 0),  # train() calls the mixed-in samples real
     })
     return detector
 
