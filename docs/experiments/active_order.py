@@ -137,8 +137,8 @@ class Run:
         path = self.place(building, seed) / f"{order}-QD{share}.json"
         if path.is_file():
             return json.loads(path.read_text())
-        base, _, pseudo = order.rpartition("+")
-        if pseudo:  # the base row's captures, then its model's pseudo-labels of the rest
+        base, plus, _ = order.rpartition("+")
+        if plus:  # the base row's captures, then its model's pseudo-labels of the rest
             labelled = self.row(building, seed, base, share)
             by_name = {Path(building.samples[i].image).name: i for i in building.pool}
             chosen = [by_name[name] for name in labelled["selection"]]
