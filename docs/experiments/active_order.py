@@ -325,13 +325,18 @@ def summarise(rows: list[dict]) -> dict:
             entry[kind] = spread(r[kind] for r in found)
         summary.append(entry)
     targets = []
-    for dataset in sorted({s["dataset"] for s in summary}):
-        at = {(s["order"], s["share"]): s for s in summary if s["dataset"] == dataset}
-        for order in sorted({o for o, _ in at if o != "random"}, key=order_key):
-            if (order, 15) in at and ("random", 25) in at:
-                active, random = at[(order, 15)]["ap_paper_mean"][0], at[("random", 25)]["ap_paper_mean"][0]
-                targets.append({"dataset": dataset, "order": order, "active_qd15": active, "random_qd25": random,
-                                "reached": active is not None and random is not None and active >= random})
+    for (dataset, order, share), found in sorted(groups.items(), key=lambda g: (g[0][0], order_key(g[0][1]))):
+        target = groups.get((dataset, "random", 25))
+        if order == "random" or share != 15 or not target:
+            continue
+        # Over the seeds both rows have, so that an easy or a hard seed counts on both sides.
+        by_seed = [{r["seed"]: mean_ap(r["ap_paper"]) for r in rows} for rows in (found, target)]
+        seeds = sorted(set(by_seed[0]) & set(by_seed[1]))
+        if not seeds:
+            continue
+        active, random = (float(np.mean([values[k] for k in seeds])) for values in by_seed)
+        targets.append({"dataset": dataset, "order": order, "seeds": seeds, "active_qd15": active,
+                        "random_qd25": random, "reached": active >= random})
     return {"summary": summary, "target": targets}
 
 
@@ -356,7 +361,8 @@ def table_text(document: dict) -> str:
                                 for k in ("tp_pct", "fp_pct", "bfd_pct")))
     for t in document["target"]:
         lines.append(f"{t['dataset']}: {t['order']} QD15 {points(t['active_qd15'])} vs random QD25 "
-                     f"{points(t['random_qd25'])} (AP %, mean of closed and open, paper mode, over seeds): "
+                     f"{points(t['random_qd25'])} (AP %, mean of closed and open, paper mode, over seeds "
+                     f"{', '.join(map(str, t['seeds']))}): "
                      f"{'reached' if t['reached'] else 'not reached'}")
     return "\n".join(lines)
 
