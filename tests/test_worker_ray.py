@@ -1,5 +1,5 @@
 """`doorqual worker --ray`: the jobs' compute as tasks on a local Ray instance (2 CPUs). The GD
-evaluation and a 4-epoch QD25 run through Ray; the fine-tuning's task process is SIGKILLed
+evaluation and an 8-epoch QD25 run through Ray; the fine-tuning's task process is SIGKILLed
 after its second epoch, the queue retries the job and the new task resumes from the epoch
 checkpoint the first one streamed back. The rows are those a local worker writes, once per job;
 each equals what the same model scores in this process, and the weights equal an uninterrupted
@@ -32,7 +32,9 @@ from tests.worker_support import add_scenes, label_quarter, tiny_general, tiny_s
 torch.set_num_threads(1)
 pytestmark = [pytest.mark.slow,
               pytest.mark.skipif(not Path("/proc/self/cmdline").is_file(), reason="finds Ray's task processes in /proc")]
-EPOCHS = 4
+# Enough epochs after the second that the kill, which follows the job's progress row (written
+# at the next heartbeat), lands before the task ends even on an idle machine.
+EPOCHS = 8
 
 
 @pytest.fixture(scope="module")
@@ -44,7 +46,7 @@ def cluster():
 
 @pytest.fixture
 def qualifying(store, env):
-    """Quarters 4 and 1 labelled, a tiny GD, a 4-epoch recipe: a GD evaluation and a QD25."""
+    """Quarters 4 and 1 labelled, a tiny GD, an 8-epoch recipe: a GD evaluation and a QD25."""
     truth = add_scenes(store, env.id, 16, seed=8)
     for quarter in (4, 1):
         label_quarter(store, env.id, quarter, truth)
