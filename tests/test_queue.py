@@ -187,6 +187,7 @@ CLAIMER = textwrap.dedent("""
             break
         queue.finish(job.id, name, {"by": name})
         print(job.id, flush=True)
+        time.sleep(0.005)  # a job's work: without it one claimer can hold the write lock throughout
 """)
 
 
