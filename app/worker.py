@@ -324,13 +324,12 @@ def load_detector(results: Results, model: ModelRecord) -> Detector:
 
 def resume_point(workdir: Path) -> tuple[int, int] | None:
     """(epochs done, steps done in the next) of the work directory's latest checkpoint (a
-    self-training job's last student's once it has one, else its teacher's), or None."""
-    students = sorted(workdir.glob("student*/last.pt"), key=lambda p: int(p.parent.name[len("student"):] or 1))
-    for last in (workdir / "last.pt", *reversed(students), workdir / "teacher" / "last.pt"):
-        if last.is_file():
-            run = checkpoint.load_file(last).get("train", {})
-            return int(run.get("epoch", 0)), int(run.get("step_in_epoch", 0))
-    return None
+    self-training job's stages each keep theirs in a folder of it), or None."""
+    saved = list(workdir.glob("**/last.pt"))
+    if not saved:
+        return None
+    run = checkpoint.load_file(max(saved, key=lambda p: p.stat().st_mtime_ns)).get("train", {})
+    return int(run.get("epoch", 0)), int(run.get("step_in_epoch", 0))
 
 
 def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
