@@ -22,6 +22,9 @@ if TYPE_CHECKING:
     from models.train import Progress
 
 TRAINING_SHARE = 0.9  # of a qualify job's progress bar; evaluation is the rest
+# What a self-trained model records (and its job's result): the captures given pseudo-labels,
+# of the other training captures offered.
+SELF_TRAINING_COUNTS = ("pseudo_images", "unlabelled_images")
 
 
 @dataclass(frozen=True)
@@ -123,9 +126,10 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
         starts = [sum(work[:k]) / sum(work) for k in range(len(work))]
         detector = tune([], recipe.with_(pseudo_share=0.0), "teacher", 0.0, work[0] / sum(work))
         for k in range(1, len(work)):
-            pseudo = pseudo_samples(detector, unlabelled, min_score=recipe.pseudo_min_score)
+            pseudo = pseudo_samples(detector, unlabelled, min_score=recipe.pseudo_min_score,
+                                    rule=recipe.pseudo_rule)
             detector = tune(pseudo, recipe, student_folder(k), starts[k], work[k] / sum(work))
-        detector.meta.update({"pseudo_images": len(pseudo), "unlabelled_images": len(unlabelled)})
+        detector.meta.update(dict(zip(SELF_TRAINING_COUNTS, (len(pseudo), len(unlabelled)))))
     else:
         detector = tune([], recipe, "", 0.0, 1.0)
     return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report, tags=tags)

@@ -59,9 +59,11 @@ class Recipe:
     real_open_share: float = -1.0
     # Fine-tuning with pseudo-labelled captures (models/pseudo_labels.py) beside the labelled ones:
     # the share of each batch drawn from them (0 = none), the score their boxes need, and how
-    # many times the model they trained becomes the teacher of the next (app.job_compute).
+    # many times the model they trained becomes the teacher of the next (app.job_compute);
+    # pseudo_rule: what the detections are taken to be (models.pseudo_labels.PSEUDO_RULES).
     pseudo_share: float = 0.0
     pseudo_min_score: float = 0.7
+    pseudo_rule: str = "confident"
     pseudo_rounds: int = 1              # each round's model pseudo-labels anew for the next
 
     def to_dict(self) -> dict[str, Any]:

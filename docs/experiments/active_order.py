@@ -4,7 +4,7 @@ random (the protocol's quarters) or in the active order (app/active_order.py).
     .venv/bin/python docs/experiments/active_order.py --general models/weights/general-small.pt \\
         [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
         [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
-        [--ranking WEIGHT:COVERAGE] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S]] \\
+        [--ranking WEIGHT:COVERAGE] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S] [--pseudo-rule R]] \\
         [--device auto] [--work runs/active-order] [--out FILE.json] [--table-only]
 
 For each dataset (a COCO folder: the held-out simulated buildings 08 and 09 by default, and the
@@ -36,7 +36,8 @@ With --pseudo each order also has a self-trained row, named e.g. `random+pseudo0
 teacher) pseudo-labels every other training capture (models.pseudo_labels), and the GD is
 fine-tuned on both, as the worker's active rows are (app.job_compute.qualify_samples). With
 --pseudo 2, `random+pseudo0.5@0.7+pseudo0.5@0.7` is the same again with that self-trained
-model as the teacher.
+model as the teacher. A --pseudo-rule other than "confident" is named after the score, e.g.
+`random+pseudo0.5@0.7-mirrored`.
 
 Every fine-tuning, evaluation and selection is kept under --work (by general detector, recipe
 and --max-images), so the measurement runs in parts: one dataset, one order, one share, one
@@ -220,8 +221,11 @@ class Run:
         names = [Path(building.samples[i].image).name for i in ordered]
         recipe, pseudo = self.recipe, []
         if teacher:
-            recipe = recipe.with_(pseudo_share=self.args.pseudo_share, pseudo_min_score=self.args.pseudo_min_score)
+            recipe = recipe.with_(pseudo_share=self.args.pseudo_share, pseudo_min_score=self.args.pseudo_min_score,
+                                  pseudo_rule=self.args.pseudo_rule)
             names += [teacher, recipe.pseudo_share, recipe.pseudo_min_score]
+            if recipe.pseudo_rule != "confident":  # the rule the rows before it had: their fits keep their names
+                names.append(recipe.pseudo_rule)
         key = hashlib.sha256(json.dumps(names).encode()).hexdigest()[:12]
         place = self.place(building, seed)
         scores, weights = place / f"fit-{key}.json", place / f"fit-{key}.pt"
@@ -231,7 +235,7 @@ class Run:
                 taken = set(chosen)
                 rest = [building.samples[i] for i in building.pool if i not in taken]
                 model = Detector.load(place / f"fit-{teacher}.pt").to(self.args.device)
-                pseudo = pseudo_samples(model, rest, min_score=recipe.pseudo_min_score)
+                pseudo = pseudo_samples(model, rest, min_score=recipe.pseudo_min_score, rule=recipe.pseudo_rule)
             print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures "
                   f"({recipe.epochs} epochs)" + (f" and {len(pseudo)} pseudo-labelled ones" if teacher else ""),
                   flush=True)
@@ -368,6 +372,8 @@ def table_text(document: dict) -> str:
 
 
 def main(argv=None) -> int:
+    from models.pseudo_labels import PSEUDO_RULES
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--general", required=True, help="the general detector checkpoint every row starts from")
     parser.add_argument("--dataset", nargs="+", default=list(DATASETS),
@@ -386,6 +392,8 @@ def main(argv=None) -> int:
                         help="their share of every batch (default the recipe's)")
     parser.add_argument("--pseudo-min-score", type=float, default=None,
                         help="the score their boxes need (default the recipe's)")
+    parser.add_argument("--pseudo-rule", choices=PSEUDO_RULES, default=None,
+                        help="what the teacher's detections are taken to be (default the recipe's)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--work", default=str(ROOT / "runs/active-order"))
@@ -409,6 +417,7 @@ def main(argv=None) -> int:
     args.pseudo_share = recipe.pseudo_share if args.pseudo_share is None else args.pseudo_share
     if args.pseudo_min_score is None:
         args.pseudo_min_score = recipe.pseudo_min_score
+    args.pseudo_rule = args.pseudo_rule or recipe.pseudo_rule
     run = Run(args, general, recipe)
     started = time.monotonic()
     if not args.table_only:
@@ -422,6 +431,7 @@ def main(argv=None) -> int:
                 run.gd(building, seed)
                 orders = [run.active if o == "active" else o for o in args.order]
                 suffix = f"+pseudo{args.pseudo_share:g}@{args.pseudo_min_score:g}"
+                suffix += "" if args.pseudo_rule == "confident" else f"-{args.pseudo_rule}"
                 orders = [o + suffix * rounds for o in orders for rounds in range(args.pseudo + 1)]
                 for order in orders:
                     for share in sorted(args.share):
