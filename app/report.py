@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from app.errors import UsageError
+from app.job_compute import SELF_TRAINING_COUNTS
 from app.triggers import TEST_SPLIT
 from labeling.importer import AUTHOR as IMPORT_AUTHOR
 from models import metrics
@@ -56,6 +57,7 @@ def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
         row.update({"model_id": model.id, "stale": stale, "evaluated": document["evaluated"]})
         if row["name"] != "GD":
             row["label_hours"] = model.label_hours if model.label_hours is not None else row["label_hours"]
+        row.update({key: document[key] for key in SELF_TRAINING_COUNTS if key in document})
     report["environment"] = environment.name
     report["quarters"] = {q: {"total": c.total, "labelled": c.labelled, "skipped": c.skipped,
                               "complete": c.complete}
@@ -132,6 +134,7 @@ def _document(results: Results, paper: EvaluationRecord, standard: EvaluationRec
     job = JobQueue(results.store).find(paper.job_id) if paper.job_id is not None else None
     if job is not None and job.result:
         document["train_images"] = job.result.get("train_images")
+        document.update({key: job.result[key] for key in SELF_TRAINING_COUNTS if key in job.result})
     return document
 
 
@@ -157,6 +160,9 @@ def format_report(report: dict[str, Any]) -> str:
         hours = ", ".join(f"{row_label(r)} {r['label_hours']:.2f} h" for r in report["rows"]
                           if r["label_hours"] is not None)
         lines.append(f"labelling (training data): {hours}; test quarter {report['test_label_hours']:.2f} h")
+        self_trained = self_training_text(report["rows"])
+        if self_trained:
+            lines.append(self_trained)
         stale = [row_label(r) for r in report["rows"] if r["stale"]]
         if stale:
             lines.append(f"stale (labels changed since; a re-run is queued): {', '.join(stale)}")
@@ -166,6 +172,14 @@ def format_report(report: dict[str, Any]) -> str:
     if report["technicians"]:
         lines += ["", format_technicians(report["technicians"])]
     return "\n".join(lines)
+
+
+def self_training_text(rows: list[dict[str, Any]]) -> str:
+    """"self-training: QD15 (active) 126 of 198 other training captures pseudo-labelled, ..." for
+    the rows whose model also learnt from its teacher's pseudo-labels; "" when none did."""
+    parts = [f"{row_label(r)} {r['pseudo_images']} of {r['unlabelled_images']}" for r in rows
+             if r.get("unlabelled_images")]
+    return f"self-training: {', '.join(parts)} other training captures pseudo-labelled" if parts else ""
 
 
 def format_technicians(rows: list[dict[str, Any]]) -> str:

@@ -46,7 +46,7 @@ import torch
 
 from app.datasets import environment_lighting, environment_samples, lighting_tags
 from app.errors import UsageError
-from app.job_compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
+from app.job_compute import SELF_TRAINING_COUNTS, EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.settings import WorkerSettings, general_checkpoint
 from app.triggers import (FRACTION_QUARTERS, TEST_SPLIT, Triggers, picks_captures, training_fingerprint,
                           training_label_hours, training_samples, unlabelled_samples)
@@ -391,6 +391,8 @@ def qualify_job(ctx: JobContext) -> None:
                        path, {"row": name, "environment": env.name, "train_images": len(training),
                               "fingerprint": trained_on}, tags, others)
     evaluation = ctx.compute.qualify(work, ctx.report_step, ctx.check)
+    trained = checkpoint.load_file(path)["meta"]
+    self_training = {key: trained[key] for key in SELF_TRAINING_COUNTS if key in trained}
     hours = training_label_hours(store, env.id, fraction, order)
     with store.transaction():
         model = results.add_model("qualified", path, environment_id=env.id, fraction=fraction,
@@ -400,7 +402,7 @@ def qualify_job(ctx: JobContext) -> None:
         ids = _record_evaluation(results, model, env.id, evaluation, tested_on, ctx.job.id)
         ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
                                                    "fingerprint": trained_on, "train_images": len(training),
-                                                   "resumed_from": resumed})
+                                                   "resumed_from": resumed, **self_training})
     shutil.rmtree(workdir, ignore_errors=True)
     log.info("job %s: %s on %s (%s images): AP %s", ctx.job.id, name, env.name, len(training),
              evaluation["paper"]["ap"])

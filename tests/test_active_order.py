@@ -442,8 +442,17 @@ def test_an_active_share_self_trains_when_the_recipe_gives_pseudo_labels_a_share
     assert (meta["unlabelled_images"], meta["pseudo_images"]) == (len(pool) - 2, len(pool) - 2)
     assert meta["recipe"]["real_share"] == 0.5
     assert meta["train_images"] == 2
-    assert [(r["name"], r.get("order"), r["train_images"]) for r in build_report(store, env)["rows"]] == [
-        ("GD", None, None), ("QD15", "active", 2)]
+    report = build_report(store, env)
+    assert [(r["name"], r.get("order"), r["train_images"], r.get("pseudo_images"), r.get("unlabelled_images"))
+            for r in report["rows"]] == [("GD", None, None, None, None),
+                                         ("QD15", "active", 2, len(pool) - 2, len(pool) - 2)]
+    others = len(pool) - 2
+    assert (f"self-training: QD15 (active) {others} of {others} other training captures pseudo-labelled"
+            in format_report(report))
+    rows = dashboard.qualification_rows(store, env.id)
+    assert [(r.label, r.pseudo_images, r.unlabelled_images) for r in rows] == [
+        ("GD", None, None), ("QD15 (active)", others, others)]
+    assert f"Self-training: QD15 (active) {others} of {others} other" in dashboard.table_markdown(rows)
 
 
 # --- the command line and an old database ------------------------------------------------------

@@ -9,14 +9,15 @@ from __future__ import annotations
 
 import html
 import json
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import viser
 
 from app import deployment
-from app.report import picked_by, technicians
+from app.job_compute import SELF_TRAINING_COUNTS
+from app.report import picked_by, self_training_text, technicians
 from models.protocol import TRAINING_QUARTERS, fraction, ordered_row, table_rows_of
 from storage import Store
 from storage.quarters import TEST_QUARTER
@@ -54,6 +55,8 @@ class Row:
     stale: bool
     by_lighting: tuple[LightingScores, ...] = ()  # empty unless the evaluation was split by lighting
     order: str | None = None  # the order that picked its training captures, when not the protocol's
+    pseudo_images: int | None = None      # self-trained: the other training captures pseudo-labelled,
+    unlabelled_images: int | None = None  # of those offered (app.job_compute.SELF_TRAINING_COUNTS)
 
     @property
     def label(self) -> str:
@@ -72,7 +75,7 @@ def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[R
     """The latest evaluation of each model of the environment's label order on its test
     quarter (the protocol's rows, or the active order's by labelled share), with its scores per
     lighting when the evaluation was split."""
-    results = Results(store)
+    results, queue = Results(store), JobQueue(store)
     order = store.environment(int(env_id)).label_order
     names = table_rows_of(order)
     models: dict[int, ModelRecord] = {}
@@ -88,8 +91,10 @@ def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[R
             hours, shown_order = model.label_hours or 0.0, order
         else:
             hours, shown_order = store.label_hours(env_id, ROW_QUARTERS[name]), None
+        trained = (queue.find(model.job_id) if model.job_id is not None else None)
+        counts = [(trained.result or {}).get(key) if trained else None for key in SELF_TRAINING_COUNTS]
         found[name] = Row(name, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct, hours, e.stale,
-                          _by_lighting((e.result or {}).get("by_tag") or {}), shown_order)
+                          _by_lighting((e.result or {}).get("by_tag") or {}), shown_order, *counts)
     return [found[n] for n in names if n in found]
 
 
@@ -108,6 +113,9 @@ def table_markdown(rows: list[Row]) -> str:
         previous = r
     if any(r.name == "QD100" for r in rows):
         lines.append("\n¹ QD100 trains on the test quarter too: it has no honest test set.")
+    self_trained = self_training_text([asdict(r) for r in rows])
+    if self_trained:
+        lines.append(f"\n{self_trained[0].upper()}{self_trained[1:]}.")
     return "\n".join(lines)
 
 
