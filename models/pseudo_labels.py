@@ -26,9 +26,9 @@ import numpy as np
 import torch
 
 from models.box_ops import box_iou
+from models.config import ModelError
 from models.data import Sample
 from models.detector import Detection, Detector
-from models.config import ModelError
 
 PSEUDO_RULES = ("confident", "distinct", "mirrored")
 DOUBT_SCORE = 0.3
@@ -73,7 +73,8 @@ def agreed(plain: Sequence[Detection], mirror: Sequence[Detection]) -> list[Dete
     for _, i, j in pairs:
         if i in used_plain or j in used_mirror:
             continue
-        used_plain.add(i), used_mirror.add(j)
+        used_plain.add(i)
+        used_mirror.add(j)
         a, b = plain[i], mirror[j]
         out.append(Detection((a.x1 + b.x1) / 2, (a.y1 + b.y1) / 2, (a.x2 + b.x2) / 2, (a.y2 + b.y2) / 2,
                              a.status, (a.score + b.score) / 2))
