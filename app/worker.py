@@ -392,7 +392,9 @@ def qualify_job(ctx: JobContext) -> None:
                               "fingerprint": trained_on}, tags, others)
     evaluation = ctx.compute.qualify(work, ctx.report_step, ctx.check)
     trained = checkpoint.load_file(path)["meta"]
-    self_training = {key: trained[key] for key in SELF_TRAINING_COUNTS if key in trained}
+    # Every fine-tune records pseudo_images (0 without); only a self-trained one records both.
+    self_training = ({key: trained[key] for key in SELF_TRAINING_COUNTS}
+                     if all(key in trained for key in SELF_TRAINING_COUNTS) else {})
     hours = training_label_hours(store, env.id, fraction, order)
     with store.transaction():
         model = results.add_model("qualified", path, environment_id=env.id, fraction=fraction,

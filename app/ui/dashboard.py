@@ -79,6 +79,7 @@ def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[R
     order = store.environment(int(env_id)).label_order
     names = table_rows_of(order)
     models: dict[int, ModelRecord] = {}
+    counts: dict[int, list[int | None]] = {}
     found: dict[str, Row] = {}
     for e in results.evaluations(environment_id=int(env_id), mode=mode):
         if e.model_id not in models:
@@ -91,10 +92,11 @@ def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[R
             hours, shown_order = model.label_hours or 0.0, order
         else:
             hours, shown_order = store.label_hours(env_id, ROW_QUARTERS[name]), None
-        trained = (queue.find(model.job_id) if model.job_id is not None else None)
-        counts = [(trained.result or {}).get(key) if trained else None for key in SELF_TRAINING_COUNTS]
+        if model.id not in counts:  # what its training job says of self-training, read once a model
+            trained = queue.find(model.job_id) if model.job_id is not None else None
+            counts[model.id] = [((trained and trained.result) or {}).get(key) for key in SELF_TRAINING_COUNTS]
         found[name] = Row(name, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct, hours, e.stale,
-                          _by_lighting((e.result or {}).get("by_tag") or {}), shown_order, *counts)
+                          _by_lighting((e.result or {}).get("by_tag") or {}), shown_order, *counts[model.id])
     return [found[n] for n in names if n in found]
 
 
