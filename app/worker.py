@@ -391,10 +391,10 @@ def qualify_job(ctx: JobContext) -> None:
                        path, {"row": name, "environment": env.name, "train_images": len(training),
                               "fingerprint": trained_on}, tags, others)
     evaluation = ctx.compute.qualify(work, ctx.report_step, ctx.check)
-    trained = checkpoint.load_file(path)["meta"]
-    # Every fine-tune records pseudo_images (0 without); only a self-trained one records both.
-    self_training = ({key: trained[key] for key in SELF_TRAINING_COUNTS}
-                     if all(key in trained for key in SELF_TRAINING_COUNTS) else {})
+    self_training = {}
+    if others:  # a self-trained row: what its teacher pseudo-labelled, as the saved model records it
+        trained = checkpoint.load_file(path)["meta"]
+        self_training = {key: trained[key] for key in SELF_TRAINING_COUNTS}
     hours = training_label_hours(store, env.id, fraction, order)
     with store.transaction():
         model = results.add_model("qualified", path, environment_id=env.id, fraction=fraction,

@@ -23,12 +23,11 @@ from dataclasses import replace
 from typing import Sequence
 
 import numpy as np
-import torch
 
-from models.box_ops import box_iou
 from models.config import ModelError
 from models.data import Sample
 from models.detector import Detection, Detector
+from models.metrics import box_iou
 
 PSEUDO_RULES = ("confident", "distinct", "mirrored")
 DOUBT_SCORE = 0.3
@@ -38,10 +37,10 @@ PREDICT_BATCH = 8
 
 
 def _ious(a: Sequence[Detection], b: Sequence[Detection]) -> np.ndarray:
-    """[len(a), len(b)] IoU of two lists of detections."""
+    """[len(a), len(b)] IoU of two lists of detections (continuous boxes)."""
     def boxes(ds):
-        return torch.tensor([[d.x1, d.y1, d.x2, d.y2] for d in ds], dtype=torch.float64).reshape(-1, 4)
-    return box_iou(boxes(a), boxes(b))[0].nan_to_num(0.0).numpy()
+        return np.array([[d.x1, d.y1, d.x2, d.y2] for d in ds], dtype=np.float64).reshape(-1, 4)
+    return box_iou(boxes(a)[:, None], boxes(b)[None], paper=False)
 
 
 def distinct(detections: Sequence[Detection]) -> list[Detection]:

@@ -29,9 +29,7 @@ MATCH_IOU = 0.5
 def matched(pseudo, truth) -> tuple[dict[int, list[int]], bool]:
     """{status: [matching pseudo boxes, pseudo boxes, true doors]} of one capture, and whether
     its pseudo-labels are exactly its doors."""
-    import torch
-
-    from models.box_ops import box_iou
+    from models.metrics import box_iou
 
     counts = {0: [0, 0, 0], 1: [0, 0, 0]}
     for label in truth.labels.tolist():
@@ -39,7 +37,7 @@ def matched(pseudo, truth) -> tuple[dict[int, list[int]], bool]:
     for label in pseudo.labels.tolist():
         counts[int(label)][1] += 1
     if len(pseudo.boxes) and len(truth.boxes):
-        overlap = box_iou(torch.tensor(pseudo.boxes), torch.tensor(truth.boxes))[0].numpy()
+        overlap = box_iou(pseudo.boxes[:, None], truth.boxes[None], paper=False)
         same = pseudo.labels[:, None] == truth.labels[None, :]
         overlap = np.where(same, overlap, 0.0)
         used_truth: set[int] = set()
