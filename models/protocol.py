@@ -148,14 +148,15 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
     keeps the epoch checkpoints, so a stopped fine-tuning resumes there. A callback raising
     models.train.Stop ends it after saving, and Stop is raised again here so that nobody
     mistakes a half-trained model for a finished one. `pseudo`: pseudo-labelled captures
-    (models.pseudo_labels), taking the recipe's `pseudo_share` of every batch when it is above 0;
+    (models.pseudo_labels), taking the recipe's `pseudo_share` of every batch when it is above 0,
+    their boxes doors of no status when its `pseudo_statuses` is False;
     an epoch stays one pass over `samples`.
     """
     if not samples:
         raise ModelError("no training samples for fine-tuning; label at least one image of quarter 1")
     pseudo = list(pseudo) if recipe.pseudo_share > 0 else []
     if pseudo:  # the labelled captures and the pseudo-labelled ones share each batch as renders and real photos do
-        recipe = recipe.with_(real_share=recipe.pseudo_share)
+        recipe = recipe.with_(real_share=recipe.pseudo_share, real_statuses=recipe.pseudo_statuses)
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     detector = Detector(copy.deepcopy(general.model), copy.deepcopy(general.meta))

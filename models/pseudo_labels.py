@@ -9,6 +9,9 @@ there: every detection scoring at least DOUBT_SCORE scores at least `min_score` 
 capture with a detection in between (a door the model half sees) is left out, because training
 on it would teach that door as background or as a box the model guessed.
 
+Their statuses are the model's; a recipe with `pseudo_statuses` False (the small one's) trains
+the boxes as doors of no status instead (models/classes.py), the statuses left to the labels.
+
 The recipe's `pseudo_rule` says what the model's detections of a capture are taken to be:
 - "confident": as they are;
 - "distinct": without DETR's duplicates (a second, weaker box on a door already found is

@@ -60,10 +60,12 @@ class Recipe:
     # Fine-tuning with pseudo-labelled captures (models/pseudo_labels.py) beside the labelled ones:
     # the share of each batch drawn from them (0 = none), the score their boxes need, and how
     # many times the model they trained becomes the teacher of the next (app.job_compute);
-    # pseudo_rule: what the detections are taken to be (models.pseudo_labels.PSEUDO_RULES).
+    # pseudo_rule: what the detections are taken to be (models.pseudo_labels.PSEUDO_RULES);
+    # pseudo_statuses False: every pseudo box trains "a door", its status learnt from labels only.
     pseudo_share: float = 0.0
     pseudo_min_score: float = 0.7
     pseudo_rule: str = "confident"
+    pseudo_statuses: bool = True
     pseudo_rounds: int = 1              # each round's model pseudo-labels anew for the next
 
     def to_dict(self) -> dict[str, Any]:
@@ -107,11 +109,13 @@ SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
 # from the GD weights, a fresh optimizer, stem frozen) at rates for a model trained at 2e-4.
 # Where the rest of the building is given too (the active order's rows), its pseudo-labels take
 # half of every batch: with 15 % of a building labelled that gained 1 to 5 points of paper AP
-# in every order tried, on two never-seen buildings (bench/README.md).
+# in every order tried, on two never-seen buildings (bench/README.md). Their boxes train as
+# doors of no status: a teacher of 15 % calls a third of the open doors it is sure of closed,
+# and leaving statuses to the labels scored as well or better on both buildings.
 SMALL_QUALIFIED = Recipe(
     name="small-qd", epochs=40, batch_size=4, lr=5e-5, lr_backbone=5e-6, weight_decay=1e-4,
     freeze_stem=True, schedule="constant", clip_max_norm=0.1, aux_loss=True,
-    scales=(208, 224, 240, 256, 272), max_size=368, pseudo_share=0.5,
+    scales=(208, 224, 240, 256, 272), max_size=368, pseudo_share=0.5, pseudo_statuses=False,
 )
 
 

@@ -10,6 +10,7 @@ from models import Detector
 from models.detector import Detection
 from models.protocol import fine_tune
 from models import ModelError
+from models.data import Sample
 from models.pseudo_labels import (AGREE_IOU, DOUBT_SCORE, DUPLICATE_IOU, agreed, distinct, pseudo_sample,
                                   pseudo_samples, unmirrored)
 from tests.test_protocol import TINY, tiny_general, weights
@@ -132,6 +133,24 @@ def test_fine_tuning_takes_the_pseudo_labels_at_their_share_of_every_batch(tmp_p
     off = fine_tune(general, labelled, TINY.with_(batch_size=4, pseudo_share=0.0), tmp_path / "c", pseudo=pseudo)
     plain = fine_tune(general, labelled, TINY.with_(batch_size=4), tmp_path / "d")
     assert all(torch.equal(a, b) for a, b in zip(weights(off), weights(plain)))
+
+
+def test_pseudo_labels_without_statuses_train_their_doors_but_not_which_status(tmp_path):
+    general, labelled = tiny_general(), [scene(i) for i in range(4)]
+    pseudo = [scene(20 + i) for i in range(3)]
+    swapped = [Sample(s.image, s.boxes, 1 - s.labels, s.image_id) for s in pseudo]   # closed <-> open
+    recipe = TINY.with_(batch_size=4, pseudo_share=0.5)
+
+    def tuned(folder, samples, statuses):
+        return weights(fine_tune(general, labelled, recipe.with_(pseudo_statuses=statuses), tmp_path / folder,
+                                 pseudo=samples))
+
+    assert not all(torch.equal(a, b) for a, b in zip(tuned("a", pseudo, True), tuned("b", swapped, True)))
+    doors = tuned("c", pseudo, False)
+    assert all(torch.equal(a, b) for a, b in zip(doors, tuned("d", swapped, False)))
+    # Their boxes still train: not the same as without them.
+    alone = weights(fine_tune(general, labelled, recipe, tmp_path / "e"))
+    assert not all(torch.equal(a, b) for a, b in zip(doors, alone))
 
 
 @pytest.mark.parametrize("rounds, ends", [

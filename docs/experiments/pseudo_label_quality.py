@@ -8,7 +8,9 @@ its row `ORDER-QD15.json` in WORK/DATASET/seedS); the captures it pseudo-labels 
 training captures of that split, as there. For each rule of models.pseudo_labels.PSEUDO_RULES
 (at the recipe's min score): the captures used, those whose pseudo-labels are exactly their
 true doors ("right"), and per status the pseudo boxes matching a true door of that status at
-IoU >= 0.5 (greedy, best first), the pseudo boxes in all and the true doors in the captures used.
+IoU >= 0.5 (greedy, best first), the pseudo boxes in all and the true doors in the captures used;
+then the same with a door of either status matching (what pseudo-labels without statuses,
+`pseudo_statuses` False, teach).
 """
 from __future__ import annotations
 
@@ -26,9 +28,10 @@ sys.path.insert(0, str(ROOT / "docs/experiments"))
 MATCH_IOU = 0.5
 
 
-def matched(pseudo, truth) -> tuple[dict[int, list[int]], bool]:
+def matched(pseudo, truth, same_status: bool = True) -> tuple[dict[int, list[int]], bool]:
     """{status: [matching pseudo boxes, pseudo boxes, true doors]} of one capture, and whether
-    its pseudo-labels are exactly its doors."""
+    its pseudo-labels are exactly its doors; `same_status` False: a box matches a door of
+    either status (counted under the box's status), as pseudo-labels without statuses train."""
     from models.metrics import box_iou
 
     counts = {0: [0, 0, 0], 1: [0, 0, 0]}
@@ -38,8 +41,8 @@ def matched(pseudo, truth) -> tuple[dict[int, list[int]], bool]:
         counts[int(label)][1] += 1
     if len(pseudo.boxes) and len(truth.boxes):
         overlap = box_iou(pseudo.boxes[:, None], truth.boxes[None], paper=False)
-        same = pseudo.labels[:, None] == truth.labels[None, :]
-        overlap = np.where(same, overlap, 0.0)
+        if same_status:
+            overlap = np.where(pseudo.labels[:, None] == truth.labels[None, :], overlap, 0.0)
         used_truth: set[int] = set()
         for i in np.argsort(-overlap.max(axis=1)):
             j = next((j for j in np.argsort(-overlap[i]) if j not in used_truth and overlap[i, j] >= MATCH_IOU), None)
@@ -82,16 +85,19 @@ def main(argv=None) -> int:
     print(f"{'rule':<10} {'used':>5} {'right':>5}   closed: matched / boxes / doors   open: matched / boxes / doors")
     for rule in PSEUDO_RULES:
         made = pseudo_samples(teacher, rest, min_score=min_score, rule=rule)
-        total, right = {0: [0, 0, 0], 1: [0, 0, 0]}, 0
+        total, right, doors_found = {0: [0, 0, 0], 1: [0, 0, 0]}, 0, 0
         for pseudo in made:
             counts, exact = matched(pseudo, truth[pseudo.image_id])
             right += exact
             for status in total:
                 total[status] = [a + b for a, b in zip(total[status], counts[status])]
+            doors_found += sum(c[0] for c in matched(pseudo, truth[pseudo.image_id], same_status=False)[0].values())
         boxes = sum(c[1] for c in total.values())
+        doors = sum(c[2] for c in total.values())
         precision = sum(c[0] for c in total.values()) / max(1, boxes)
         print(f"{rule:<10} {len(made):>5} {right:>5}   {' / '.join(map(str, total[0])):>24}   "
-              f"{' / '.join(map(str, total[1])):>20}   precision {precision:.2f}")
+              f"{' / '.join(map(str, total[1])):>20}   precision {precision:.2f}; as doors, status aside: "
+              f"precision {doors_found / max(1, boxes):.2f}, {doors_found} of {doors} doors found")
     return 0
 
 
