@@ -4,8 +4,9 @@ random (the protocol's quarters) or in the active order (app/active_order.py).
     .venv/bin/python docs/experiments/active_order.py --general models/weights/general-small.pt \\
         [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
         [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
-        [--ranking WEIGHT:COVERAGE] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S] [--pseudo-rule R]] \\
-        [--device auto] [--work runs/active-order] [--out FILE.json] [--table-only]
+        [--ranking WEIGHT:COVERAGE] [--seek] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S] \\
+        [--pseudo-rule R] [--pseudo-statuses no] [--student-from teacher]] [--device auto] \\
+        [--work runs/active-order] [--out FILE.json] [--table-only]
 
 For each dataset (a COCO folder: the held-out simulated buildings 08 and 09 by default, and the
 real validation photos) and seed, the images are split into the quarters `doorqual import` gives
@@ -37,7 +38,10 @@ teacher) pseudo-labels every other training capture (models.pseudo_labels), and 
 fine-tuned on both, as the worker's active rows are (app.job_compute.qualify_samples). With
 --pseudo 2, `random+pseudo0.5@0.7+pseudo0.5@0.7` is the same again with that self-trained
 model as the teacher. A --pseudo-rule other than "confident" is named after the score, e.g.
-`random+pseudo0.5@0.7-mirrored`.
+`random+pseudo0.5@0.7-mirrored`; with --pseudo-statuses no (the pseudo boxes train "a door",
+their statuses left to the labelled captures) `-doors` follows, e.g. `random+pseudo0.5@0.7-doors`;
+with --student-from teacher (each student starts from its teacher's weights, not the GD's)
+`-fromteacher`.
 
 Every fine-tuning, evaluation and selection is kept under --work (by general detector, recipe
 and --max-images), so the measurement runs in parts: one dataset, one order, one share, one
@@ -116,7 +120,8 @@ class Run:
         self.tag = f"gd{sha[:8]}-recipe{recipe_tag[:6]}-n{args.max_images or 'all'}"
         self.root = Path(args.work) / self.tag
         self.weight, self.coverage = args.ranking
-        self.active = active_name(self.weight, self.coverage)
+        self.seek = args.seek
+        self.active = active_name(self.weight, self.coverage) + ("-seek" if self.seek else "")
 
     def place(self, building: Building, seed: int) -> Path:
         path = self.root / building.name / f"seed{seed}"
@@ -164,7 +169,7 @@ class Run:
 
     def active_selection(self, building: Building, seed: int, share: int) -> list[int]:
         """The share below's captures plus those the latest model's ranking adds to complete it."""
-        from app.active_order import rank, uncertainty_weight
+        from app.active_order import rank, rarer_status, uncertainty_weight
         from models import Detector, protocol
 
         below = [s for s in SHARES if s < share]
@@ -184,7 +189,17 @@ class Run:
         candidates = self.candidates(model, building, pending)
         poses = [building.poses[i] for i in labelled if building.poses[i] is not None]
         weight = uncertainty_weight(len(labelled), len(building.pool)) if self.weight is None else self.weight
-        picked = rank(candidates, poses, greedy=needed, weight=weight, coverage=self.coverage)[:needed]
+        if not self.seek:
+            picked = rank(candidates, poses, greedy=needed, weight=weight, coverage=self.coverage)[:needed]
+        else:  # as the UI ranks again after each save, with the doors labelled so far
+            picked, left = [], list(candidates)
+            doors = sum((door_counts(building.samples[i].labels) for i in labelled), np.zeros(2, int))
+            for _ in range(needed):
+                at = rank(left, poses, greedy=1, weight=weight, coverage=self.coverage, seek=rarer_status(doors))[0]
+                picked.append(at)
+                left = [c for c in left if c.capture_id != at]
+                poses += [building.poses[at]] if building.poses[at] is not None else []
+                doors = doors + door_counts(building.samples[at].labels)
         print(f"  {building.name} seed {seed}: {self.active} QD{share} adds {len(picked)} captures ranked by "
               f"the {ranker} model", flush=True)
         return labelled + picked
@@ -193,7 +208,7 @@ class Run:
         """The pending captures as the ranking sees them: pose and the model's uncertainty."""
         from PIL import Image
 
-        from app.active_order import Candidate, query_uncertainty
+        from app.active_order import Candidate, query_uncertainty, status_presence
         from app.settings import WorkerSettings
         from app.ui.suggestions import suggestions_from
 
@@ -205,7 +220,8 @@ class Run:
             pixels = [np.asarray(Image.open(building.samples[i].image).convert("RGB")) for i in chunk]
             for i, rgb, found in zip(chunk, pixels, model.predict_batch(pixels, floor)):
                 kept = suggestions_from(found, rgb.shape[1], rgb.shape[0], None, floor)
-                out.append(Candidate(i, building.poses[i], query_uncertainty(s.score for s in kept)))
+                out.append(Candidate(i, building.poses[i], query_uncertainty(s.score for s in kept),
+                                     status_presence((s.box.status, s.score) for s in kept)))
         return out
 
     def fit(self, building: Building, seed: int, chosen: list[int], teacher: str | None = None) -> dict:
@@ -222,10 +238,15 @@ class Run:
         recipe, pseudo = self.recipe, []
         if teacher:
             recipe = recipe.with_(pseudo_share=self.args.pseudo_share, pseudo_min_score=self.args.pseudo_min_score,
-                                  pseudo_rule=self.args.pseudo_rule)
+                                  pseudo_rule=self.args.pseudo_rule, pseudo_statuses=self.args.pseudo_statuses)
             names += [teacher, recipe.pseudo_share, recipe.pseudo_min_score]
-            if recipe.pseudo_rule != "confident":  # the rule the rows before it had: their fits keep their names
+            # What the rows before these settings had is left out, so that their fits keep their names.
+            if recipe.pseudo_rule != "confident":
                 names.append(recipe.pseudo_rule)
+            if not recipe.pseudo_statuses:
+                names.append("doors")
+            if self.args.student_from == "teacher":
+                names.append("from-teacher")
         key = hashlib.sha256(json.dumps(names).encode()).hexdigest()[:12]
         place = self.place(building, seed)
         scores, weights = place / f"fit-{key}.json", place / f"fit-{key}.pt"
@@ -239,7 +260,8 @@ class Run:
             print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures "
                   f"({recipe.epochs} epochs)" + (f" and {len(pseudo)} pseudo-labelled ones" if teacher else ""),
                   flush=True)
-            detector = fine_tune(self.general, [building.samples[i] for i in ordered], recipe,
+            start = model if teacher and self.args.student_from == "teacher" else self.general
+            detector = fine_tune(start, [building.samples[i] for i in ordered], recipe,
                                  place / f"work-{key}", threads=self.args.threads, seed=seed, device=self.args.device,
                                  pseudo=pseudo)
             minutes = (time.monotonic() - started) / 60
@@ -261,6 +283,12 @@ class Run:
 
 
 # --- the table ----------------------------------------------------------------------------------
+
+def door_counts(labels) -> np.ndarray:
+    """[closed, open] doors among `labels` (doors without a status left out)."""
+    labels = np.asarray(labels, dtype=int)
+    return np.bincount(labels[labels >= 0], minlength=2)[:2]
+
 
 def mean_ap(ap: dict) -> float | None:
     values = [v for v in ap.values() if v is not None]
@@ -385,6 +413,8 @@ def main(argv=None) -> int:
     parser.add_argument("--max-images", type=int, default=None, help="only each dataset's first N images (a check)")
     parser.add_argument("--ranking", type=ranking, default=None, metavar="WEIGHT:COVERAGE",
                         help="the active ranking's uncertainty weight and coverage (default the app's)")
+    parser.add_argument("--seek", action="store_true",
+                        help="the active ranking also seeks doors of the status labelled less so far")
     parser.add_argument("--pseudo", type=int, nargs="?", const=1, default=0, metavar="ROUNDS",
                         help="also each order with its model's pseudo-labels of the other training captures; "
                              "ROUNDS > 1: again with the self-trained model as the teacher (default 1)")
@@ -394,6 +424,11 @@ def main(argv=None) -> int:
                         help="the score their boxes need (default the recipe's)")
     parser.add_argument("--pseudo-rule", choices=PSEUDO_RULES, default=None,
                         help="what the teacher's detections are taken to be (default the recipe's)")
+    parser.add_argument("--pseudo-statuses", choices=("yes", "no"), default=None,
+                        help="no: the pseudo boxes train 'a door', status from the labelled captures only "
+                             "(default the recipe's)")
+    parser.add_argument("--student-from", choices=("general", "teacher"), default="general",
+                        help="the weights each student starts from (default the general detector's, as the worker)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--work", default=str(ROOT / "runs/active-order"))
@@ -418,6 +453,7 @@ def main(argv=None) -> int:
     if args.pseudo_min_score is None:
         args.pseudo_min_score = recipe.pseudo_min_score
     args.pseudo_rule = args.pseudo_rule or recipe.pseudo_rule
+    args.pseudo_statuses = recipe.pseudo_statuses if args.pseudo_statuses is None else args.pseudo_statuses == "yes"
     run = Run(args, general, recipe)
     started = time.monotonic()
     if not args.table_only:
@@ -432,6 +468,8 @@ def main(argv=None) -> int:
                 orders = [run.active if o == "active" else o for o in args.order]
                 suffix = f"+pseudo{args.pseudo_share:g}@{args.pseudo_min_score:g}"
                 suffix += "" if args.pseudo_rule == "confident" else f"-{args.pseudo_rule}"
+                suffix += "" if args.pseudo_statuses else "-doors"
+                suffix += "" if args.student_from == "general" else "-fromteacher"
                 orders = [o + suffix * rounds for o in orders for rounds in range(args.pseudo + 1)]
                 for order in orders:
                     for share in sorted(args.share):
