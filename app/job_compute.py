@@ -93,14 +93,14 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
     resumed from there), then evaluate it on `test`. Returns (the qualified detector, its
     evaluation).
 
-    With `unlabelled` captures and a recipe whose `pseudo_share` is above 0, it is self-training,
-    every fine-tuning from `parent`: a teacher on `training` alone (in workdir/teacher), whose
-    confident detections of `unlabelled` become pseudo-labels (models.pseudo_labels), then a
-    student on `training` with them (in workdir/student); with `pseudo_rounds` above 1 that
-    student is the next round's teacher (workdir/student2, ...). The last student is the
-    qualified detector."""
+    With `unlabelled` captures and a recipe whose `pseudo_share` is above 0, it is self-training:
+    a teacher fine-tuned from `parent` on `training` alone (in workdir/teacher), whose confident
+    detections of `unlabelled` become pseudo-labels (models.pseudo_labels), then a student on
+    `training` with them (in workdir/student), fine-tuned from `parent` or, with the recipe's
+    `pseudo_student` "teacher", from the teacher; with `pseudo_rounds` above 1 that student is
+    the next round's teacher (workdir/student2, ...). The last student is the qualified detector."""
     from models.protocol import fine_tune
-    from models.pseudo_labels import pseudo_samples
+    from models.pseudo_labels import check_student, pseudo_samples
 
     def relay(start: float, share: float, folder: str) -> Callable[[Progress], None]:
         """Progress of one fine-tuning that is `share` of the training, after `start` of it."""
@@ -116,22 +116,25 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
                         checkpointed=progress.epoch_done, checkpoint=checkpoint))
         return on_progress
 
-    def tune(pseudo_labelled: list[Sample], run_recipe: Recipe, folder: str, start: float, share: float) -> Detector:
-        return fine_tune(parent, training, run_recipe, workdir / folder, callback=relay(start, share, folder),
+    def tune(start_from: Detector, pseudo_labelled: list[Sample], run_recipe: Recipe, folder: str, start: float,
+             share: float) -> Detector:
+        return fine_tune(start_from, training, run_recipe, workdir / folder, callback=relay(start, share, folder),
                          threads=threads, seed=seed, device=device, pseudo=pseudo_labelled)
 
     if recipe.pseudo_share > 0 and unlabelled:
         # A student's epochs take 1 / (1 - pseudo_share) times the teacher's steps.
         work = [1.0] + [1 / (1 - recipe.pseudo_share)] * recipe.pseudo_rounds
         starts = [sum(work[:k]) / sum(work) for k in range(len(work))]
-        detector = tune([], recipe.with_(pseudo_share=0.0), "teacher", 0.0, work[0] / sum(work))
+        check_student(recipe.pseudo_student)  # before the teacher's minutes, not after
+        detector = tune(parent, [], recipe.with_(pseudo_share=0.0), "teacher", 0.0, work[0] / sum(work))
         for k in range(1, len(work)):
             pseudo = pseudo_samples(detector, unlabelled, min_score=recipe.pseudo_min_score,
                                     rule=recipe.pseudo_rule)
-            detector = tune(pseudo, recipe, student_folder(k), starts[k], work[k] / sum(work))
+            start_from = detector if recipe.pseudo_student == "teacher" else parent
+            detector = tune(start_from, pseudo, recipe, student_folder(k), starts[k], work[k] / sum(work))
         detector.meta.update(dict(zip(SELF_TRAINING_COUNTS, (len(pseudo), len(unlabelled)))))
     else:
-        detector = tune([], recipe, "", 0.0, 1.0)
+        detector = tune(parent, [], recipe, "", 0.0, 1.0)
     return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report, tags=tags)
 
 

@@ -33,6 +33,8 @@ from models.detector import Detection, Detector
 from models.metrics import box_iou
 
 PSEUDO_RULES = ("confident", "distinct", "mirrored")
+# What a student starts from: the general detector's weights, as its teacher did, or the teacher's.
+PSEUDO_STUDENTS = ("general", "teacher")
 DOUBT_SCORE = 0.3
 DUPLICATE_IOU = 0.7  # a weaker box this far over a stronger one is the same door found twice
 AGREE_IOU = 0.5      # a door's boxes in the capture and in its mirror image
@@ -83,6 +85,12 @@ def agreed(plain: Sequence[Detection], mirror: Sequence[Detection]) -> list[Dete
     alone = [d for i, d in enumerate(plain) if i not in used_plain] + \
             [d for j, d in enumerate(mirror) if j not in used_mirror]
     return out + [replace(d, score=min(d.score, DOUBT_SCORE)) for d in alone]
+
+
+def check_student(student: str) -> None:
+    """ModelError unless `student` (a recipe's `pseudo_student`) is one of PSEUDO_STUDENTS."""
+    if student not in PSEUDO_STUDENTS:
+        raise ModelError(f"unknown pseudo_student {student!r}; use one of {', '.join(PSEUDO_STUDENTS)}")
 
 
 def pseudo_sample(image: "np.ndarray | str", size: tuple[int, int], detections: Sequence[Detection],

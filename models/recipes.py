@@ -61,11 +61,13 @@ class Recipe:
     # the share of each batch drawn from them (0 = none), the score their boxes need, and how
     # many times the model they trained becomes the teacher of the next (app.job_compute);
     # pseudo_rule: what the detections are taken to be (models.pseudo_labels.PSEUDO_RULES);
-    # pseudo_statuses False: every pseudo box trains "a door", its status learnt from labels only.
+    # pseudo_statuses False: every pseudo box trains "a door", its status learnt from labels only;
+    # pseudo_student: the weights each student starts from (models.pseudo_labels.PSEUDO_STUDENTS).
     pseudo_share: float = 0.0
     pseudo_min_score: float = 0.7
     pseudo_rule: str = "confident"
     pseudo_statuses: bool = True
+    pseudo_student: str = "general"
     pseudo_rounds: int = 1              # each round's model pseudo-labels anew for the next
 
     def to_dict(self) -> dict[str, Any]:
@@ -110,12 +112,15 @@ SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
 # Where the rest of the building is given too (the active order's rows), its pseudo-labels take
 # half of every batch: with 15 % of a building labelled that gained 1 to 5 points of paper AP
 # in every order tried, on two never-seen buildings (bench/README.md). Their boxes train as
-# doors of no status: a teacher of 15 % calls a third of the open doors it is sure of closed,
-# and leaving statuses to the labels scored as well or better on both buildings.
+# doors of no status: a teacher of 15 % puts its strongest box on a third of the open doors it
+# is sure of as closed, and leaving statuses to the labels scored as well or better on both
+# buildings. The student starts from its teacher's weights: +0.8 and +2.8 points of paper AP
+# over starting from the GD's, and the app's 15 % then level with random 25 % (bench/README.md).
 SMALL_QUALIFIED = Recipe(
     name="small-qd", epochs=40, batch_size=4, lr=5e-5, lr_backbone=5e-6, weight_decay=1e-4,
     freeze_stem=True, schedule="constant", clip_max_norm=0.1, aux_loss=True,
     scales=(208, 224, 240, 256, 272), max_size=368, pseudo_share=0.5, pseudo_statuses=False,
+    pseudo_student="teacher",
 )
 
 

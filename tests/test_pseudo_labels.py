@@ -153,6 +153,35 @@ def test_pseudo_labels_without_statuses_train_their_doors_but_not_which_status(t
     assert not all(torch.equal(a, b) for a, b in zip(doors, alone))
 
 
+@pytest.mark.parametrize("student", ["general", "teacher"])
+def test_a_student_starts_from_the_weights_the_recipe_names(tmp_path, student):
+    from app.job_compute import qualify_samples
+
+    general, labelled = tiny_general(), [scene(i) for i in range(4)]
+    others, test = [scene(20 + i) for i in range(4)], [scene(30)]
+    recipe = TINY.with_(epochs=2, batch_size=2, pseudo_share=0.5, pseudo_min_score=0.0, pseudo_student=student)
+    made, _ = qualify_samples(general, labelled, test, recipe, tmp_path / "job", seed=0, threads=1,
+                              report=lambda step: None, unlabelled=others)
+    # The same steps by hand: a teacher from the GD, its pseudo-labels, a student from `student`.
+    teacher = fine_tune(general, labelled, recipe.with_(pseudo_share=0.0), tmp_path / "teacher")
+    pseudo = pseudo_samples(teacher, others, min_score=0.0)
+    start = teacher if student == "teacher" else general
+    by_hand = fine_tune(start, labelled, recipe, tmp_path / "student", pseudo=pseudo)
+    assert all(torch.equal(a, b) for a, b in zip(weights(made), weights(by_hand)))
+    other = fine_tune(general if student == "teacher" else teacher, labelled, recipe, tmp_path / "other", pseudo=pseudo)
+    assert not all(torch.equal(a, b) for a, b in zip(weights(made), weights(other)))
+
+
+def test_an_unknown_student_is_refused_before_any_training(tmp_path):
+    from app.job_compute import qualify_samples
+
+    recipe = TINY.with_(pseudo_share=0.5, pseudo_student="scratch")
+    with pytest.raises(ModelError, match="pseudo_student 'scratch'; use one of general, teacher"):
+        qualify_samples(tiny_general(), [scene(0)], [scene(30)], recipe, tmp_path, seed=0, threads=1,
+                        report=lambda step: None, unlabelled=[scene(20)])
+    assert not (tmp_path / "teacher").exists()
+
+
 @pytest.mark.parametrize("rounds, ends", [
     (1, [("teacher", 0.167), ("teacher", 0.333), ("student", 0.667), ("student", 1.0)]),
     (2, [("teacher", 0.1), ("teacher", 0.2), ("student", 0.4), ("student", 0.6), ("student2", 0.8),

@@ -5,7 +5,7 @@ random (the protocol's quarters) or in the active order (app/active_order.py).
         [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
         [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
         [--ranking WEIGHT:COVERAGE] [--seek] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S] \\
-        [--pseudo-rule R] [--pseudo-statuses no] [--student-from teacher]] [--device auto] \\
+        [--pseudo-rule R] [--pseudo-statuses yes|no] [--student-from general|teacher]] [--device auto] \\
         [--work runs/active-order] [--out FILE.json] [--table-only]
 
 For each dataset (a COCO folder: the held-out simulated buildings 08 and 09 by default, and the
@@ -38,10 +38,12 @@ teacher) pseudo-labels every other training capture (models.pseudo_labels), and 
 fine-tuned on both, as the worker's active rows are (app.job_compute.qualify_samples). With
 --pseudo 2, `random+pseudo0.5@0.7+pseudo0.5@0.7` is the same again with that self-trained
 model as the teacher. A --pseudo-rule other than "confident" is named after the score, e.g.
-`random+pseudo0.5@0.7-mirrored`; with --pseudo-statuses no (the pseudo boxes train "a door",
-their statuses left to the labelled captures) `-doors` follows, e.g. `random+pseudo0.5@0.7-doors`;
-with --student-from teacher (each student starts from its teacher's weights, not the GD's)
-`-fromteacher`.
+`random+pseudo0.5@0.7-mirrored`; with pseudo-labels of no status (--pseudo-statuses no, the
+`small-qd` recipe's: the pseudo boxes train "a door", statuses left to the labelled captures)
+`-doors` follows, and with students starting from their teacher's weights (--student-from
+teacher, `small-qd`'s; general: from the GD's) `-fromteacher`, e.g.
+`random+pseudo0.5@0.7-doors-fromteacher`. --pseudo-statuses yes --student-from general are the
+rows named without either, as they were first measured.
 
 Every fine-tuning, evaluation and selection is kept under --work (by general detector, recipe
 and --max-images), so the measurement runs in parts: one dataset, one order, one share, one
@@ -238,14 +240,15 @@ class Run:
         recipe, pseudo = self.recipe, []
         if teacher:
             recipe = recipe.with_(pseudo_share=self.args.pseudo_share, pseudo_min_score=self.args.pseudo_min_score,
-                                  pseudo_rule=self.args.pseudo_rule, pseudo_statuses=self.args.pseudo_statuses)
+                                  pseudo_rule=self.args.pseudo_rule, pseudo_statuses=self.args.pseudo_statuses,
+                                  pseudo_student=self.args.student_from)
             names += [teacher, recipe.pseudo_share, recipe.pseudo_min_score]
             # What the rows before these settings had is left out, so that their fits keep their names.
             if recipe.pseudo_rule != "confident":
                 names.append(recipe.pseudo_rule)
             if not recipe.pseudo_statuses:
                 names.append("doors")
-            if self.args.student_from == "teacher":
+            if recipe.pseudo_student == "teacher":
                 names.append("from-teacher")
         key = hashlib.sha256(json.dumps(names).encode()).hexdigest()[:12]
         place = self.place(building, seed)
@@ -260,7 +263,7 @@ class Run:
             print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures "
                   f"({recipe.epochs} epochs)" + (f" and {len(pseudo)} pseudo-labelled ones" if teacher else ""),
                   flush=True)
-            start = model if teacher and self.args.student_from == "teacher" else self.general
+            start = model if teacher and recipe.pseudo_student == "teacher" else self.general
             detector = fine_tune(start, [building.samples[i] for i in ordered], recipe,
                                  place / f"work-{key}", threads=self.args.threads, seed=seed, device=self.args.device,
                                  pseudo=pseudo)
@@ -400,7 +403,7 @@ def table_text(document: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from models.pseudo_labels import PSEUDO_RULES
+    from models.pseudo_labels import PSEUDO_RULES, PSEUDO_STUDENTS
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--general", required=True, help="the general detector checkpoint every row starts from")
@@ -426,9 +429,9 @@ def main(argv=None) -> int:
                         help="what the teacher's detections are taken to be (default the recipe's)")
     parser.add_argument("--pseudo-statuses", choices=("yes", "no"), default=None,
                         help="no: the pseudo boxes train 'a door', status from the labelled captures only "
-                             "(default the recipe's)")
-    parser.add_argument("--student-from", choices=("general", "teacher"), default="general",
-                        help="the weights each student starts from (default the general detector's, as the worker)")
+                             "(default the recipe's pseudo_statuses)")
+    parser.add_argument("--student-from", choices=PSEUDO_STUDENTS, default=None,
+                        help="the weights each student starts from (default the recipe's pseudo_student)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--device", default="auto")
     parser.add_argument("--work", default=str(ROOT / "runs/active-order"))
@@ -454,6 +457,7 @@ def main(argv=None) -> int:
         args.pseudo_min_score = recipe.pseudo_min_score
     args.pseudo_rule = args.pseudo_rule or recipe.pseudo_rule
     args.pseudo_statuses = recipe.pseudo_statuses if args.pseudo_statuses is None else args.pseudo_statuses == "yes"
+    args.student_from = args.student_from or recipe.pseudo_student
     run = Run(args, general, recipe)
     started = time.monotonic()
     if not args.table_only:
