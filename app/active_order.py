@@ -24,7 +24,8 @@ they are, on the map, from what is labelled already:
 SEEK_FLOOR + (1 - SEEK_FLOOR) * p(c), p(c) = 1 - prod(1 - score) over the model's detections
 of that status in c, the chance that c shows such a door. Seeking whichever status had fewer
 labelled doors so far (`rarer_status`) labelled a quarter more open doors for the same 15 %,
-and scored lower on one held-out building (bench/README.md), so the app does not seek.
+scored a little higher on one held-out building and far lower on the other (bench/README.md),
+so the app does not seek.
 
 Until COVERAGE_FIRST_SHARE % of the building's training captures are labelled, the weight of u is
 0: with so few labels, a ranking by coverage alone taught the model more than one that also
