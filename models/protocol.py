@@ -144,7 +144,8 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
               seed: int = 0, device: "str | None" = None, pseudo: Sequence[Sample] = ()) -> Detector:
     """A qualified detector: a copy of `general` trained on `samples`; `general` is untouched.
 
-    Always starts from the GD weights with a fresh optimizer (the paper's recipe); `workdir`
+    Starts from `general`'s weights (the GD's; a self-training student's teacher's, by the
+    recipe's `pseudo_student`) with a fresh optimizer (the paper's recipe); `workdir`
     keeps the epoch checkpoints, so a stopped fine-tuning resumes there. A callback raising
     models.train.Stop ends it after saving, and Stop is raised again here so that nobody
     mistakes a half-trained model for a finished one. `pseudo`: pseudo-labelled captures
