@@ -100,7 +100,7 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
     `pseudo_student` "teacher", from the teacher; with `pseudo_rounds` above 1 that student is
     the next round's teacher (workdir/student2, ...). The last student is the qualified detector."""
     from models.protocol import fine_tune
-    from models.pseudo_labels import check_student, pseudo_samples
+    from models.pseudo_labels import check_student, pseudo_samples, student_start
 
     def relay(start: float, share: float, folder: str) -> Callable[[Progress], None]:
         """Progress of one fine-tuning that is `share` of the training, after `start` of it."""
@@ -130,8 +130,8 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
         for k in range(1, len(work)):
             pseudo = pseudo_samples(detector, unlabelled, min_score=recipe.pseudo_min_score,
                                     rule=recipe.pseudo_rule)
-            start_from = detector if recipe.pseudo_student == "teacher" else parent
-            detector = tune(start_from, pseudo, recipe, student_folder(k), starts[k], work[k] / sum(work))
+            detector = tune(student_start(recipe.pseudo_student, parent, detector), pseudo, recipe,
+                            student_folder(k), starts[k], work[k] / sum(work))
         detector.meta.update(dict(zip(SELF_TRAINING_COUNTS, (len(pseudo), len(unlabelled)))))
     else:
         detector = tune(parent, [], recipe, "", 0.0, 1.0)

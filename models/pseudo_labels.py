@@ -93,6 +93,13 @@ def check_student(student: str) -> None:
         raise ModelError(f"unknown pseudo_student {student!r}; use one of {', '.join(PSEUDO_STUDENTS)}")
 
 
+def student_start(student: str, general: Detector, teacher: Detector) -> Detector:
+    """The detector a student is fine-tuned from, by a recipe's `pseudo_student`: `general`
+    (the GD, as its teacher was) or its `teacher`."""
+    check_student(student)
+    return teacher if student == "teacher" else general
+
+
 def pseudo_sample(image: "np.ndarray | str", size: tuple[int, int], detections: Sequence[Detection],
                   min_score: float, image_id: "int | str" = 0) -> Sample | None:
     """The sample `detections` make of `image` (`size` = (height, width); boxes clipped to it),

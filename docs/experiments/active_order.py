@@ -110,6 +110,12 @@ def load_building(name: str, folder: Path, seed: int, max_images: int | None) ->
     return Building(name, samples, poses, test, pool, quarter)
 
 
+def door_counts(labels) -> np.ndarray:
+    """[closed, open] doors among `labels` (doors without a status left out)."""
+    labels = np.asarray(labels, dtype=int)
+    return np.bincount(labels[labels >= 0], minlength=2)[:2]
+
+
 class Run:
     """The kept results of one general detector, recipe and image limit (the --work tree)."""
 
@@ -233,7 +239,7 @@ class Run:
         that model's pseudo-labels (models.pseudo_labels) at the --pseudo settings."""
         from models import Detector
         from models.protocol import fine_tune
-        from models.pseudo_labels import pseudo_samples
+        from models.pseudo_labels import pseudo_samples, student_start
 
         ordered = sorted(chosen, key=building.pool.index)
         names = [Path(building.samples[i].image).name for i in ordered]
@@ -263,7 +269,7 @@ class Run:
             print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures "
                   f"({recipe.epochs} epochs)" + (f" and {len(pseudo)} pseudo-labelled ones" if teacher else ""),
                   flush=True)
-            start = model if teacher and recipe.pseudo_student == "teacher" else self.general
+            start = student_start(recipe.pseudo_student, self.general, model) if teacher else self.general
             detector = fine_tune(start, [building.samples[i] for i in ordered], recipe,
                                  place / f"work-{key}", threads=self.args.threads, seed=seed, device=self.args.device,
                                  pseudo=pseudo)
@@ -286,12 +292,6 @@ class Run:
 
 
 # --- the table ----------------------------------------------------------------------------------
-
-def door_counts(labels) -> np.ndarray:
-    """[closed, open] doors among `labels` (doors without a status left out)."""
-    labels = np.asarray(labels, dtype=int)
-    return np.bincount(labels[labels >= 0], minlength=2)[:2]
-
 
 def mean_ap(ap: dict) -> float | None:
     values = [v for v in ap.values() if v is not None]
