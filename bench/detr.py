@@ -28,7 +28,7 @@ import torch
 
 from bench._common import machine
 from models import Detector, Sample
-from models.backbone import freeze_stem
+from models.backbone import freeze_up_to_stride
 from models.criterion import build_criterion
 from models.device import resolve_device
 from models.recipes import qualified_recipe
@@ -75,7 +75,7 @@ def timed(fn) -> float:
 def compare(repeats: int) -> None:
     torch.manual_seed(0)
     ours = Detector.build("r50").model.to(DEVICE)
-    freeze_stem(ours.backbone[0])  # transformers' DETR freezes its ResNet stem and stage 1 alike
+    freeze_up_to_stride(ours.backbone[0], 4)  # transformers' DETR freezes its ResNet stem and stage 1 alike
     theirs = hf_detr().to(DEVICE)
     x = torch.randn(1, 3, 240, 320, device=DEVICE)
     boxes = torch.tensor([[0.3, 0.55, 0.12, 0.5], [0.7, 0.55, 0.12, 0.5]], device=DEVICE)

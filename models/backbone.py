@@ -1,4 +1,5 @@
-"""ResNet backbone (torchvision's layout and parameter names, so official weights load).
+"""Backbones: a ResNet (torchvision's layout and parameter names, so official weights load) or an
+EfficientNet-Lite0 (models/efficientnet.py), chosen by `config.backbone`.
 
 The official DETR wraps torchvision's ResNet in `backbone.0.body`; torchvision is not part of
 this project, so the ResNet is written here with the same names: `conv1`, `bn1`, `layer1..4`,
@@ -11,35 +12,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from models.config import DetrConfig, ModelError
-
-
-class FrozenBatchNorm2d(nn.Module):
-    """BatchNorm with fixed statistics and affine parameters (buffers, not parameters).
-
-    For pretrained backbones only: with random weights it normalises nothing.
-    """
-
-    def __init__(self, n: int):
-        super().__init__()
-        self.register_buffer("weight", torch.ones(n))
-        self.register_buffer("bias", torch.zeros(n))
-        self.register_buffer("running_mean", torch.zeros(n))
-        self.register_buffer("running_var", torch.ones(n))
-
-    def forward(self, x: Tensor) -> Tensor:
-        scale = self.weight * (self.running_var + 1e-5).rsqrt()
-        bias = self.bias - self.running_mean * scale
-        return x * scale[None, :, None, None] + bias[None, :, None, None]
-
-
-def make_norm(kind: str, channels: int) -> nn.Module:
-    if kind == "frozen_bn":
-        return FrozenBatchNorm2d(channels)
-    if kind == "bn":
-        return nn.BatchNorm2d(channels)
-    if kind == "gn":
-        return nn.GroupNorm(min(32, channels // 4), channels)
-    raise ModelError(f"unknown backbone norm {kind!r}; use frozen_bn, bn or gn")
+from models.norms import make_norm
 
 
 class BasicBlock(nn.Module):
@@ -114,13 +87,21 @@ class ResNetBody(nn.Module):
         x = F.max_pool2d(x, 3, 2, 1)
         return self.layer4(self.layer3(self.layer2(self.layer1(x))))
 
+    def prefixes_up_to_stride(self, stride: int) -> tuple[str, ...]:
+        """Parameter-name prefixes of the layers whose output stride is at most `stride`
+        (the stem and layer1 are at 4, layer2 at 8, layer3 at 16, layer4 at 32)."""
+        if stride <= 0:
+            return ()
+        stages = {4: "layer1", 8: "layer2", 16: "layer3", 32: "layer4"}
+        return ("conv1", "bn1", *(f"{name}." for s, name in stages.items() if s <= stride))
+
 
 class Backbone(nn.Module):
     """`backbone.0` of the official model: the ResNet body plus the padding mask at its stride."""
 
     def __init__(self, config: DetrConfig):
         super().__init__()
-        self.body = ResNetBody(config)
+        self.body = build_body(config)
         self.num_channels = config.num_channels
 
     def forward(self, x: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
@@ -130,8 +111,23 @@ class Backbone(nn.Module):
         return features, mask
 
 
-def freeze_stem(backbone: Backbone) -> None:
-    """Freeze conv1, bn1 and layer1, as the paper's code does (only layer2..4 are trained)."""
+def build_body(config: DetrConfig) -> nn.Module:
+    if config.backbone == "resnet":
+        if config.feature_stride != 32:
+            raise ModelError(f"feature_stride {config.feature_stride}: the ResNet backbone gives stride 32 only")
+        return ResNetBody(config)
+    if config.backbone == "efficientnet-lite0":
+        from models.efficientnet import EfficientNetLite0
+
+        return EfficientNetLite0(config)
+    raise ModelError(f"unknown backbone {config.backbone!r}; use resnet or efficientnet-lite0")
+
+
+def freeze_up_to_stride(backbone: Backbone, stride: int) -> None:
+    """Stop training the backbone's layers whose output stride is at most `stride`: 4 is the
+    stem (for the ResNet: conv1, bn1 and layer1, as the paper's code freezes), 32 the whole
+    backbone, 0 nothing."""
+    prefixes = backbone.body.prefixes_up_to_stride(stride)
     for name, parameter in backbone.body.named_parameters():
-        if not name.startswith(("layer2", "layer3", "layer4")):
+        if name.startswith(prefixes):
             parameter.requires_grad_(False)

@@ -3,7 +3,8 @@
 `r50` is the paper's model with the official checkpoint's exact parameter names and shapes.
 `small` is the CPU configuration: the same code with smaller numbers, plus the convergence
 accelerators it needs to train from random weights on a CPU switched on (each one a field, so an
-ablation turns it off).
+ablation turns it off). `lite0` is `small`'s transformer on an EfficientNet-Lite0 backbone whose
+ImageNet weights come from a PyPI package (models/efficientnet.py).
 """
 from __future__ import annotations
 
@@ -17,11 +18,27 @@ class ModelError(Exception):
 
 LEGACY_POSITION_OFFSET = -0.5
 
+# Input normalisation by name: per-channel (mean, std) of RGB in 0..1. "imagenet" is torchvision's
+# (the ResNets); "tensorflow" is (pixel - 127) / 128, as the EfficientNet-Lite weights were trained.
+PIXEL_NORMS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
+    "imagenet": ((0.485, 0.456, 0.406), (0.229, 0.224, 0.225)),
+    "tensorflow": ((127 / 255,) * 3, (128 / 255,) * 3),
+}
+
 
 @dataclass(frozen=True)
 class DetrConfig:
     name: str = "r50"
-    # Backbone: a ResNet of `block` blocks, `widths` channels per stage (before expansion).
+    # Backbone: "resnet" (the fields below) or "efficientnet-lite0" (fixed widths; models/efficientnet.py).
+    backbone: str = "resnet"
+    # Detector.build loads the backbone's ImageNet weights from their package (a fresh model only:
+    # a checkpoint holds every weight). False: random weights, for the ablation.
+    pretrained_backbone: bool = False
+    # The backbone's output stride the transformer reads: 32, or 16 for an EfficientNet.
+    feature_stride: int = 32
+    # Input normalisation, a key of PIXEL_NORMS: what the backbone's weights were trained with.
+    pixel_norm: str = "imagenet"
+    # ResNet: `block` blocks, `widths` channels per stage (before expansion).
     block: str = "bottleneck"                 # "bottleneck" (ResNet-50) | "basic" (ResNet-18 style)
     depths: tuple[int, ...] = (3, 4, 6, 3)
     widths: tuple[int, ...] = (64, 128, 256, 512)
@@ -70,8 +87,19 @@ class DetrConfig:
 
     @property
     def num_channels(self) -> int:
-        """Channels of the backbone's last stage (what `input_proj` reads)."""
+        """Channels of the backbone's features (what `input_proj` reads)."""
+        if self.backbone == "efficientnet-lite0":
+            from models.efficientnet import FEATURE_CHANNELS
+
+            return FEATURE_CHANNELS[self.feature_stride]
         return self.widths[-1] * (4 if self.block == "bottleneck" else 1)
+
+    @property
+    def pixel_mean_std(self) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """(mean, std) per RGB channel in 0..1 (PIXEL_NORMS[pixel_norm])."""
+        if self.pixel_norm not in PIXEL_NORMS:
+            raise ModelError(f"unknown pixel_norm {self.pixel_norm!r}; use one of {sorted(PIXEL_NORMS)}")
+        return PIXEL_NORMS[self.pixel_norm]
 
 
 CONFIGS: dict[str, DetrConfig] = {
@@ -87,6 +115,12 @@ CONFIGS: dict[str, DetrConfig] = {
         position_offset=LEGACY_POSITION_OFFSET,
     ),
 }
+# The small transformer on ImageNet features: frozen BatchNorm (the statistics come with the
+# weights), TensorFlow's normalisation, the 1280-channel head at stride 32.
+CONFIGS["lite0"] = CONFIGS["small"].with_(
+    name="lite0", backbone="efficientnet-lite0", pretrained_backbone=True, norm="frozen_bn",
+    pixel_norm="tensorflow", feature_stride=32, block="", depths=(), widths=(),
+)
 
 
 def get_config(config: "str | DetrConfig") -> DetrConfig:

@@ -18,8 +18,6 @@ from torch import Tensor
 from models.classes import STATUSES, UNKNOWN_NAME, UNKNOWN_STATUS
 from models.config import ModelError
 
-IMAGENET_MEAN = np.array([0.485, 0.456, 0.406], dtype=np.float32)
-IMAGENET_STD = np.array([0.229, 0.224, 0.225], dtype=np.float32)
 
 
 @dataclass
@@ -168,9 +166,11 @@ def camera_effects(image: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     return out
 
 
-def normalise(image: np.ndarray) -> Tensor:
-    """RGB uint8 [H, W, 3] -> float [3, H, W] with ImageNet mean/std."""
-    return torch.from_numpy((image.astype(np.float32) / 255.0 - IMAGENET_MEAN) / IMAGENET_STD).permute(2, 0, 1)
+def normalise(image: np.ndarray, mean_std: tuple) -> Tensor:
+    """RGB uint8 [H, W, 3] -> float [3, H, W]: (image / 255 - mean) / std per channel
+    (`DetrConfig.pixel_mean_std`)."""
+    mean, std = (np.asarray(v, dtype=np.float32) for v in mean_std)
+    return torch.from_numpy((image.astype(np.float32) / 255.0 - mean) / std).permute(2, 0, 1)
 
 
 def collate(images: list[Tensor]) -> tuple[Tensor, Tensor]:

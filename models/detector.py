@@ -59,10 +59,22 @@ class Detector:
     # --- construction ---------------------------------------------------------------------
     @classmethod
     def build(cls, config: "str | DetrConfig" = "small", seed: int | None = 0) -> "Detector":
-        """Random weights (seeded, so two builds with one seed are equal)."""
+        """A fresh model: random weights (seeded, so two builds with one seed are equal), and the
+        backbone's ImageNet weights from their package where the config asks for them."""
         if seed is not None:
             torch.manual_seed(seed)
-        return cls(build(get_config(config)))
+        config = get_config(config)
+        model = build(config)
+        meta = {}
+        if config.pretrained_backbone:
+            if config.backbone != "efficientnet-lite0":
+                raise ModelError(f"no packaged ImageNet weights for a {config.backbone} backbone; set "
+                                 "pretrained_backbone False or use backbone efficientnet-lite0")
+            from models.efficientnet import WEIGHTS_PACKAGE, load_imagenet_weights
+
+            load_imagenet_weights(model.backbone[0].body)
+            meta["init"] = f"backbone: ImageNet-1k weights of PyPI {WEIGHTS_PACKAGE}"
+        return cls(model, meta)
 
     @classmethod
     def load(cls, path: "str | Path") -> "Detector":
@@ -107,7 +119,7 @@ class Detector:
         if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
             raise ModelError(f"predict takes an RGB uint8 array [H, W, 3], got {rgb.dtype} {rgb.shape}")
         image, _ = resize_to(rgb, np.zeros((0, 4), np.float32), self.config.input_short, self.config.input_max)
-        return normalise(image)
+        return normalise(image, self.config.pixel_mean_std)
 
     @torch.no_grad()
     def predict_batch(self, images: list[np.ndarray], min_score: float = 0.0) -> list[list[Detection]]:

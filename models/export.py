@@ -9,8 +9,9 @@ that its shorter side is `input_short` and its longer at most `input_max` (240 a
 are dynamic axes (MIN_SIDE to MAX_SIDE) so that every aspect runs exactly as the checkpoint
 does; an engine that needs one shape (TensorRT) builds it for its camera's.
 
-- input `image`, float32 [B, 3, H, W]: RGB in 0..1, the resized image; the ImageNet
-  normalisation is inside the graph;
+- input `image`, float32 [B, 3, H, W]: RGB in 0..1, the resized image; the backbone's own
+  normalisation (the config's `pixel_norm`: ImageNet mean/std, or (pixel - 127) / 128) is inside
+  the graph;
 - input `mask`, bool [B, H, W]: True on padding (all False for one image; a batch of several
   pads each at the bottom and right);
 - output `logits`, float32 [B, Q, 3]: closed, open, no-object;
@@ -32,16 +33,16 @@ from torch import Tensor, nn
 
 from models.classes import STATUSES
 from models.config import ModelError
-from models.data import IMAGENET_MEAN, IMAGENET_STD, resize_to
+from models.data import resize_to
 from models.detector import Detection, Detector
 
-RHO_C = 0.75            # the paper's confidence threshold, the default a robot applies
 TOLERANCE = 1e-4        # ONNX Runtime against torch on logits and boxes
 POSTPROCESS = ("softmax over logits; score = max(p_closed, p_open), status = its argmax (0 closed, "
                "1 open); keep score >= rho_c; box = (cx - w/2, cy - h/2, cx + w/2, cy + h/2) times the "
                "original image's (width, height, width, height); no NMS")
 RESIZE = ("scale = min(input_short / min(h, w), input_max / max(h, w)); resize (area when shrinking, "
           "linear when enlarging) to (round(w * scale), round(h * scale)); mask all False")
+RHO_C = 0.75            # the paper's confidence threshold, the default a robot applies
 MIN_SIDE, MAX_SIDE = 32, 2048   # the dynamic axes' bounds, pixels
 
 
@@ -51,8 +52,9 @@ class ExportedNetwork(nn.Module):
     def __init__(self, detector: Detector):
         super().__init__()
         self.detr = detector.model
-        self.register_buffer("mean", torch.tensor(IMAGENET_MEAN).view(1, 3, 1, 1))
-        self.register_buffer("std", torch.tensor(IMAGENET_STD).view(1, 3, 1, 1))
+        mean, std = detector.config.pixel_mean_std
+        self.register_buffer("mean", torch.tensor(mean).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(std).view(1, 3, 1, 1))
 
     def forward(self, image: Tensor, mask: Tensor) -> tuple[Tensor, Tensor]:
         # Padding is zero after normalising, as in a torch batch (models.data.collate).
@@ -80,8 +82,9 @@ def metadata(detector: Detector, source: str | None, rho_c: float) -> dict[str, 
         "doorqual.input_short": str(cfg.input_short),
         "doorqual.input_max": str(cfg.input_max),
         "doorqual.resize": RESIZE,
-        "doorqual.normalisation": json.dumps({"range": [0, 1], "mean": IMAGENET_MEAN.tolist(),
-                                              "std": IMAGENET_STD.tolist(), "inside_graph": True}),
+        "doorqual.normalisation": json.dumps({"range": [0, 1], "name": cfg.pixel_norm,
+                                              "mean": list(cfg.pixel_mean_std[0]),
+                                              "std": list(cfg.pixel_mean_std[1]), "inside_graph": True}),
         "doorqual.postprocess": POSTPROCESS,
         "doorqual.config": json.dumps(cfg.to_dict()),
         "doorqual.source": source or "",

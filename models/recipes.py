@@ -24,7 +24,9 @@ class Recipe:
     lr: float = 1e-5
     lr_backbone: float = 1e-6
     weight_decay: float = 1e-4
-    freeze_stem: bool = True            # conv1 + bn1 + layer1 not trained (the paper's code)
+    # Backbone layers whose output stride is at most this are not trained: 4 is the stem (the
+    # paper's code: conv1, bn1 and layer1), 32 the whole backbone, 0 none.
+    frozen_stride: int = 4
     schedule: str = "constant"          # "constant" | "cosine" | "step" (x0.1 at lr_drop)
     warmup_steps: int = 0
     lr_drop: float = 2 / 3              # fraction of the run where "step" drops the LR
@@ -75,6 +77,9 @@ class Recipe:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Recipe":
+        data = dict(data)
+        if "freeze_stem" in data:  # the stem alone (stride 4) or nothing, as frozen_stride says it
+            data.setdefault("frozen_stride", 4 if data.pop("freeze_stem") else 0)
         unknown = sorted(set(data) - set(cls.__dataclass_fields__))
         if unknown:
             raise ModelError(f"unknown recipe fields {unknown}; known: {sorted(cls.__dataclass_fields__)}")
@@ -93,7 +98,7 @@ class Recipe:
 # and hardly better on real photos (the model card); real photos come in a second stage.
 SMALL_GENERAL = Recipe(
     name="small-gd-scratch", epochs=8, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
-    freeze_stem=False, schedule="cosine", warmup_steps=200, clip_max_norm=0.1, aux_loss=True,
+    frozen_stride=0, schedule="cosine", warmup_steps=200, clip_max_norm=0.1, aux_loss=True,
     scales=(208, 224, 240, 256, 272), max_size=368,
 )
 
@@ -118,11 +123,23 @@ SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
 # over starting from the GD's, and the app's 15 % then level with random 25 % (bench/README.md).
 SMALL_QUALIFIED = Recipe(
     name="small-qd", epochs=40, batch_size=4, lr=5e-5, lr_backbone=5e-6, weight_decay=1e-4,
-    freeze_stem=True, schedule="constant", clip_max_norm=0.1, aux_loss=True,
+    frozen_stride=4, schedule="constant", clip_max_norm=0.1, aux_loss=True,
     scales=(208, 224, 240, 256, 272), max_size=368, pseudo_share=0.5, pseudo_statuses=False,
     pseudo_student="teacher",
 )
 
+
+# The pretrained `lite0` general detector, in one stage: ImageNet features need no stage of
+# renders alone, so real photos take half of every batch from the start, with the crops and
+# camera effects of the small second stage. DETR's rates: the backbone at a tenth of the rest;
+# the layers at stride 4 and finer stay as ImageNet trained them (their backward pass is most
+# of a step's time on a CPU).
+LITE0_GENERAL = SMALL_GENERAL_REAL_FINETUNE.with_(
+    name="lite0-gd", epochs=2, lr=2e-4, lr_backbone=2e-5, frozen_stride=8, warmup_steps=200,
+)
+
+# Fine-tuning `lite0` on one building: `small-qd`'s shape with the backbone frozen up to stride 8.
+LITE0_QUALIFIED = SMALL_QUALIFIED.with_(name="lite0-qd", frozen_stride=8)
 
 PAPER_GENERAL = Recipe()
 PAPER_QUALIFIED = Recipe(name="paper-qd", epochs=40)
@@ -132,6 +149,7 @@ PAPER_QUALIFIED = Recipe(name="paper-qd", epochs=40)
 RECIPES: dict[str, tuple[Recipe, Recipe]] = {
     "r50": (PAPER_GENERAL, PAPER_QUALIFIED),
     "small": (SMALL_GENERAL, SMALL_QUALIFIED),
+    "lite0": (LITE0_GENERAL, LITE0_QUALIFIED),
 }
 
 

@@ -22,9 +22,9 @@ import numpy as np
 import torch
 
 from models import checkpoint, metrics
-from models.backbone import freeze_stem
+from models.backbone import freeze_up_to_stride
 from models.classes import STATUSES, UNKNOWN_STATUS
-from models.config import ModelError
+from models.config import DetrConfig, ModelError
 from models.criterion import build_criterion
 from models.data import Sample, augment, camera_effects, collate, normalise, random_crop, resize_to, target
 from models.detector import Detector
@@ -69,12 +69,13 @@ def lr_factor(recipe: Recipe, step: int, total: int) -> float:
     raise ModelError(f"unknown LR schedule {recipe.schedule!r}; use constant, cosine or step")
 
 
-def make_batch(samples: list[Sample], recipe: Recipe, rng: np.random.Generator | None, short: int,
-               max_size: int) -> tuple[torch.Tensor, torch.Tensor, list[dict]]:
-    """Load, augment (when rng is given) and pad -> x [B, 3, H, W], mask [B, H, W], targets."""
+def make_batch(samples: list[Sample], recipe: Recipe, rng: np.random.Generator | None,
+               config: DetrConfig) -> tuple[torch.Tensor, torch.Tensor, list[dict]]:
+    """Load, resize to the config's input, augment (when rng is given), normalise as the config's
+    backbone expects and pad -> x [B, 3, H, W], mask [B, H, W], targets."""
     images, targets = [], []
     for sample in samples:
-        rgb, boxes = resize_to(sample.rgb(), sample.boxes, short, max_size)
+        rgb, boxes = resize_to(sample.rgb(), sample.boxes, config.input_short, config.input_max)
         labels = sample.labels
         if rng is not None:
             rgb, boxes = augment(rgb, boxes, rng, recipe.scales, recipe.max_size, recipe.p_augment)
@@ -84,7 +85,7 @@ def make_batch(samples: list[Sample], recipe: Recipe, rng: np.random.Generator |
                 rgb, boxes = resize_to(rgb, boxes, int(rng.choice(recipe.scales)), recipe.max_size)
             if recipe.p_camera and rng.random() < recipe.p_camera:
                 rgb = camera_effects(rgb, rng)
-        images.append(normalise(rgb))
+        images.append(normalise(rgb, config.pixel_mean_std))
         targets.append(target(boxes, labels, rgb.shape[0], rgb.shape[1]))
     x, mask = collate(images)
     return x, mask, targets
@@ -96,9 +97,9 @@ class EpochBatches(torch.utils.data.Dataset):
     so which process makes it does not matter."""
 
     def __init__(self, pool: list[Sample], batches: list[np.ndarray], first: int, recipe: Recipe, seed: int,
-                 epoch: int, short: int, max_size: int):
+                 epoch: int, config: DetrConfig):
         self.pool, self.batches, self.first = pool, batches, first
-        self.recipe, self.seed, self.epoch, self.short, self.max_size = recipe, seed, epoch, short, max_size
+        self.recipe, self.seed, self.epoch, self.config = recipe, seed, epoch, config
 
     def __len__(self) -> int:
         return len(self.batches) - self.first
@@ -106,7 +107,7 @@ class EpochBatches(torch.utils.data.Dataset):
     def __getitem__(self, k: int):
         b = self.first + k
         rng = np.random.default_rng([self.seed, self.epoch, b])
-        return make_batch([self.pool[i] for i in self.batches[b]], self.recipe, rng, self.short, self.max_size)
+        return make_batch([self.pool[i] for i in self.batches[b]], self.recipe, rng, self.config)
 
 
 @torch.no_grad()
@@ -118,7 +119,7 @@ def validate(detector: Detector, samples: list[Sample], criterion, batch_size: i
         chunk = samples[i:i + batch_size]
         images = [s.rgb() for s in chunk]
         x, mask, targets = make_batch([Sample(im, s.boxes, s.labels) for im, s in zip(images, chunk)],
-                                      None, None, cfg.input_short, cfg.input_max)
+                                      None, None, cfg)
         device = detector.device
         with autocast(device):
             outputs = model(x.to(device), mask.to(device))
@@ -249,8 +250,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
                          "real photos take part of each batch")
     start = run_fingerprint(model, samples + real_samples)
     pool = samples + real_samples
-    if recipe.freeze_stem:
-        freeze_stem(model.backbone[0])
+    freeze_up_to_stride(model.backbone[0], recipe.frozen_stride)
     criterion = build_criterion(
         cfg.num_classes, cfg.num_queries, eos_coef=recipe.eos_coef, cost_class=recipe.cost_class,
         cost_bbox=recipe.cost_bbox, cost_giou=recipe.cost_giou, weight_ce=recipe.weight_ce,
@@ -296,7 +296,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     while epoch < recipe.epochs:
         batches = epoch_batches(len(samples), real_doors, recipe, seed, epoch, real_open)
         model.train()
-        ready = EpochBatches(pool, batches, done_in_epoch, recipe, seed, epoch, cfg.input_short, cfg.input_max)
+        ready = EpochBatches(pool, batches, done_in_epoch, recipe, seed, epoch, cfg)
         workers = loader_workers(device)
         loader = torch.utils.data.DataLoader(ready, batch_size=None, shuffle=False, num_workers=workers,
                                              pin_memory=device.type == "cuda", persistent_workers=False)

@@ -124,3 +124,19 @@ def test_api_model_download_as_onnx(exported, tmp_path):
         assert "floor-1-qd25.onnx" in answer.headers["content-disposition"]
         assert [i.name for i in onnx.load_from_string(answer.content).graph.input] == ["image", "mask"]
         assert client.get("/api/v1/environments/floor-1/model", params={"format": "tflite"}).status_code == 422
+
+
+@pytest.mark.slow
+def test_a_lite0_detector_exports_with_its_own_normalisation_inside(tmp_path):
+    # The EfficientNet pads as TensorFlow does, by each input's size: odd and even sides alike.
+    detector = Detector.build(Detector.build("lite0").config.with_(input_short=96, input_max=128), seed=3)
+    info = export_onnx(detector, tmp_path / "lite0.onnx", check_images=scenes(), source="lite0.pt")
+    assert info["max_abs_logits"] <= TOLERANCE and info["max_abs_boxes"] <= TOLERANCE
+    normalisation = json.loads(info["metadata"]["doorqual.normalisation"])
+    assert normalisation["name"] == "tensorflow" and normalisation["inside_graph"]
+    assert normalisation["mean"] == pytest.approx([127 / 255] * 3) and normalisation["std"] == pytest.approx([128 / 255] * 3)
+    runtime = OnnxDetector(tmp_path / "lite0.onnx")
+    for rgb in scenes()[:2]:
+        want, got = detector.predict(rgb), runtime.predict(rgb)
+        assert [d.status for d in want] == [d.status for d in got]
+        assert np.allclose([d.score for d in want], [d.score for d in got], atol=1e-4)

@@ -189,7 +189,7 @@ def test_qualification_raises_ap_when_the_building_is_the_training_data(tmp_path
     # random general detector (0) clearly. Guards against a protocol that evaluates the wrong
     # weights or does not train at all.
     test = [scene(i) for i in range(4)]
-    recipe = TINY.with_(epochs=60, batch_size=4, lr=3e-4, lr_backbone=3e-4, freeze_stem=False, p_augment=0.0)
+    recipe = TINY.with_(epochs=60, batch_size=4, lr=3e-4, lr_backbone=3e-4, frozen_stride=0, p_augment=0.0)
     document = protocol.qualify(tiny_general(), {1: test, 4: test}, recipe=recipe, workdir=tmp_path,
                                 rows=("GD", "QD25"), mode="standard")
     gd, qd25 = document["rows"]

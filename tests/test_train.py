@@ -127,7 +127,7 @@ def test_frozen_stem_is_not_trained(tmp_path):
     detector = tiny_detector()
     stem = detector.model.backbone[0].body.conv1.weight.detach().clone()
     layer2 = detector.model.backbone[0].body.layer2[0].conv1.weight.detach().clone()
-    train(detector, SAMPLES[:3], TINY.with_(epochs=1, freeze_stem=True), workdir=tmp_path)
+    train(detector, SAMPLES[:3], TINY.with_(epochs=1, frozen_stride=4), workdir=tmp_path)
     assert torch.equal(stem, detector.model.backbone[0].body.conv1.weight)
     assert not torch.equal(layer2, detector.model.backbone[0].body.layer2[0].conv1.weight)
 
@@ -146,7 +146,7 @@ def test_schedules():
 def test_recipes_are_plain_data_with_the_papers_defaults():
     paper = general_recipe("r50")
     assert (paper.lr, paper.lr_backbone, paper.weight_decay, paper.batch_size, paper.epochs) == (1e-5, 1e-6, 1e-4, 1, 60)
-    assert paper.freeze_stem and not paper.aux_loss and paper.clip_max_norm == 0 and paper.schedule == "constant"
+    assert paper.frozen_stride == 4 and not paper.aux_loss and paper.clip_max_norm == 0 and paper.schedule == "constant"
     assert qualified_recipe("r50").epochs == 40
     assert paper.scales == tuple(range(256, 577, 32)) and paper.max_size == 800
     small = general_recipe("small")

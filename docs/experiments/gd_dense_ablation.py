@@ -114,7 +114,7 @@ for epoch in range(epochs):
         step = epoch * steps + b
         rng = np.random.default_rng([0, epoch, b])
         batch = [train_s[i] for i in order[b * recipe.batch_size:(b + 1) * recipe.batch_size]]
-        x, mask, targets = make_batch(batch, recipe, rng, cfg.input_short, cfg.input_max)
+        x, mask, targets = make_batch(batch, recipe, rng, cfg)
         for g in opt.param_groups:
             g["lr"] = recipe.lr * lr_factor(recipe, step, total)
         out = model(x, mask)
