@@ -26,7 +26,6 @@ from typing import Any
 
 from app.errors import UsageError
 from app.job_compute import SELF_TRAINING_COUNTS
-from app.triggers import TEST_SPLIT
 from labeling.importer import AUTHOR as IMPORT_AUTHOR
 from models import metrics
 from models.protocol import (TABLE_ROWS, format_by_tag, format_table, fraction, ordered_row, row_label, table,
@@ -35,6 +34,7 @@ from storage.quarters import QUARTERS, TEST_QUARTER
 from storage.queue import JobQueue
 from storage.records import TechnicianWork
 from storage.results import EvaluationRecord, ModelRecord, Results
+from vocabulary import PROTOCOL, RHO_C, TEST_SPLIT
 
 FRACTION_OF = {row: fraction(row) for row in TABLE_ROWS}  # % of the building's data each row trains on
 
@@ -117,7 +117,7 @@ def latest_rows(store, env_id: int) -> dict[str, tuple[ModelRecord, dict[str, An
 def picked_by(name: str, order: str) -> str:
     """The order that picks row `name`'s training captures when `order` is in force: `order`
     for the rows it picks, else the protocol's (whose quarters or whole building they are)."""
-    return order if ordered_row(name, order) else "protocol"
+    return order if ordered_row(name, order) else PROTOCOL
 
 
 def _document(results: Results, paper: EvaluationRecord, standard: EvaluationRecord) -> dict[str, Any]:
@@ -244,7 +244,7 @@ def plot_sweep(report: dict[str, Any], path: Path) -> Path:
         for kind, colour in (("tp", "tab:green"), ("fp", "tab:orange"), ("bfd", "tab:red")):
             axes.plot(rho, [r[f"{kind}_pct"] if r[f"{kind}_pct"] is not None else float("nan") for r in rows],
                       marker=".", color=colour, label=f"{kind.upper()} %")
-        axes.axvline(report["rho_c"] or 0.75, color="grey", linestyle=":", linewidth=1, label="ρc used")
+        axes.axvline(report["rho_c"] or RHO_C, color="grey", linestyle=":", linewidth=1, label="ρc used")
         axes.set(xlabel="confidence threshold ρc", ylabel="% of GT doors",
                  title=f"{report['environment']}: {sweep['name']} robot metrics vs ρc")
     return path

@@ -30,18 +30,16 @@ from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, utc
 from storage.records import Capture
 from storage.results import ModelRecord, Results
+from vocabulary import ACTIVE, JOB_KINDS, SHARE_QUARTERS, TEST_SPLIT
 
-TEST_SPLIT = f"quarter{TEST_QUARTER}"  # the evaluations rows' name of the test quarter
 # {training fraction (as jobs and model rows name a qualified row): the quarters it trains on}.
 FRACTION_QUARTERS = {protocol.fraction(row): quarters for row, quarters in protocol.TRAINING_QUARTERS.items()}
 # {order: the training fractions whose captures it picks}; QD100 (all four quarters) is the
 # same in every order, and trains on FRACTION_QUARTERS[100].
 ORDER_FRACTIONS = {order: tuple(protocol.fraction(row) for row in rows)
                    for order, rows in protocol.ORDERED_ROWS.items()}
-# The quarters every share of the active order draws its captures from.
-TRAINING_QUARTERS = FRACTION_QUARTERS[protocol.fraction("QD75")]
-# Lower runs first: suggestions help the technician now, the baseline is quick, training is long.
-PRIORITY = {"prelabel": 0, "evaluate": 1, "qualify": 2, "deploy": 3}
+# Lower runs first, in the vocabulary's order of the job kinds.
+PRIORITY = {kind: rank for rank, kind in enumerate(JOB_KINDS)}
 
 
 def label_fingerprint(store, env_id: int, quarters: tuple[int, ...]) -> str:
@@ -66,7 +64,7 @@ def share_captures(store, env_id: int, fraction: int) -> list[Capture] | None:
     never changes an earlier share's captures; a new capture in the training quarters may make
     a share need one more.
     """
-    training = [c for c in store.captures(env_id) if c.quarter in TRAINING_QUARTERS]
+    training = [c for c in store.captures(env_id) if c.quarter in SHARE_QUARTERS]
     needed = protocol.share_size(fraction, len(training))
     done = sorted((c for c in training if c.first_done_at is not None), key=lambda c: (c.first_done_at, c.id))
     return done[:needed] if needed and len(done) >= needed else None
@@ -75,10 +73,10 @@ def share_captures(store, env_id: int, fraction: int) -> list[Capture] | None:
 def share_progress(store, env_id: int) -> list[tuple[int, int, int]]:
     """[(fraction, captures done towards it, captures it needs)] for each row of the active
     order, smallest first (the needed count is 0 while the training quarters are empty)."""
-    training = [c for c in store.captures(env_id) if c.quarter in TRAINING_QUARTERS]
+    training = [c for c in store.captures(env_id) if c.quarter in SHARE_QUARTERS]
     done = sum(1 for c in training if c.first_done_at is not None)
     return [(fraction, min(done, protocol.share_size(fraction, len(training))),
-             protocol.share_size(fraction, len(training))) for fraction in ORDER_FRACTIONS["active"]]
+             protocol.share_size(fraction, len(training))) for fraction in ORDER_FRACTIONS[ACTIVE]]
 
 
 def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int,
@@ -99,7 +97,7 @@ def training_samples(store, env_id: int, fraction: int, order: str = protocol.PR
     if not picks_captures(order, fraction):
         return environment_samples(store, env_id, FRACTION_QUARTERS[fraction])
     chosen = {c.id for c in share_captures(store, env_id, fraction) or ()}
-    return [s for s in environment_samples(store, env_id, TRAINING_QUARTERS) if s.image_id in chosen]
+    return [s for s in environment_samples(store, env_id, SHARE_QUARTERS) if s.image_id in chosen]
 
 
 def unlabelled_samples(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> list:
@@ -114,7 +112,7 @@ def unlabelled_samples(store, env_id: int, fraction: int, order: str = protocol.
         return []
     chosen = {c.id for c in share_captures(store, env_id, fraction) or ()}
     return [Sample(str(store.image_path(c.id)), [], [], image_id=c.id) for c in store.captures(env_id)
-            if c.quarter in TRAINING_QUARTERS and c.id not in chosen and c.state != "skipped"]
+            if c.quarter in SHARE_QUARTERS and c.id not in chosen and c.state != "skipped"]
 
 
 def training_label_hours(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> float:

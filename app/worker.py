@@ -48,7 +48,7 @@ from app.datasets import environment_lighting, environment_samples, lighting_tag
 from app.errors import UsageError
 from app.job_compute import SELF_TRAINING_COUNTS, EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.settings import WorkerSettings, general_checkpoint
-from app.triggers import (FRACTION_QUARTERS, TEST_SPLIT, Triggers, picks_captures, training_fingerprint,
+from app.triggers import (FRACTION_QUARTERS, Triggers, picks_captures, training_fingerprint,
                           training_label_hours, training_samples, unlabelled_samples)
 from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
@@ -59,6 +59,7 @@ from storage import Store, StoreError
 from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, LostJob
 from storage.results import MODES, ModelRecord, Results
+from vocabulary import PROTOCOL, TEST_SPLIT
 
 log = logging.getLogger("doorqual.worker")
 
@@ -361,7 +362,7 @@ def qualify_job(ctx: JobContext) -> None:
     payload, results, store = ctx.job.payload, ctx.results, ctx.store
     env = store.environment(int(payload["environment_id"]))
     fraction = int(payload["fraction"])
-    order = payload.get("order", "protocol")
+    order = payload.get("order", PROTOCOL)
     if fraction not in FRACTION_QUARTERS and not picks_captures(order, fraction):
         raise UsageError(f"training fraction must be one of {sorted(FRACTION_QUARTERS)}, got {fraction}")
     general = results.model(int(payload["general_id"]))
@@ -400,7 +401,7 @@ def qualify_job(ctx: JobContext) -> None:
         model = results.add_model("qualified", path, environment_id=env.id, fraction=fraction,
                                   parent_id=general.id, name=name, recipe=recipe.to_dict(),
                                   fingerprint=trained_on, label_hours=hours, job_id=ctx.job.id,
-                                  label_order=order if picks_captures(order, fraction) else "protocol")
+                                  label_order=order if picks_captures(order, fraction) else PROTOCOL)
         ids = _record_evaluation(results, model, env.id, evaluation, tested_on, ctx.job.id)
         ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
                                                    "fingerprint": trained_on, "train_images": len(training),

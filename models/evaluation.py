@@ -21,6 +21,7 @@ from models import metrics
 from models.config import ModelError
 from models.data import Sample
 from models.detector import Detector
+from vocabulary import IOU, RHO_C
 
 Predictions = dict[int, list[tuple[float, float, float, float, int, float]]]
 Truth = dict[int, list[tuple[float, float, float, float, int]]]
@@ -54,7 +55,7 @@ def predict_samples(detector: Detector, samples: Sequence[Sample], *, batch_size
     return predictions
 
 
-def score(predictions: Predictions, truth: Truth, *, iou: float = 0.5, rho_c: float = 0.75,
+def score(predictions: Predictions, truth: Truth, *, iou: float = IOU, rho_c: float = RHO_C,
           thresholds: Sequence[float] = metrics.SWEEP_THRESHOLDS,
           tags: Sequence[str] | None = None) -> dict[str, Any]:
     """Both modes, the robot metrics at rho_c and the sweep, from predictions already made.
@@ -90,7 +91,7 @@ TAG_SCORE_KEYS = ("images", "negative_images", "ap", "map", "gt", "tp", "fp", "b
 
 
 def scores_by_tag(predictions: Predictions, truth: Truth, tags: Sequence[str], *, mode: str,
-                  iou: float = 0.5, rho_c: float = 0.75) -> dict[str, dict[str, Any]]:
+                  iou: float = IOU, rho_c: float = RHO_C) -> dict[str, dict[str, Any]]:
     """{tag: metrics.evaluate of the images with that tag alone, in `mode`}, tags sorted.
 
     Each value keeps TAG_SCORE_KEYS: "images", "negative_images", "ap" {"closed", "open"},
@@ -109,7 +110,7 @@ def scores_by_tag(predictions: Predictions, truth: Truth, tags: Sequence[str], *
     return out
 
 
-def door_ap(predictions: Predictions, truth: Truth, *, iou: float = 0.5, rho_c: float = 0.75) -> dict[str, float]:
+def door_ap(predictions: Predictions, truth: Truth, *, iou: float = IOU, rho_c: float = RHO_C) -> dict[str, float]:
     """AP of finding doors whatever their status, per mode: every box and detection counted as
     one class. What a detector knows of doors apart from telling open from closed."""
     as_door = {i: [(*d[:4], 0, d[5]) for d in found] for i, found in predictions.items()}
@@ -118,8 +119,8 @@ def door_ap(predictions: Predictions, truth: Truth, *, iou: float = 0.5, rho_c: 
             for mode in metrics.MODES}
 
 
-def evaluate_detector(detector: Detector, samples: Sequence[Sample], *, iou: float = 0.5,
-                      rho_c: float = 0.75, batch_size: int = 8, threads: int | None = None,
+def evaluate_detector(detector: Detector, samples: Sequence[Sample], *, iou: float = IOU,
+                      rho_c: float = RHO_C, batch_size: int = 8, threads: int | None = None,
                       thresholds: Sequence[float] = metrics.SWEEP_THRESHOLDS,
                       callback: Callable[[int, int], None] | None = None,
                       device: "str | torch.device | None" = None,

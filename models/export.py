@@ -35,6 +35,7 @@ from models.classes import STATUSES
 from models.config import ModelError
 from models.data import resize_to
 from models.detector import Detection, Detector
+from vocabulary import RHO_C  # the paper's confidence threshold, the default a robot applies
 
 TOLERANCE = 1e-4        # ONNX Runtime against torch on logits and boxes
 POSTPROCESS = ("softmax over logits; score = max(p_closed, p_open), status = its argmax (0 closed, "
@@ -42,7 +43,6 @@ POSTPROCESS = ("softmax over logits; score = max(p_closed, p_open), status = its
                "original image's (width, height, width, height); no NMS")
 RESIZE = ("scale = min(input_short / min(h, w), input_max / max(h, w)); resize (area when shrinking, "
           "linear when enlarging) to (round(w * scale), round(h * scale)); mask all False")
-RHO_C = 0.75            # the paper's confidence threshold, the default a robot applies
 MIN_SIDE, MAX_SIDE = 32, 2048   # the dynamic axes' bounds, pixels
 
 

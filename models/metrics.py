@@ -39,10 +39,8 @@ import numpy as np
 
 from models.classes import STATUSES
 from models.config import ModelError
+from vocabulary import IOU, MODES, RHO_C  # noqa: F401  (the two AP modes above; the defaults)
 
-# The two AP modes (see above). storage.results.MODES is a copy, as storage imports nothing of ours;
-# tests/test_protocol_vocabulary.py checks that the two agree.
-MODES = ("paper", "standard")
 SWEEP_THRESHOLDS = tuple(round(0.05 * k, 2) for k in range(1, 20))  # 0.05 ... 0.95
 
 
@@ -347,7 +345,7 @@ def _check(mode: str, iou: float, rho_c: float) -> None:
     if not (isinstance(iou, (int, float)) and 0.0 < iou <= 1.0):
         raise ModelError(f"iou threshold {iou!r} is outside (0, 1]; the paper uses 0.5")
     if not (isinstance(rho_c, (int, float)) and 0.0 <= rho_c <= 1.0):
-        raise ModelError(f"confidence threshold rho_c {rho_c!r} is outside [0, 1]; the paper uses 0.75")
+        raise ModelError(f"confidence threshold rho_c {rho_c!r} is outside [0, 1]; the paper uses {RHO_C}")
 
 
 def _mean(values: Iterable[float | None]) -> float | None:
@@ -359,8 +357,8 @@ def evaluate(
     predictions: Mapping[Any, Any],
     ground_truth: Mapping[Any, Any],
     mode: str = "paper",
-    iou: float = 0.5,
-    rho_c: float = 0.75,
+    iou: float = IOU,
+    rho_c: float = RHO_C,
 ) -> dict[str, Any]:
     """AP per status in `mode` plus the robot metrics at rho_c (see the module docstring).
 
@@ -390,8 +388,8 @@ def curves(
     predictions: Mapping[Any, Any],
     ground_truth: Mapping[Any, Any],
     mode: str = "paper",
-    iou: float = 0.5,
-    rho_c: float = 0.75,
+    iou: float = IOU,
+    rho_c: float = RHO_C,
 ) -> dict[str, dict[str, list[float]]]:
     """The precision / recall curve behind each status's AP, for plots and other interpolations.
 
@@ -406,7 +404,7 @@ def curves(
 def sweep(
     predictions: Mapping[Any, Any],
     ground_truth: Mapping[Any, Any],
-    iou: float = 0.5,
+    iou: float = IOU,
     thresholds: Sequence[float] = SWEEP_THRESHOLDS,
 ) -> list[dict[str, Any]]:
     """TP / FP / BFD (counts and % of GT) and the paper-mode AP per status at each rho_c.

@@ -34,38 +34,14 @@ from models.detector import Detector
 from models.evaluation import evaluate_detector
 from models.recipes import Recipe
 from models.train import Progress, Stop, train
+# The protocol's words are the vocabulary's; re-exported for the callers that read them beside
+# the row arithmetic here.
+from vocabulary import (  # noqa: F401
+    ACTIVE, IOU, ORDERED_ROWS, ORDERS, PROTOCOL, QUARTERS, RHO_C, ROW_ORDER, SHARES, TABLE_ROWS, TEST_QUARTER,
+    TRAINING_QUARTERS, TRAINING_SHARE,
+)
 
-# The quarters and the test quarter, as storage.quarters assigns them at ingest. A copy, because
-# models imports nothing of ours; tests/test_protocol_vocabulary.py checks that the two agree.
-QUARTERS = (1, 2, 3, 4)
-TEST_QUARTER = 4
-# Each qualified row and the quarters it is fine-tuned on. QD100 (all four) is the deployed
-# model; it has no honest test set of its own.
-TRAINING_QUARTERS: dict[str, tuple[int, ...]] = {
-    "QD25": (1,), "QD50": (1, 2), "QD75": (1, 2, 3), "QD100": (1, 2, 3, 4),
-}
-# The rows of the table, top to bottom: the general detector, then the qualified rows.
-ROW_ORDER = ("GD", "QD25", "QD50", "QD75", "QD100")
 NOT_TESTED = "QD100 is trained on the test quarter too: its scores are not an honest test"
-
-# The orders a building's training captures are labelled in, after its test quarter: the
-# protocol's quarters 1, 2, 3, or ranked by what the latest model does not know and by coverage
-# of the map (app.active_order). storage.records.LABEL_ORDERS keeps a copy.
-ORDERS = ("protocol", "active")
-PROTOCOL = "protocol"
-# The qualified rows whose training captures each order picks. GD trains on nothing and QD100 on
-# all four quarters, whatever the order; QD15 is where the active order is meant to pay off.
-ORDERED_ROWS: dict[str, tuple[str, ...]] = {
-    "protocol": ("QD25", "QD50", "QD75"),
-    "active": ("QD15", "QD25", "QD50", "QD75"),
-}
-# Every row any order's table has, top to bottom.
-TABLE_ROWS = ("GD", "QD15", "QD25", "QD50", "QD75", "QD100")
-# The percent of the building's captures each qualified row is fine-tuned on (as the worker's
-# jobs and storage's model rows name a row); the protocol's agree with their quarters.
-SHARES: dict[str, int] = {"QD15": 15, "QD25": 25, "QD50": 50, "QD75": 75, "QD100": 100}
-# The training quarters' part of the building (75 %): a share is taken of them.
-TRAINING_SHARE = 100 * len(TRAINING_QUARTERS["QD75"]) // len(QUARTERS)
 
 # callback(row, progress): progress is the training Progress of that row's fine-tuning, or
 # None when the row's evaluation on the test quarter starts.
@@ -186,7 +162,7 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
     return detector
 
 
-def evaluate_on_test(detector: Detector, test: Sequence[Sample], *, iou: float = 0.5, rho_c: float = 0.75,
+def evaluate_on_test(detector: Detector, test: Sequence[Sample], *, iou: float = IOU, rho_c: float = RHO_C,
                      threads: int | None = None, device: "str | None" = None,
                      tags: Sequence[str] | None = None) -> dict[str, Any]:
     """One row's evaluation on the test quarter: models.evaluation.evaluate_detector (split by
@@ -314,7 +290,7 @@ def table(evaluations: Mapping[str, Mapping[str, Any]], *, mode: str = "paper",
 
 def qualify(general: Detector, quarters: Mapping[int, Sequence[Sample]], *, recipe: Recipe,
             workdir: "str | Path", callback: ProtocolCallback | None = None, rows: Sequence[str] = ROW_ORDER[:4],
-            mode: str = "paper", iou: float = 0.5, rho_c: float = 0.75, threads: int | None = None,
+            mode: str = "paper", iou: float = IOU, rho_c: float = RHO_C, threads: int | None = None,
             seed: int = 0, label_hours: Mapping[int, float] | None = None,
             device: "str | None" = None, test_tags: Sequence[str] | None = None) -> dict[str, Any]:
     """The whole protocol: evaluate GD on quarter 4, fine-tune and evaluate each qualified row.

@@ -30,6 +30,7 @@ from models.data import Sample, augment, camera_effects, collate, normalise, ran
 from models.detector import Detector
 from models.device import autocast, loader_workers, resolve_device, to_device
 from models.recipes import Recipe
+from vocabulary import IOU, RHO_C
 
 
 class Stop(Exception):
@@ -132,7 +133,7 @@ def validate(detector: Detector, samples: list[Sample], criterion, batch_size: i
             truth[k] = [(*map(float, b), int(l)) for b, l in zip(sample.boxes, sample.labels)]
     result = {"loss": sum(losses) / max(1, len(samples))}
     for key, mode in (("ap50", "standard"), ("ap50_paper", "paper")):
-        scores = metrics.evaluate(predictions, truth, mode=mode, iou=0.5, rho_c=0.75)
+        scores = metrics.evaluate(predictions, truth, mode=mode, iou=IOU, rho_c=RHO_C)
         result[key] = {k: (None if v is None else float(v)) for k, v in scores["ap"].items()}
     return result
 

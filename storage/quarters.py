@@ -10,10 +10,7 @@ from __future__ import annotations
 
 import hashlib
 
-# models.protocol keeps its own copy of both (models imports nothing of ours);
-# tests/test_protocol_vocabulary.py checks that the copies agree.
-QUARTERS = (1, 2, 3, 4)
-TEST_QUARTER = 4  # the quarter every row of the protocol is scored on; 1..3 train
+from vocabulary import QUARTERS, TEST_QUARTER  # noqa: F401  (re-exported: storage's callers use them)
 
 
 def quarter_key(seed: int, sha256: str) -> str:

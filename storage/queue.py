@@ -22,9 +22,8 @@ from datetime import datetime, timedelta, timezone
 from typing import Any, Iterable
 
 from storage.errors import AlreadyExists, StoreError
-
-STATES = ("queued", "running", "done", "failed", "cancelled")
-LIVE_STATES = ("queued", "running")
+from vocabulary import JOB_STATES as STATES
+from vocabulary import LIVE_STATES
 MAX_ATTEMPTS = 3
 STALE_AFTER_S = 60.0  # a worker beats every few seconds; a minute of silence means it is gone
 

@@ -9,6 +9,8 @@ import enum
 import math
 from dataclasses import dataclass, field
 
+from vocabulary import ORDERS, PROTOCOL
+
 
 class DoorStatus(enum.IntEnum):
     """The paper's label ids."""
@@ -65,11 +67,8 @@ def box_problem(box: Box, width: int, height: int) -> str | None:
 
 LABEL_STATES = ("unlabelled", "labelled", "skipped")
 LIGHTING = ("day", "night", "unknown")
-# The orders an environment's training captures can be labelled in after the test quarter: the
-# protocol's quarters 1, 2, 3, or ranked by what the latest model does not know and by coverage
-# of the map. A copy of models.protocol.ORDERS (storage imports nothing of ours);
-# tests/test_protocol_vocabulary.py checks that the two agree.
-LABEL_ORDERS = ("protocol", "active")
+# The orders an environment's training captures can be labelled in after the test quarter.
+LABEL_ORDERS = ORDERS
 
 
 @dataclass(frozen=True)
@@ -80,7 +79,7 @@ class Environment:
     name: str
     seed: int
     created: str
-    label_order: str = "protocol"  # one of LABEL_ORDERS: what the UI offers after the test quarter
+    label_order: str = PROTOCOL  # one of LABEL_ORDERS: what the UI offers after the test quarter
 
 
 @dataclass(frozen=True)

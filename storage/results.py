@@ -20,14 +20,9 @@ from typing import Any
 from storage.errors import StoreError
 from storage.queue import utc
 from storage.records import LABEL_ORDERS
+from vocabulary import FRACTIONS, MODES, PROTOCOL  # noqa: F401  (re-exported: the API and CLI take MODES from here)
 
 MODEL_KINDS = ("general", "qualified")
-# Copies of the protocol's words (storage imports nothing of ours); tests/test_protocol_vocabulary.py
-# checks them against their owners: the training fractions of models.protocol's qualified rows
-# (QD15 ... QD100, see ModelRecord.row_name; QD15 is a row of the active order only) and the
-# evaluation modes of models.metrics.MODES.
-FRACTIONS = (15, 25, 50, 75, 100)
-MODES = ("paper", "standard")
 
 
 @dataclass(frozen=True)
@@ -48,7 +43,7 @@ class ModelRecord:
     job_id: int | None
     # The order that picked its training captures (one of LABEL_ORDERS): the quarters of the
     # protocol, or the first captures labelled in the active order.
-    label_order: str = "protocol"
+    label_order: str = PROTOCOL
 
     @property
     def row_name(self) -> str:
@@ -108,7 +103,7 @@ class Results:
                   fraction: int | None = None, parent_id: int | None = None, name: str | None = None,
                   sha256: str | None = None, recipe: dict[str, Any] | None = None,
                   fingerprint: str | None = None, label_hours: float | None = None,
-                  job_id: int | None = None, label_order: str = "protocol") -> ModelRecord:
+                  job_id: int | None = None, label_order: str = PROTOCOL) -> ModelRecord:
         """Record a checkpoint file (it must exist; its sha256 is computed when not given)."""
         if kind not in MODEL_KINDS:
             raise StoreError(f"model kind must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")

@@ -19,7 +19,7 @@ from app.active_order import (COVERAGE_FIRST_SHARE, SEEK_FLOOR, UNCERTAINTY_WEIG
 from app.cli import main
 from app.report import build_report, format_report
 from app.settings import WorkerSettings
-from app.triggers import TEST_SPLIT, Triggers, share_captures, share_progress, training_fingerprint
+from app.triggers import Triggers, share_captures, share_progress, training_fingerprint
 from app.ui import dashboard
 from app.ui.session import LabelSession, protocol_order
 from app.ui.view import share_panel
@@ -28,6 +28,7 @@ from storage import Box, Store, StoreError, Suggestion
 from storage.queue import JobQueue
 from storage.results import Results
 from tests.worker_support import add_scenes
+from vocabulary import TEST_SPLIT
 
 W, H = 320, 240
 

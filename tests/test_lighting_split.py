@@ -12,12 +12,12 @@ import torch
 from app.cli import main
 from app.datasets import coco_lighting, coco_quarters, environment_lighting, environment_samples, lighting_tags
 from app.report import build_report, format_report
-from app.triggers import TEST_SPLIT
 from models import Detector, ModelError, protocol
 from models.evaluation import ground_truth, score
 from storage import Box
 from storage.results import Results
 from tests.test_protocol_cli import write_building
+from vocabulary import TEST_SPLIT
 
 torch.set_num_threads(1)
 

@@ -1,40 +1,56 @@
-"""The protocol's words that the layering makes two packages write down (storage and models import
-nothing of ours, so neither can import the other's): the copies must agree with their owners."""
+"""The protocol's words: written once in `vocabulary`, consistent with each other, and taken
+from there by every layer (not copied)."""
 from __future__ import annotations
 
+import ast
+from pathlib import Path
+
+import vocabulary as words
 from models import metrics, protocol
-from storage import quarters, records, results
+from storage import quarters, queue, records, results
 from storage.results import ModelRecord
 
-
-def test_quarters_and_the_test_quarter_agree():
-    assert protocol.QUARTERS == quarters.QUARTERS
-    assert protocol.TEST_QUARTER == quarters.TEST_QUARTER
-    assert protocol.TEST_QUARTER in protocol.QUARTERS
+ROOT = Path(__file__).resolve().parents[1]
 
 
-def test_evaluation_modes_agree():
-    assert results.MODES == metrics.MODES
+def test_the_rows_shares_and_quarters_agree():
+    assert words.TEST_QUARTER in words.QUARTERS
+    assert words.TEST_SPLIT == f"quarter{words.TEST_QUARTER}"
+    assert set(words.SHARE_QUARTERS) == set(words.QUARTERS) - {words.TEST_QUARTER}
+    # A protocol row's share is the part of the building its quarters hold.
+    assert {row: words.SHARES[row] for row in words.TRAINING_QUARTERS} == {
+        row: 100 * len(q) // len(words.QUARTERS) for row, q in words.TRAINING_QUARTERS.items()}
+    assert words.ROW_ORDER == (words.GENERAL_ROW, *words.TRAINING_QUARTERS)
+    assert words.TABLE_ROWS == (words.GENERAL_ROW, *words.SHARES)
+    assert words.FRACTIONS == tuple(words.SHARES.values())
+    assert set(words.ORDERED_ROWS) == set(words.ORDERS)
+    assert words.ORDERED_ROWS[words.PROTOCOL] == tuple(r for r in words.ROW_ORDER if r not in ("GD", "QD100"))
+    assert set(words.LIVE_STATES) < set(words.JOB_STATES)
 
 
-def test_storages_training_fractions_are_the_qualified_rows():
-    assert results.FRACTIONS == tuple(protocol.fraction(row) for row in protocol.TABLE_ROWS if row != "GD")
-    assert all(set(q) <= set(protocol.QUARTERS) for q in protocol.TRAINING_QUARTERS.values())
+def test_every_layer_takes_the_vocabularys_words():
+    from app import report, triggers
+    from app.ui import dashboard
+    from labeling import quarters as labeling_quarters
+
+    assert quarters.QUARTERS is words.QUARTERS and quarters.TEST_QUARTER == words.TEST_QUARTER
+    assert protocol.TRAINING_QUARTERS is words.TRAINING_QUARTERS and protocol.TABLE_ROWS is words.TABLE_ROWS
+    assert records.LABEL_ORDERS is words.ORDERS and results.FRACTIONS is words.FRACTIONS
+    assert results.MODES is words.MODES and metrics.MODES is words.MODES
+    assert queue.STATES is words.JOB_STATES and queue.LIVE_STATES is words.LIVE_STATES
+    assert list(triggers.PRIORITY) == list(words.JOB_KINDS)
+    assert triggers.FRACTION_QUARTERS == {words.SHARES[r]: q for r, q in words.TRAINING_QUARTERS.items()}
+    assert dashboard.table_rows_of is protocol.table_rows_of  # the rows of the environment's order
+    assert list(report.FRACTION_OF) == list(words.TABLE_ROWS)
+    assert labeling_quarters.LABEL_ORDER == (4, 1, 2, 3)
 
 
-def test_the_protocols_rows_and_shares_agree_with_its_quarters():
-    # The protocol order's table is the paper's, each row's share the part of the quarters it uses.
-    assert protocol.table_rows_of("protocol") == protocol.ROW_ORDER
-    assert {row: protocol.fraction(row) for row in protocol.TRAINING_QUARTERS} == {
-        row: 100 * len(q) // len(protocol.QUARTERS) for row, q in protocol.TRAINING_QUARTERS.items()}
-    assert protocol.ORDERED_ROWS["protocol"] == tuple(r for r in protocol.ROW_ORDER if r not in ("GD", "QD100"))
-    every = [row for order in protocol.ORDERS for row in protocol.table_rows_of(order)]
-    assert [row for row in protocol.TABLE_ROWS if row in every] == list(protocol.TABLE_ROWS)
+def test_the_quarter_panel_is_generated_from_the_vocabulary():
+    from app.ui.view import quarter_trigger
 
-
-def test_storages_label_orders_are_the_protocols():
-    assert records.LABEL_ORDERS == protocol.ORDERS
-    assert set(protocol.ORDERED_ROWS) == set(protocol.ORDERS)
+    assert quarter_trigger(words.TEST_QUARTER).startswith("the GD baseline")
+    assert quarter_trigger(1) == "QD25: fine-tune on quarter 1, evaluate on quarter 4"
+    assert quarter_trigger(3) == "QD75: fine-tune on quarters 1–3, evaluate on quarter 4"
 
 
 def test_storages_row_names_are_the_tables_rows():
@@ -44,21 +60,24 @@ def test_storages_row_names_are_the_tables_rows():
                            label_hours=None, stale=False, job_id=None)
 
     names = [record("general", None).row_name] + [record("qualified", f).row_name for f in results.FRACTIONS]
-    assert tuple(names) == protocol.TABLE_ROWS
-    assert [protocol.fraction(name) for name in names] == [0, *results.FRACTIONS]
+    assert tuple(names) == words.TABLE_ROWS
 
 
-def test_the_app_takes_the_owners_words():
-    from app import report, triggers
-    from app.ui import dashboard
-    from labeling import quarters as labeling_quarters
+def test_the_vocabulary_is_a_leaf():
+    # Constants only: it imports nothing of ours and no library, so every layer may import it.
+    tree = ast.parse((ROOT / "vocabulary" / "__init__.py").read_text())
+    imported = {alias.name.split(".")[0] for node in ast.walk(tree) if isinstance(node, ast.Import)
+                for alias in node.names}
+    imported |= {node.module.split(".")[0] for node in ast.walk(tree)
+                 if isinstance(node, ast.ImportFrom) and node.module}
+    assert imported <= {"__future__"}
 
-    assert triggers.TEST_SPLIT == f"quarter{quarters.TEST_QUARTER}"
-    assert triggers.FRACTION_QUARTERS == {protocol.fraction(r): q for r, q in protocol.TRAINING_QUARTERS.items()}
-    assert dashboard.table_rows_of is protocol.table_rows_of  # the rows of the environment's order
-    assert dashboard.ROW_QUARTERS == {"GD": (quarters.TEST_QUARTER,), **protocol.TRAINING_QUARTERS}
-    assert list(report.FRACTION_OF) == list(protocol.TABLE_ROWS)
-    assert triggers.ORDER_FRACTIONS == {o: tuple(protocol.fraction(r) for r in rows)
-                                        for o, rows in protocol.ORDERED_ROWS.items()}
-    assert labeling_quarters.LABEL_ORDER == (4, 1, 2, 3)
-    assert not hasattr(labeling_quarters, "TRAINING_QUARTERS")  # models.protocol owns it
+
+def test_no_layer_writes_rho_c_or_the_test_quarter_as_a_literal_default():
+    offenders = []
+    for path in [*ROOT.glob("models/*.py"), *ROOT.glob("storage/*.py"), *ROOT.glob("app/**/*.py")]:
+        text = path.read_text()
+        for literal in ("rho_c: float = 0.75", "iou: float = 0.5", "default=0.75", "== 4 else"):
+            if literal in text:
+                offenders.append(f"{path.relative_to(ROOT)}: {literal}")
+    assert not offenders

@@ -10,10 +10,10 @@ from PIL import Image
 
 from app.cli import main
 from app.report import build_report, format_report, report_dir, write_report
-from app.triggers import TEST_SPLIT
 from models import Detector
 from models.config import get_config
 from storage.results import Results
+from vocabulary import TEST_SPLIT
 
 SWEEP = [{"rho_c": r, "tp_pct": 80 - 50 * r, "fp_pct": 10 * (1 - r), "bfd_pct": 30 * (1 - r),
           "tp": 0, "fp": 0, "bfd": 0, "gt": 20, "ap": {"closed": 0.5, "open": 0.5}} for r in (0.05, 0.5, 0.95)]

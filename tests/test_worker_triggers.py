@@ -7,11 +7,12 @@ import torch
 
 from app.settings import LOCAL_GENERAL, WorkerSettings, general_checkpoint
 from app.errors import UsageError
-from app.triggers import TEST_SPLIT, Triggers, label_fingerprint, training_fingerprint
+from app.triggers import Triggers, label_fingerprint, training_fingerprint
 from models import Detector
 from storage.queue import JobQueue, utc
 from storage.results import Results
 from tests.worker_support import add_scenes, label_quarter
+from vocabulary import TEST_SPLIT
 
 torch.set_num_threads(1)
 

@@ -13,6 +13,7 @@ from app.errors import UsageError
 from labeling.exporter import WRITERS
 from labeling.importer import FORMATS
 from storage.records import LABEL_ORDERS
+from vocabulary import ACTIVE
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -114,7 +115,7 @@ def env_set(args) -> None:
     with _store(args) as store:
         env = store.set_label_order(store.environment(args.name).id, args.order)
     what = ("the training captures ranked by what the latest model does not know and by coverage of the map; "
-            "report rows QD15, QD25, QD50, QD75 by labelled share" if env.label_order == "active" else
+            "report rows QD15, QD25, QD50, QD75 by labelled share" if env.label_order == ACTIVE else
             "quarters 1, 2, 3 in turn; report rows QD25, QD50, QD75")
     emit(args, asdict(env), f"environment {env.name}: after the test quarter the labelling UI offers {what}")
 

@@ -28,7 +28,7 @@ from app.datasets import (
     lighting_tags,
 )
 from app.errors import UsageError
-from storage.results import MODES
+from vocabulary import IOU, MODES, PAPER, RHO_C
 
 
 def register(subparsers, common: argparse.ArgumentParser) -> None:
@@ -69,18 +69,18 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
 
 
 def _scoring_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--mode", choices=list(MODES), default="paper",
+    parser.add_argument("--mode", choices=list(MODES), default=PAPER,
                         help="AP as the paper's code (rho_c-filtered, default) or Pascal VOC over all detections")
-    parser.add_argument("--iou", type=float, default=0.5, help="IoU threshold (default 0.5)")
-    parser.add_argument("--rho-c", type=float, default=0.75, dest="rho_c",
-                        help="confidence threshold rho_c (default 0.75)")
+    parser.add_argument("--iou", type=float, default=IOU, help=f"IoU threshold (default {IOU})")
+    parser.add_argument("--rho-c", type=float, default=RHO_C, dest="rho_c",
+                        help=f"confidence threshold rho_c (default {RHO_C})")
 
 
 def _check_scoring(args) -> None:
     if not 0.0 < args.iou <= 1.0:
-        raise UsageError(f"--iou must be in (0, 1], got {args.iou}; the paper uses 0.5")
+        raise UsageError(f"--iou must be in (0, 1], got {args.iou}; the paper uses {IOU}")
     if not 0.0 <= args.rho_c <= 1.0:
-        raise UsageError(f"--rho-c must be in [0, 1], got {args.rho_c}; the paper uses 0.75")
+        raise UsageError(f"--rho-c must be in [0, 1], got {args.rho_c}; the paper uses {RHO_C}")
     if getattr(args, "threads", None) is not None and args.threads < 1:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
 

@@ -31,6 +31,7 @@ from app.ui import geometry
 from app.ui.geometry import ImagePlane
 from app.ui.saving import SaveQueue, WriteFn, write_now
 from app.ui.timer import ActiveTimer
+from vocabulary import ACTIVE
 
 # The protocol's labelling order: the test quarter first (the general detector's baseline row is
 # evaluated on it), then training quarters 1, 2, 3.
@@ -52,7 +53,7 @@ def capture_order(store: Store, env_id: int, label_order: str, *, labelled_too: 
     """Capture ids in the order the technician is offered them under `label_order`: the
     protocol's (`protocol_order`) or the active one (`app.active_order.active_order`, which
     counts `labelled_too` as labelled)."""
-    if label_order == "active":
+    if label_order == ACTIVE:
         return [c.id for c in active_order(store, env_id, labelled_too=labelled_too, greedy=ACTIVE_LOOKAHEAD)]
     return [c.id for c in protocol_order(store.captures(env_id))]
 
@@ -140,7 +141,7 @@ class LabelSession:
         if label_order != self.label_order:
             self.refresh_order()
             return
-        if label_order != "active" or self.position < 0:
+        if label_order != ACTIVE or self.position < 0:
             return
         kept = self.order[:self.position + 1]
         seen = set(kept)

@@ -21,6 +21,7 @@ from app.ui.mapview import MapView
 from app.triggers import share_progress
 from app.ui.session import QUARTER_ORDER, LabelSession
 from labeling import DoorStatus
+from vocabulary import ACTIVE, ORDERED_ROWS, PROTOCOL, TEST_QUARTER, TRAINING_QUARTERS
 
 if TYPE_CHECKING:
     from app.ui.server import UI
@@ -31,12 +32,17 @@ NAME_KEY = "doorqual.technician"
 # Kept in the browser like the name: a technician's way of working, not the environment's.
 TIGHTEN_NEW_KEY = "doorqual.tighten_new"
 NAME_RE = re.compile(r"^[\w .@'-]{1,60}$")
-QUARTER_TRIGGERS = {
-    4: "the GD baseline: the general detector is evaluated on it",
-    1: "QD25: fine-tune on quarter 1, evaluate on quarter 4",
-    2: "QD50: fine-tune on quarters 1–2",
-    3: "QD75: fine-tune on quarters 1–3",
-}
+
+
+def quarter_trigger(quarter: int) -> str:
+    """What completing `quarter` queues: the GD baseline for the test quarter, else the
+    protocol's row that it completes (QD25 for quarter 1, QD50 for 2, QD75 for 3)."""
+    if quarter == TEST_QUARTER:
+        return "the GD baseline: the general detector is evaluated on it"
+    row = next(r for r in ORDERED_ROWS[PROTOCOL] if max(TRAINING_QUARTERS[r]) == quarter)
+    trained = TRAINING_QUARTERS[row]
+    which = f"quarter {trained[0]}" if len(trained) == 1 else f"quarters {trained[0]}–{trained[-1]}"
+    return f"{row}: fine-tune on {which}, evaluate on quarter {TEST_QUARTER}"
 
 
 class ClientView:
@@ -308,8 +314,8 @@ class ClientView:
         s = self.session
         cap = s.capture
         state = {"labelled": "labelled ✓", "skipped": "skipped", "unlabelled": "not labelled yet"}
-        quarter = "4 (test)" if cap.quarter == 4 else str(cap.quarter)
-        order = " · active order" if s.label_order == "active" else ""
+        quarter = f"{TEST_QUARTER} (test)" if cap.quarter == TEST_QUARTER else str(cap.quarter)
+        order = " · active order" if s.label_order == ACTIVE else ""
         set_text(self.info, f"**Capture {s.position + 1} / {len(s.order)}** · id {cap.id} · "
                  f"quarter {quarter} · {state.get(cap.state, cap.state)} · saved v{cap.version}{order}")
         n_open = sum(1 for b in s.boxes if b.status == DoorStatus.OPEN)
@@ -327,7 +333,7 @@ class ClientView:
         else:
             set_text(self.model_line, f"Suggestions: {len(s.suggestions)} from model `{model}`"
                      + (" · Enter accepts all · Shift+Enter accepts and goes on" if s.suggestions else ""))
-        set_text(self.quarters, share_panel(self.store, s.environment_id) if s.label_order == "active"
+        set_text(self.quarters, share_panel(self.store, s.environment_id) if s.label_order == ACTIVE
                  else quarter_panel(self.store, s.environment_id))
 
     def close(self) -> None:
@@ -349,17 +355,18 @@ def quarter_panel(store, env_id: int) -> str:
         c = counts[q]
         done = c.labelled + c.skipped
         mark = " ✓" if c.complete else ""
-        lines.append(f"| {q}{' (test)' if q == 4 else ''} | {done} / {c.total}{mark} | {QUARTER_TRIGGERS[q]} |")
+        lines.append(f"| {q}{' (test)' if q == TEST_QUARTER else ''} | {done} / {c.total}{mark} | {quarter_trigger(q)} |")
     return "\n".join(lines)
 
 
 def share_panel(store, env_id: int) -> str:
     """The active order's progress: the test quarter, then per share of the building the
     training captures labelled or skipped towards it, and what finishing it triggers."""
-    test = store.quarter_counts(env_id)[4]
+    test = store.quarter_counts(env_id)[TEST_QUARTER]
     mark = " ✓" if test.complete else ""
     lines = ["| labelled | done | when complete |", "|---|---|---|",
-             f"| quarter 4 (test) | {test.labelled + test.skipped} / {test.total}{mark} | {QUARTER_TRIGGERS[4]} |"]
+             f"| quarter {TEST_QUARTER} (test) | {test.labelled + test.skipped} / {test.total}{mark} | "
+             f"{quarter_trigger(TEST_QUARTER)} |"]
     for fraction, done, needed in share_progress(store, env_id):
         mark = " ✓" if needed and done >= needed else ""
         lines.append(f"| QD{fraction} (active) | {done} / {needed}{mark} | fine-tune on the first {needed} training "
