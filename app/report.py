@@ -39,25 +39,39 @@ from vocabulary import PROTOCOL, RHO_C, TEST_SPLIT
 FRACTION_OF = {row: fraction(row) for row in TABLE_ROWS}  # % of the building's data each row trains on
 
 
-def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
-    """The report document: models.protocol.table(...) plus, per row, its model, whether it is
-    stale and when it was evaluated ("by_tag" {lighting: scores} when its evaluation was split
-    by lighting); the environment's labelling progress; "technicians" (technician_rows)."""
+def qualification_table(store, env_id: int, *, mode: str = "paper", picked=None) -> dict[str, Any]:
+    """The environment's qualification table as every view shows it (`doorqual report`, the
+    API, the Dashboard, the plots): models.protocol.table(...) of `latest_rows`, plus, per row,
+    its model, whether it is stale and when it was evaluated ("by_tag" {lighting: scores} when
+    its evaluation was split by lighting), and the self-training counts of a self-trained row.
+
+    A row's label hours: GD 0 (it trains on no label of the building); a qualified row what
+    its training recorded, else the hours its quarters took so far."""
     if mode not in metrics.MODES:
         raise UsageError(f"unknown evaluation mode {mode!r}; use paper or standard")
-    order = store.environment(environment.id).label_order
-    picked = latest_rows(store, environment.id)
+    order = store.environment(env_id).label_order
+    picked = latest_rows(store, env_id) if picked is None else picked
     evaluations = {name: document for name, (_, document, _) in picked.items()}
-    hours = {q: store.label_hours(environment.id, [q]) for q in QUARTERS}
+    hours = {q: store.label_hours(env_id, [q]) for q in QUARTERS}
     sizes = {name: document.get("train_images") for name, (_, document, _) in picked.items()
              if document.get("train_images") is not None}
-    report = table(evaluations, mode=mode, label_hours=hours, train_images=sizes, order=order)
-    for row in report["rows"]:
-        model, document, stale = picked[row["name"]]
-        row.update({"model_id": model.id, "stale": stale, "evaluated": document["evaluated"]})
+    document = table(evaluations, mode=mode, label_hours=hours, train_images=sizes, order=order)
+    for row in document["rows"]:
+        model, evaluation, stale = picked[row["name"]]
+        row.update({"model_id": model.id, "stale": stale, "evaluated": evaluation["evaluated"]})
         if row["name"] != "GD":
             row["label_hours"] = model.label_hours if model.label_hours is not None else row["label_hours"]
-        row.update({key: document[key] for key in SELF_TRAINING_COUNTS if key in document})
+        row.update({key: evaluation[key] for key in SELF_TRAINING_COUNTS if key in evaluation})
+    document["quarter_hours"] = hours
+    return document
+
+
+def build_report(store, environment, *, mode: str = "paper") -> dict[str, Any]:
+    """The report document: `qualification_table`; the environment's labelling progress;
+    "sweep" (TP/FP/BFD against rho_c of the latest QD); "technicians" (technician_rows)."""
+    picked = latest_rows(store, environment.id)
+    report = qualification_table(store, environment.id, mode=mode, picked=picked)
+    hours = report.pop("quarter_hours")
     report["environment"] = environment.name
     report["quarters"] = {q: {"total": c.total, "labelled": c.labelled, "skipped": c.skipped,
                               "complete": c.complete}

@@ -416,12 +416,21 @@ def format_aggregate(document: Mapping[str, Any]) -> str:
 # The paper's layout, as text
 
 
+def percent(value: float | None, *, scale: float = 100, digits: int = 0, signed: bool = False,
+            missing: str = "--") -> str:
+    """An AP (0..1, as percent: scale 100) or a value already in percent (scale 1) as text:
+    `digits` decimals, a sign when `signed`, `missing` for None. Every table of AP formats here."""
+    if value is None:
+        return missing
+    return f"{scale * value:{'+' if signed else ''}.{digits}f}"
+
+
 def _pct(value: float | None) -> str:
-    return "--" if value is None else f"{100 * value:.0f}"
+    return percent(value)
 
 
 def _points(value: float | None) -> str:
-    return "--" if value is None else f"{100 * value:+.0f}"
+    return percent(value, signed=True)
 
 
 def _increment_text(value: float | None) -> str:

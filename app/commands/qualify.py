@@ -153,12 +153,12 @@ def format_sweep(sweep: list[dict[str, Any]]) -> str:
     """The paper's Fig. 7 as a table: TP%, FP%, BFD% and paper AP for each rho_c."""
     lines = [f"{'rho_c':>5} {'TP%':>6} {'FP%':>6} {'BFD%':>6} {'AP closed':>10} {'AP open':>8}"]
 
+    from models.protocol import percent
+
     def pct(value: float | None) -> str:
-        return "--" if value is None else f"{value:.0f}"
+        return percent(value, scale=1)
 
-    def ap(value: float | None) -> str:
-        return "--" if value is None else f"{100 * value:.0f}"
-
+    ap = percent
     for point in sweep:
         lines.append(f"{point['rho_c']:>5.2f} {pct(point['tp_pct']):>6} {pct(point['fp_pct']):>6} "
                      f"{pct(point['bfd_pct']):>6} {ap(point['ap']['closed']):>10} {ap(point['ap']['open']):>8}")

@@ -17,16 +17,12 @@ import viser
 
 from app import deployment
 from app.job_compute import SELF_TRAINING_COUNTS
-from app.report import picked_by, self_training_text, technicians
-from models.protocol import TRAINING_QUARTERS, fraction, ordered_row, table_rows_of
+from app.report import qualification_table, self_training_text, technicians
+from models.protocol import fraction, percent, table_rows_of  # noqa: F401  (table_rows_of: the rows of an order)
 from storage import Store
-from storage.quarters import TEST_QUARTER
 from storage.queue import JobQueue
 from storage.records import TechnicianWork
-from storage.results import ModelRecord, Results
 
-# Quarters whose labelling each row paid for (the test quarter for GD, the training data else).
-ROW_QUARTERS = {"GD": (TEST_QUARTER,), **TRAINING_QUARTERS}
 MAX_JOB_BARS = 6
 
 
@@ -51,7 +47,7 @@ class Row:
     tp_pct: float | None
     fp_pct: float | None
     bfd_pct: float | None
-    label_hours: float
+    label_hours: float | None  # None: not known (a row of an order whose training recorded none)
     stale: bool
     by_lighting: tuple[LightingScores, ...] = ()  # empty unless the evaluation was split by lighting
     order: str | None = None  # the order that picked its training captures, when not the protocol's
@@ -72,32 +68,13 @@ def active_jobs(store: Store, limit: int = MAX_JOB_BARS) -> list[dict]:
 
 
 def qualification_rows(store: Store, env_id: int, mode: str = "paper") -> list[Row]:
-    """The latest evaluation of each model of the environment's label order on its test
-    quarter (the protocol's rows, or the active order's by labelled share), with its scores per
-    lighting when the evaluation was split."""
-    results, queue = Results(store), JobQueue(store)
-    order = store.environment(int(env_id)).label_order
-    names = table_rows_of(order)
-    models: dict[int, ModelRecord] = {}
-    counts: dict[int, list[int | None]] = {}
-    found: dict[str, Row] = {}
-    for e in results.evaluations(environment_id=int(env_id), mode=mode):
-        if e.model_id not in models:
-            models[e.model_id] = results.model(e.model_id)
-        model = models[e.model_id]
-        name = model.row_name
-        if name not in names or picked_by(name, order) != picked_by(name, model.label_order):
-            continue
-        if ordered_row(name, order):  # its captures are no quarters: the hours its training recorded
-            hours, shown_order = model.label_hours or 0.0, order
-        else:
-            hours, shown_order = store.label_hours(env_id, ROW_QUARTERS[name]), None
-        if model.id not in counts:  # what its training job says of self-training, read once a model
-            trained = queue.find(model.job_id) if model.job_id is not None else None
-            counts[model.id] = [((trained and trained.result) or {}).get(key) for key in SELF_TRAINING_COUNTS]
-        found[name] = Row(name, e.ap_closed, e.ap_open, e.tp_pct, e.fp_pct, e.bfd_pct, hours, e.stale,
-                          _by_lighting((e.result or {}).get("by_tag") or {}), shown_order, *counts[model.id])
-    return [found[n] for n in names if n in found]
+    """The rows of the environment's qualification table, as `doorqual report` has them
+    (app.report.qualification_table: the same evaluation of each row, the same label hours),
+    with the scores per lighting when the evaluation was split."""
+    return [Row(r["name"], r["ap"]["closed"], r["ap"]["open"], r["tp_pct"], r["fp_pct"], r["bfd_pct"],
+                r["label_hours"], r["stale"], _by_lighting(r.get("by_tag") or {}), r.get("order"),
+                *(r.get(key) for key in SELF_TRAINING_COUNTS))
+            for r in qualification_table(store, int(env_id), mode=mode)["rows"]]
 
 
 def table_markdown(rows: list[Row]) -> str:
@@ -111,7 +88,7 @@ def table_markdown(rows: list[Row]) -> str:
         lines.append("| " + " | ".join([
             name, _pct(r.ap_closed), _delta(r.ap_closed, previous and previous.ap_closed),
             _pct(r.ap_open), _delta(r.ap_open, previous and previous.ap_open),
-            _num(r.tp_pct), _num(r.fp_pct), _num(r.bfd_pct), f"{r.label_hours:.2f}"]) + " |")
+            _num(r.tp_pct), _num(r.fp_pct), _num(r.bfd_pct), _num(r.label_hours, 2)]) + " |")
         previous = r
     if any(r.name == "QD100" for r in rows):
         lines.append("\n¹ QD100 trains on the test quarter too: it has no honest test set.")
@@ -122,7 +99,8 @@ def table_markdown(rows: list[Row]) -> str:
 
 
 def _by_lighting(by_tag: dict) -> tuple[LightingScores, ...]:
-    """A stored paper-mode "by_tag" ({lighting: scores}) as LightingScores, in its order."""
+    """A table row's "by_tag" ({lighting: scores}, models.protocol.tag_scores) as LightingScores,
+    in its order."""
     found = []
     for lighting, scores in by_tag.items():
         ap = scores.get("ap") or {}
@@ -264,14 +242,12 @@ def _job_line(job: dict) -> str:
 
 
 def _pct(value: float | None) -> str:
-    return "–" if value is None else f"{100 * value:.1f}"
+    return percent(value, digits=1, missing="–")
 
 
-def _num(value: float | None) -> str:
-    return "–" if value is None else f"{value:.1f}"
+def _num(value: float | None, digits: int = 1) -> str:
+    return percent(value, scale=1, digits=digits, missing="–")
 
 
 def _delta(value: float | None, before: float | None) -> str:
-    if value is None or before is None:
-        return ""
-    return f"{100 * (value - before):+.1f}"
+    return "" if value is None or before is None else percent(value - before, digits=1, signed=True)

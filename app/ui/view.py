@@ -10,7 +10,8 @@ import asyncio
 import html
 import logging
 import re
-from typing import TYPE_CHECKING
+from concurrent.futures import Executor
+from typing import Protocol
 
 import viser
 
@@ -20,11 +21,10 @@ from app.ui.keys import HELP_MARKDOWN, KEYMAP
 from app.ui.mapview import MapView
 from app.triggers import share_progress
 from app.ui.session import QUARTER_ORDER, LabelSession
+from app.ui.suggestions import Suggester
 from labeling import DoorStatus
+from storage import Store
 from vocabulary import ACTIVE, ORDERED_ROWS, PROTOCOL, TEST_QUARTER, TRAINING_QUARTERS
-
-if TYPE_CHECKING:
-    from app.ui.server import UI
 
 log = logging.getLogger(__name__)
 
@@ -45,10 +45,20 @@ def quarter_trigger(quarter: int) -> str:
     return f"{row}: fine-tune on {which}, evaluate on quarter {TEST_QUARTER}"
 
 
+class RunningUI(Protocol):
+    """What a tab's view takes from the running UI (app.ui.server.UI, which imports this module)."""
+
+    server: viser.ViserServer
+    store: Store
+    suggester: Suggester
+    default_environment: str | None
+    writer: Executor
+
+
 class ClientView:
     """The UI of one connected browser tab (a reload is a new tab: state lives in the store)."""
 
-    def __init__(self, ui: "UI", client: viser.ClientHandle) -> None:
+    def __init__(self, ui: "RunningUI", client: viser.ClientHandle) -> None:
         self.ui, self.client, self.store = ui, client, ui.store
         self.loop: asyncio.AbstractEventLoop = ui.server.get_event_loop()
         self.session: LabelSession | None = None
