@@ -1,7 +1,7 @@
 """Benchmark: the `small` qualified-detector recipe against the paper's, on a held-out building.
 
     .venv/bin/python -m bench.qd_recipe [--dataset datasets/sim-v2/building_09] [--model CKPT]
-                                        [--recipes paper-qd,small-qd,small-qd-20] [--threads T]
+                                        [--recipes paper-qd small-qd small-qd-20] [--threads T]
 
 The `small` config may use a faster recipe than the paper's only where it reaches at least
 the same AP. Here each recipe fine-tunes the same general detector (default: the shipped
@@ -14,7 +14,10 @@ GD's own row comes first. Recipes:
 - paper-qd: the paper's released code (batch 1, AdamW 1e-5 / backbone 1e-6, constant, 40
   epochs, stem frozen, its scale augmentation up to 576 x 800);
 - small-qd: `models.recipes.SMALL_QUALIFIED` (what `qualify` and the worker use for `small`);
-- small-qd-N: the same with N epochs (a cheaper candidate).
+  lite0-qd: `models.recipes.LITE0_QUALIFIED` (the same for `lite0`), or any recipe named in
+  `models.recipes.NAMED`;
+- NAME-N: that recipe with N epochs (a cheaper candidate); NAME-N:JSON (or NAME:JSON) with the
+  fields of the JSON object changed too, e.g. `lite0-qd-20:{"frozen_stride": 32}`.
 
 The building comes from `doorqual simulate` (datasets/ is not in git): the default is
 building 9 of `doorqual simulate --out datasets/sim-v2 --buildings 10 --seed 0`, held out of
@@ -36,22 +39,28 @@ from app.datasets import coco_quarters
 from bench._common import machine
 from models import Detector
 from models.protocol import evaluate_on_test, fine_tune
-from models.recipes import SMALL_QUALIFIED, Recipe
+from models.recipes import NAMED, Recipe
 from models.weights import shipped_general_path
 
 
 DEFAULT_DATASET = Path("datasets/sim-v2/building_09")
 
 
-def recipe_named(name: str) -> Recipe:
-    if name == "paper-qd":
-        return Recipe(name="paper-qd", epochs=40)
-    if name == "small-qd":
-        return SMALL_QUALIFIED
+def recipe_named(spec: str) -> Recipe:
+    """NAME, NAME-N (N epochs) or either with :JSON (fields changed), NAME in models.recipes.NAMED."""
+    name, _, changes = spec.partition(":")
     prefix, _, epochs = name.rpartition("-")
-    if prefix == "small-qd" and epochs.isdigit():
-        return SMALL_QUALIFIED.with_(name=name, epochs=int(epochs))
-    sys.exit(f"unknown recipe {name!r}; use paper-qd, small-qd or small-qd-N (N epochs)")
+    if name in NAMED:
+        recipe = NAMED[name]
+    elif prefix in NAMED and epochs.isdigit():
+        recipe = NAMED[prefix].with_(epochs=int(epochs))
+    else:
+        sys.exit(f"unknown recipe {name!r}; use one of {', '.join(sorted(NAMED))}, or NAME-N for N epochs")
+    try:
+        fields = json.loads(changes) if changes else {}
+    except json.JSONDecodeError as error:
+        sys.exit(f"{spec!r}: the part after ':' must be a JSON object of recipe fields ({error})")
+    return Recipe.from_dict({**recipe.to_dict(), **fields, "name": spec})
 
 
 def scores(evaluation: dict) -> dict:
@@ -79,7 +88,7 @@ def run(args: argparse.Namespace, folder: Path) -> None:
     if not (folder / "annotations.json").is_file():
         sys.exit(f"{folder} is not a COCO folder (no annotations.json); give a building folder that "
                  "`doorqual simulate` wrote")
-    recipes = [recipe_named(name) for name in args.recipes.split(",")]
+    recipes = [recipe_named(spec) for arg in args.recipes for spec in (arg.split(",") if "{" not in arg else [arg])]
     if args.threads:
         torch.set_num_threads(args.threads)
     model = Path(args.model) if args.model else shipped_general_path()
@@ -100,7 +109,7 @@ def run(args: argparse.Namespace, folder: Path) -> None:
         per_150 = wall / 60 / len(train) * 150
         results[recipe.name] = {"ap": ap, "wall_min": wall / 60, "cpu_min": cpu / 60,
                                 "min_per_150": per_150, "recipe": recipe.to_dict()}
-        print(line(recipe.name, ap, f"{wall / 60:5.1f} min ({cpu / 60:5.1f} CPU), {per_150:4.1f}/150"))
+        print(line(recipe.name[:14], ap, f"{wall / 60:5.1f} min ({cpu / 60:5.1f} CPU), {per_150:4.1f}/150"))
     if "paper-qd" in results:
         base = results["paper-qd"]["ap"]["standard"]
         for name, result in results.items():
@@ -116,7 +125,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--dataset", default=None, help=f"COCO folder (default {DEFAULT_DATASET})")
     parser.add_argument("--model", default=None, help="general detector (default: the shipped one)")
-    parser.add_argument("--recipes", default="paper-qd,small-qd,small-qd-20")
+    parser.add_argument("--recipes", nargs="+", default=["paper-qd", "small-qd", "small-qd-20"])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=None)
     parser.add_argument("--json", metavar="FILE", help="also write the figures here")

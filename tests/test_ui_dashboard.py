@@ -15,6 +15,14 @@ def store(tmp_path):
     return s
 
 
+def checkpoint_file(store):
+    """A model file the rows can point at (the table reads only its records)."""
+    path = store.data_dir / "models" / "m.pt"
+    path.parent.mkdir(exist_ok=True)
+    path.write_bytes(b"checkpoint bytes")
+    return path
+
+
 def scores(closed, opened, mode="paper"):
     return {"mode": mode, "ap": {"closed": closed, "open": opened}, "tp": 8, "fp": 1, "bfd": 2,
             "gt": 10, "tp_pct": 80.0, "fp_pct": 10.0, "bfd_pct": 20.0, "iou": 0.5, "rho_c": 0.75}
@@ -33,9 +41,7 @@ def test_rows_table_plot_and_deployed_model(store, tmp_path):
     assert dashboard.qualification_rows(store, env.id) == []
     assert "No evaluation yet" in dashboard.table_markdown([])
     assert dashboard.deployed_model(store, env.id) is None
-    ckpt = store.data_dir / "models" / "m.pt"
-    ckpt.parent.mkdir(exist_ok=True)
-    ckpt.write_bytes(b"checkpoint bytes")
+    ckpt = checkpoint_file(store)
     gd = results.add_model("general", ckpt)
     evaluated(results, gd, env, 0.40, 0.50)
     qd = results.add_model("qualified", ckpt, environment_id=env.id, fraction=25, parent_id=gd.id)
@@ -68,9 +74,7 @@ def test_rows_by_lighting_when_the_evaluation_was_split(store, tmp_path):
 
     env = store.environments()[0]
     results = Results(store)
-    ckpt = store.data_dir / "models" / "m.pt"
-    ckpt.parent.mkdir(exist_ok=True)
-    ckpt.write_bytes(b"checkpoint bytes")
+    ckpt = checkpoint_file(store)
     gd = results.add_model("general", ckpt)
     truth = {0: [(10, 10, 40, 90, 0)], 1: [(10, 10, 40, 90, 0), (60, 10, 90, 90, 1)]}
     predictions = {0: [(10, 10, 40, 90, 0, 0.9)], 1: [(10, 10, 40, 90, 0, 0.9), (100, 10, 130, 90, 1, 0.9)]}
@@ -115,9 +119,7 @@ def test_dashboard_and_report_show_the_same_rows_and_hours(store, jpeg):
 
     env = store.environments()[0]
     results = Results(store)
-    ckpt = store.data_dir / "models" / "m.pt"
-    ckpt.parent.mkdir(exist_ok=True)
-    ckpt.write_bytes(b"checkpoint bytes")
+    ckpt = checkpoint_file(store)
     for i in range(8):  # labelling time in every quarter, so a row's hours are not all zero
         capture = store.add_capture(env.id, jpeg(seed=i))
         store.save_boxes(capture.id, [Box(10, 10, 50, 90, 0)], author="ana", base_version=0)

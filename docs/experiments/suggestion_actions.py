@@ -1,8 +1,9 @@
-"""Experiment: how many clicks and keys the suggestions save, over the whole demo building.
+"""Experiment: how many clicks and keys the suggestions save, over the whole demo building or
+any COCO folder (the real validation photos, say).
 
-    .venv/bin/python docs/experiments/suggestion_actions.py [MODEL] [SIM_DIR]
+    .venv/bin/python docs/experiments/suggestion_actions.py [--model CKPT] [--coco DIR | --sim-dir DIR]
 
-Simulates the e2e tests' demo building (`app.demo`: building 100, seed 100, spacing 2.0, camera
+Without --coco it simulates the e2e tests' demo building (`app.demo`: building 100, seed 100, spacing 2.0, camera
 height 0.7; kept in SIM_DIR, default /tmp/doorqual-demo-sim), runs MODEL (default the shipped
 general detector) on every capture, keeps what the canvas would show (`shown_suggestions`) and
 sorts it the way the scripted technician of tests/e2e/test_ui_technician.py does
@@ -14,6 +15,7 @@ suggestions an Alt+click per wrong status, a drag per corner fitted, 3 per door 
 Shift+Enter (after a click + X on each suggestion that is no door) or a click per good one and N.
 The last line is the floor: a detector that is right on every door.
 """
+import argparse
 import json
 import os
 import sys
@@ -38,7 +40,7 @@ def actions_with(proposals, truth, plane) -> tuple[int, dict]:
                        not_a_door=len(junk))
 
 
-def main(model=None, sim_dir="/tmp/doorqual-demo-sim"):
+def main(model=None, sim_dir="/tmp/doorqual-demo-sim", coco_dir=None):
     import torch
     from PIL import Image
 
@@ -53,8 +55,8 @@ def main(model=None, sim_dir="/tmp/doorqual-demo-sim"):
     from storage.records import Suggestion
 
     torch.set_num_threads(1)
-    folder = Path(sim_dir) / f"building_{DEMO_BUILDING:02d}"
-    if not (folder / "annotations.json").exists():
+    folder = Path(coco_dir) if coco_dir else Path(sim_dir) / f"building_{DEMO_BUILDING:02d}"
+    if not coco_dir and not (folder / "annotations.json").exists():
         simulate(Path(sim_dir), buildings=1, seed=DEMO_SEED, spacing=2.0, heights=(0.7,),
                  first_building=DEMO_BUILDING)
     coco = json.loads((folder / "annotations.json").read_text())
@@ -68,7 +70,8 @@ def main(model=None, sim_dir="/tmp/doorqual-demo-sim"):
                              for d in detector.predict(rgb)]
     n, n_doors = len(doors), sum(map(len, doors.values()))
     scratch = sum(1 + 3 * len(d) for d in doors.values())
-    print(f"{model or 'shipped general detector'} on demo building {DEMO_BUILDING}: {n} captures, {n_doors} doors;"
+    where = coco_dir or f"demo building {DEMO_BUILDING}"
+    print(f"{model or 'shipped general detector'} on {where}: {n} captures, {n_doors} doors;"
           f" from scratch {scratch / n:.2f} actions per capture")
     for min_score in (0.3, 0.5, 0.7, 0.9):
         sorts: dict[str, int] = {}
@@ -85,4 +88,9 @@ def main(model=None, sim_dir="/tmp/doorqual-demo-sim"):
 
 
 if __name__ == "__main__":
-    main(*sys.argv[1:])
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--model", help="checkpoint (default: the shipped general detector)")
+    parser.add_argument("--coco", help="a COCO folder to label instead of the demo building")
+    parser.add_argument("--sim-dir", default="/tmp/doorqual-demo-sim", help="where the demo building is kept")
+    args = parser.parse_args()
+    main(args.model, args.sim_dir, args.coco)
