@@ -22,9 +22,6 @@ if TYPE_CHECKING:
     from models.train import Progress
 
 TRAINING_SHARE = 0.9  # of a qualify job's progress bar; evaluation is the rest
-# What a self-trained model records (and its job's result): the captures given pseudo-labels,
-# of the other training captures offered.
-SELF_TRAINING_COUNTS = ("pseudo_images", "unlabelled_images")
 
 
 @dataclass(frozen=True)
@@ -93,16 +90,13 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
     resumed from there), then evaluate it on `test`. Returns (the qualified detector, its
     evaluation).
 
-    With `unlabelled` captures and a recipe whose `pseudo_share` is above 0, it is self-training:
-    a teacher fine-tuned from `parent` on `training` alone (in workdir/teacher), whose confident
-    detections of `unlabelled` become pseudo-labels (models.pseudo_labels), then a student on
-    `training` with them (in workdir/student), fine-tuned from `parent` or, with the recipe's
-    `pseudo_student` "teacher", from the teacher; with `pseudo_rounds` above 1 that student is
-    the next round's teacher (workdir/student2, ...). The last student is the qualified detector."""
+    With `unlabelled` captures and a recipe whose `pseudo_share` is above 0, it is
+    models.self_training.self_train (a teacher in workdir/teacher, students in workdir/student,
+    student2, ...), whose last student is the qualified detector."""
     from models.protocol import fine_tune
-    from models.pseudo_labels import check_student, pseudo_samples, student_start
+    from models.self_training import self_train, self_trains
 
-    def relay(start: float, share: float, folder: str) -> Callable[[Progress], None]:
+    def relay(folder: str, start: float, share: float) -> Callable[[Progress], None]:
         """Progress of one fine-tuning that is `share` of the training, after `start` of it."""
         checkpoint, after = (f"{folder}/last.pt" if folder else "last.pt"), 1 - start - share
 
@@ -116,31 +110,13 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
                         checkpointed=progress.epoch_done, checkpoint=checkpoint))
         return on_progress
 
-    def tune(start_from: Detector, pseudo_labelled: list[Sample], run_recipe: Recipe, folder: str, start: float,
-             share: float) -> Detector:
-        return fine_tune(start_from, training, run_recipe, workdir / folder, callback=relay(start, share, folder),
-                         threads=threads, seed=seed, device=device, pseudo=pseudo_labelled)
-
-    if recipe.pseudo_share > 0 and unlabelled:
-        # A student's epochs take 1 / (1 - pseudo_share) times the teacher's steps.
-        work = [1.0] + [1 / (1 - recipe.pseudo_share)] * recipe.pseudo_rounds
-        starts = [sum(work[:k]) / sum(work) for k in range(len(work))]
-        check_student(recipe.pseudo_student)  # before the teacher's minutes, not after
-        detector = tune(parent, [], recipe.with_(pseudo_share=0.0), "teacher", 0.0, work[0] / sum(work))
-        for k in range(1, len(work)):
-            pseudo = pseudo_samples(detector, unlabelled, min_score=recipe.pseudo_min_score,
-                                    rule=recipe.pseudo_rule)
-            detector = tune(student_start(recipe.pseudo_student, parent, detector), pseudo, recipe,
-                            student_folder(k), starts[k], work[k] / sum(work))
-        detector.meta.update(dict(zip(SELF_TRAINING_COUNTS, (len(pseudo), len(unlabelled)))))
+    if self_trains(recipe, unlabelled):
+        detector = self_train(parent, training, unlabelled, recipe, workdir, stage_callback=relay, threads=threads,
+                              seed=seed, device=device)
     else:
-        detector = tune(parent, [], recipe, "", 0.0, 1.0)
+        detector = fine_tune(parent, training, recipe, workdir, callback=relay("", 0.0, 1.0), threads=threads,
+                             seed=seed, device=device)
     return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report, tags=tags)
-
-
-def student_folder(round_: int) -> str:
-    """Where round `round_` (1, 2, ...) of self-training keeps its checkpoints in a job's work directory."""
-    return "student" if round_ == 1 else f"student{round_}"
 
 
 class LocalCompute:

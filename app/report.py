@@ -25,11 +25,11 @@ from pathlib import Path
 from typing import Any
 
 from app.errors import UsageError
-from app.job_compute import SELF_TRAINING_COUNTS
 from labeling.importer import AUTHOR as IMPORT_AUTHOR
 from models import metrics
 from models.protocol import (TABLE_ROWS, format_by_tag, format_table, fraction, ordered_row, row_label, table,
                              table_rows_of)
+from models.self_training import SELF_TRAINING_COUNTS
 from storage.quarters import QUARTERS, TEST_QUARTER
 from storage.queue import JobQueue
 from storage.records import TechnicianWork

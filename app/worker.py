@@ -46,7 +46,7 @@ import torch
 
 from app.datasets import environment_lighting, environment_samples, lighting_tags
 from app.errors import UsageError
-from app.job_compute import SELF_TRAINING_COUNTS, EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
+from app.job_compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.settings import WorkerSettings, general_checkpoint
 from app.triggers import (FRACTION_QUARTERS, Triggers, picks_captures, training_fingerprint,
                           training_label_hours, training_samples, unlabelled_samples)
@@ -54,6 +54,7 @@ from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
 from models import checkpoint
 from models.recipes import Recipe, qualified_recipe
+from models.self_training import SELF_TRAINING_COUNTS
 from models.train import Stop
 from storage import Store, StoreError
 from storage.quarters import TEST_QUARTER

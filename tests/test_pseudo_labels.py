@@ -172,6 +172,23 @@ def test_a_student_starts_from_the_weights_the_recipe_names(tmp_path, student):
     assert not all(torch.equal(a, b) for a, b in zip(weights(made), weights(other)))
 
 
+def test_a_given_teacher_is_the_first_rounds_teacher(tmp_path):
+    # The experiments hand self_train a kept teacher; the worker's job trains its own: one path.
+    from app.job_compute import qualify_samples
+    from models.self_training import self_train
+
+    general, labelled = tiny_general(), [scene(i) for i in range(4)]
+    others, test = [scene(20 + i) for i in range(4)], [scene(30)]
+    recipe = TINY.with_(epochs=2, batch_size=2, pseudo_share=0.5, pseudo_min_score=0.0, pseudo_student="teacher")
+    made, _ = qualify_samples(general, labelled, test, recipe, tmp_path / "job", seed=0, threads=1,
+                              report=lambda step: None, unlabelled=others)
+    teacher = fine_tune(general, labelled, recipe.with_(pseudo_share=0.0), tmp_path / "kept")
+    given = self_train(general, labelled, others, recipe, tmp_path / "experiment", teacher=teacher)
+    assert all(torch.equal(a, b) for a, b in zip(weights(made), weights(given)))
+    assert not (tmp_path / "experiment" / "teacher").exists()
+    assert given.meta["pseudo_images"] == made.meta["pseudo_images"] and given.meta["pseudo_boxes"] >= 0
+
+
 def test_an_unknown_student_is_refused_before_any_training(tmp_path):
     from app.job_compute import qualify_samples
 

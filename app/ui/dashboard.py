@@ -16,9 +16,9 @@ import numpy as np
 import viser
 
 from app import deployment
-from app.job_compute import SELF_TRAINING_COUNTS
 from app.report import qualification_table, self_training_text, technicians
 from models.protocol import fraction, percent, table_rows_of  # noqa: F401  (table_rows_of: the rows of an order)
+from models.self_training import SELF_TRAINING_COUNTS
 from storage import Store
 from storage.queue import JobQueue
 from storage.records import TechnicianWork
@@ -52,7 +52,7 @@ class Row:
     by_lighting: tuple[LightingScores, ...] = ()  # empty unless the evaluation was split by lighting
     order: str | None = None  # the order that picked its training captures, when not the protocol's
     pseudo_images: int | None = None      # self-trained: the other training captures pseudo-labelled,
-    unlabelled_images: int | None = None  # of those offered (app.job_compute.SELF_TRAINING_COUNTS)
+    unlabelled_images: int | None = None  # of those offered (models.self_training.SELF_TRAINING_COUNTS)
 
     @property
     def label(self) -> str:

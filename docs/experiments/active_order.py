@@ -236,10 +236,11 @@ class Run:
         """GD fine-tuned on `chosen` (given in the protocol's order, so equal sets give equal
         models) and scored on the test quarter; kept by the set, shared between orders. With
         `teacher` (a kept fit on the same captures), the other training captures are added as
-        that model's pseudo-labels (models.pseudo_labels) at the --pseudo settings."""
+        that model's pseudo-labels at the --pseudo settings: one round of the worker's
+        self-training (models.self_training), the kept fit as its teacher."""
         from models import Detector
         from models.protocol import fine_tune
-        from models.pseudo_labels import pseudo_samples, student_start
+        from models.self_training import self_train
 
         ordered = sorted(chosen, key=building.pool.index)
         names = [Path(building.samples[i].image).name for i in ordered]
@@ -261,22 +262,22 @@ class Run:
         scores, weights = place / f"fit-{key}.json", place / f"fit-{key}.pt"
         if not scores.is_file():
             started = time.monotonic()
+            labelled = [building.samples[i] for i in ordered]
+            print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures ({recipe.epochs} epochs)"
+                  + (f", self-trained by fit {teacher}" if teacher else ""), flush=True)
             if teacher:
                 taken = set(chosen)
                 rest = [building.samples[i] for i in building.pool if i not in taken]
-                model = Detector.load(place / f"fit-{teacher}.pt").to(self.args.device)
-                pseudo = pseudo_samples(model, rest, min_score=recipe.pseudo_min_score, rule=recipe.pseudo_rule)
-            print(f"  {building.name} seed {seed}: fine-tuning on {len(ordered)} captures "
-                  f"({recipe.epochs} epochs)" + (f" and {len(pseudo)} pseudo-labelled ones" if teacher else ""),
-                  flush=True)
-            start = student_start(recipe.pseudo_student, self.general, model) if teacher else self.general
-            detector = fine_tune(start, [building.samples[i] for i in ordered], recipe,
-                                 place / f"work-{key}", threads=self.args.threads, seed=seed, device=self.args.device,
-                                 pseudo=pseudo)
+                detector = self_train(self.general, labelled, rest, recipe.with_(pseudo_rounds=1), place / f"work-{key}",
+                                      teacher=Detector.load(place / f"fit-{teacher}.pt").to(self.args.device),
+                                      threads=self.args.threads, seed=seed, device=self.args.device)
+            else:
+                detector = fine_tune(self.general, labelled, recipe, place / f"work-{key}", threads=self.args.threads,
+                                     seed=seed, device=self.args.device)
             minutes = (time.monotonic() - started) / 60
             detector.save(weights, {"train_images": len(ordered)})
             shutil.rmtree(place / f"work-{key}", ignore_errors=True)  # epoch checkpoints: the weights are kept
-            extra = {"pseudo_images": len(pseudo), "pseudo_boxes": int(sum(len(s.labels) for s in pseudo))} if teacher else {}
+            extra = {k: detector.meta[k] for k in ("pseudo_images", "pseudo_boxes")} if teacher else {}
             scores.write_text(json.dumps({**self.evaluate(detector, building), "train_minutes": round(minutes, 2),
                                           **extra}, indent=1))
         return {"fit": key, "train_images": len(ordered), **json.loads(scores.read_text())}
