@@ -74,18 +74,18 @@ def test_the_parser_has_the_commands_this_test_walks():
 @pytest.mark.parametrize("path", COMMANDS, ids=" ".join)
 def test_every_command_is_documented(path):
     assert phrase(path).search(documentation()), (
-        f"`doorqual {' '.join(path)}` appears in neither README.md nor docs/*.md: add it to the "
-        "README's command reference")
+        f"`doorqual {' '.join(path)}` appears in neither README.md nor docs/*.md: add it to "
+        "docs/commands.md")
 
 
 @pytest.mark.parametrize("path,option", OPTIONS, ids=lambda v: " ".join(v) if isinstance(v, tuple) else v)
 def test_every_option_is_documented_with_its_command(path, option):
-    """The option is written in a paragraph or code lines that name its command, as the
-    README's command reference lists each command with all its options."""
+    """The option is written in a paragraph or code lines that name its command, as
+    the command reference (docs/commands.md) lists each command with all its options."""
     command = phrase(path)
     assert any(command.search(block) and flag(option).search(block) for block in blocks()), (
         f"`doorqual {' '.join(path)} {option}` is not documented: list {option} beside "
-        f"`doorqual {' '.join(path)}` in the README's command reference (and say what it does "
+        f"`doorqual {' '.join(path)}` in docs/commands.md (and say what it does "
         "there or in docs/)")
 
 
