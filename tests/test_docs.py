@@ -117,3 +117,29 @@ def test_pages_state_rules_instead_of_pointing_outside_the_repository(page):
     assert "DESIGN.md" not in text, f"{page.name} points to DESIGN.md, which is not in the repository"
     issue = re.search(r"\bissues?\s*#?\d+|(?<![\w&/])#\d+\b", text, re.IGNORECASE)
     assert issue is None, f"{page.name} points to an issue by number: {issue.group(0)!r}"
+
+
+def named_interfaces() -> list[str]:
+    """The dotted names docs/internal-interfaces.md gives with their package: `models.protocol.fine_tune(`."""
+    text = (ROOT / "docs" / "internal-interfaces.md").read_text(encoding="utf-8")
+    packages = "app|storage|labeling|models|sim|vocabulary"
+    found = re.findall(rf"`((?:{packages})(?:\.[A-Za-z_]\w*)+)[`(\[]", text)
+    files = ("py", "md", "json", "jsonl", "png", "csv", "pt", "onnx", "yaml")  # `models.py` is a file name
+    return sorted({name for name in found if name.rsplit(".", 1)[-1] not in files})
+
+
+@pytest.mark.parametrize("name", named_interfaces())
+def test_the_interfaces_page_names_only_what_exists(name):
+    import importlib
+
+    parts = name.split(".")
+    for cut in range(len(parts), 0, -1):  # the longest importable module, then attributes
+        try:
+            found = importlib.import_module(".".join(parts[:cut]))
+        except ImportError:
+            continue
+        for attribute in parts[cut:]:
+            assert hasattr(found, attribute), f"docs/internal-interfaces.md names {name}, which does not exist"
+            found = getattr(found, attribute)
+        return
+    raise AssertionError(f"docs/internal-interfaces.md names {name}: no such module")
