@@ -20,13 +20,6 @@ they are, on the map, from what is labelled already:
   by uncertainty alone (and by capture id while u does not count, below). `rank(...,
   coverage="facility")` values coverage another way, for measuring (COVERAGES below).
 
-`rank(..., seek=status)` also seeks doors of one status, for measuring: each value is scaled by
-SEEK_FLOOR + (1 - SEEK_FLOOR) * p(c), p(c) = 1 - prod(1 - score) over the model's detections
-of that status in c, the chance that c shows such a door. Seeking whichever status had fewer
-labelled doors so far (`rarer_status`) labelled a quarter more open doors for the same 15 %,
-scored a little higher on one held-out building and far lower on the other (bench/README.md),
-so the app does not seek.
-
 Until COVERAGE_FIRST_SHARE % of the building's training captures are labelled, the weight of u is
 0: with so few labels, a ranking by coverage alone taught the model more than one that also
 chased its uncertain captures (probably the odd views, which a few labels cannot generalise
@@ -45,7 +38,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.classes import STATUSES
 from models.protocol import share_size
 from storage.quarters import TEST_QUARTER
 from storage.records import Capture
@@ -60,37 +52,16 @@ NO_POSE_COVERAGE = 0.5
 COVERAGES = ("nearest", "facility")
 COVERAGE = "nearest"
 COVER_METRES = 3.0
-# A capture the model sees no door of the sought status in keeps this share of its value.
-SEEK_FLOOR = 0.1
 
 
 @dataclass(frozen=True)
 class Candidate:
-    """An unlabelled training capture: its pose on the map (None without one), the uncertainty
-    U of the latest model's detections on it (None when no model has looked) and, for `rank`'s
-    `seek`, per status the chance that it shows a door of that status (`status_presence`)."""
+    """An unlabelled training capture: its pose on the map (None without one) and the
+    uncertainty U of the latest model's detections on it (None when no model has looked)."""
 
     capture_id: int
     pose: tuple[float, float, float] | None
     uncertainty: float | None
-    status_presence: tuple[float, ...] | None = None
-
-
-def status_presence(detections: Iterable[tuple[int, float]]) -> tuple[float, ...]:
-    """Per status, the chance that a capture shows a door of it: 1 - prod(1 - score) over the
-    model's (status, score) detections of that status."""
-    missing = [1.0] * len(STATUSES)
-    for status, score in detections:
-        missing[int(status)] *= 1.0 - min(max(float(score), 0.0), 1.0)
-    return tuple(1.0 - m for m in missing)
-
-
-def rarer_status(labelled_doors: Sequence[int]) -> int | None:
-    """The status with fewer labelled doors in the training captures so far (`labelled_doors`:
-    a count per status), the one the ranking seeks; None while they are level."""
-    fewest = min(labelled_doors)
-    rarest = [status for status, count in enumerate(labelled_doors) if count == fewest]
-    return rarest[0] if len(rarest) == 1 else None
 
 
 def uncertainty_weight(labelled: int, training: int) -> float:
@@ -120,16 +91,12 @@ def pose_distances(poses: np.ndarray, others: np.ndarray) -> np.ndarray:
 
 
 def rank(candidates: Sequence[Candidate], labelled_poses: Sequence[tuple[float, float, float]] = (), *,
-         greedy: int | None = None, weight: float = UNCERTAINTY_WEIGHT, coverage: str = COVERAGE,
-         seek: int | None = None) -> list[int]:
+         greedy: int | None = None, weight: float = UNCERTAINTY_WEIGHT, coverage: str = COVERAGE) -> list[int]:
     """The candidates' capture ids, the one to label first first (see the module's formula).
 
     `labelled_poses`: the poses of the training captures labelled so far. The first `greedy`
     places (all when None) are picked one by one, each counted as labelled before the next is
     valued; the rest follow by their value after those picks. Ties keep the candidates' order.
-    `seek`: a status (`rarer_status`) whose doors are sought: each value is scaled by
-    SEEK_FLOOR + (1 - SEEK_FLOOR) * the candidate's chance of showing one (a candidate no model
-    has looked at gets the mean chance).
     """
     n = len(candidates)
     if n == 0:
@@ -138,12 +105,6 @@ def rank(candidates: Sequence[Candidate], labelled_poses: Sequence[tuple[float, 
     neutral = float(np.mean(known)) if known else 0.0
     u = np.array([neutral if c.uncertainty is None else float(c.uncertainty) for c in candidates])
     u = u / u.max() if u.max() > 0 else np.zeros(n)
-    sought = np.ones(n)
-    if seek is not None:
-        chances = [c.status_presence[seek] if c.status_presence is not None else None for c in candidates]
-        seen = [p for p in chances if p is not None]
-        mean = float(np.mean(seen)) if seen else 0.0
-        sought = SEEK_FLOOR + (1.0 - SEEK_FLOOR) * np.array([mean if p is None else p for p in chances])
     posed = np.array([c.pose is not None for c in candidates])
     poses = np.array([c.pose if c.pose is not None else (0.0, 0.0, 0.0) for c in candidates], float)
     labelled = np.asarray(list(labelled_poses), float).reshape(-1, 3)
@@ -157,14 +118,14 @@ def rank(candidates: Sequence[Candidate], labelled_poses: Sequence[tuple[float, 
     order: list[int] = []
     steps = n if greedy is None else max(0, min(int(greedy), n))
     for _ in range(steps):
-        values = sought * _values(u, nearest, posed, remaining, weight, between)
+        values = _values(u, nearest, posed, remaining, weight, between)
         best = int(np.argmax(np.where(remaining, values, -np.inf)))
         order.append(best)
         remaining[best] = False
         if posed[best]:
             nearest = np.minimum(nearest, pose_distances(poses, poses[best:best + 1])[:, 0])
     if remaining.any():
-        values = sought * _values(u, nearest, posed, remaining, weight, between)
+        values = _values(u, nearest, posed, remaining, weight, between)
         rest = [i for i in range(n) if remaining[i]]
         order += sorted(rest, key=lambda i: -values[i])  # stable: ties keep their order
     return [candidates[i].capture_id for i in order]

@@ -13,9 +13,8 @@ import cv2
 import numpy as np
 import pytest
 
-from app.active_order import (COVERAGE_FIRST_SHARE, SEEK_FLOOR, UNCERTAINTY_WEIGHT, YAW_METRES, Candidate,
-                              active_order, pose_distances, query_uncertainty, rank, rarer_status, status_presence,
-                              uncertainty_weight)
+from app.active_order import (COVERAGE_FIRST_SHARE, UNCERTAINTY_WEIGHT, YAW_METRES, Candidate, active_order,
+                              pose_distances, query_uncertainty, rank, uncertainty_weight)
 from app.cli import main
 from app.report import build_report, format_report
 from app.settings import WorkerSettings
@@ -100,34 +99,6 @@ def test_facility_coverage_counts_what_is_labelled():
     candidates = [Candidate(i, (x, 0.0, 0.0), 0.0) for i, x in enumerate([0.5, 10.0, 10.5, 11.0])]
     # x = 0 is labelled: 0.5 m is covered already, the three views around 10.5 m are not
     assert rank(candidates, [(0.0, 0.0, 0.0)], weight=0.0, coverage="facility")[0] == 2
-
-
-def test_status_presence_is_the_chance_of_at_least_one_door_of_each_status():
-    assert status_presence([]) == (0.0, 0.0)
-    closed, open_ = status_presence([(0, 0.5), (0, 0.5), (1, 0.9)])
-    assert closed == pytest.approx(0.75) and open_ == pytest.approx(0.9)
-
-
-def test_the_rarer_status_is_sought_and_none_while_level():
-    assert rarer_status([30, 12]) == 1 and rarer_status([3, 7]) == 0
-    assert rarer_status([0, 0]) is None and rarer_status([5, 5]) is None
-
-
-def test_seeking_a_status_prefers_the_captures_likely_to_show_one():
-    # Four views equally far from what is labelled; the model sees an open door in 2 and 4.
-    candidates = [Candidate(1, (10.0, 0.0, 0.0), 0.0, (0.9, 0.0)), Candidate(2, (0.0, 10.0, 0.0), 0.0, (0.0, 0.8)),
-                  Candidate(3, (-10.0, 0.0, 0.0), 0.0, (0.0, 0.0)), Candidate(4, (0.0, -10.0, 0.0), 0.0, (0.2, 0.6))]
-    labelled = [(0.0, 0.0, 0.0)]
-    assert rank(candidates, labelled, weight=0.0)[0] == 1                     # coverage alone: a tie, the first
-    assert rank(candidates, labelled, weight=0.0, seek=1)[:2] == [2, 4]
-    assert rank(candidates, labelled, weight=0.0, seek=0)[0] == 1
-    # No door of it anywhere: each keeps SEEK_FLOOR of its value, so coverage still orders them.
-    far = [Candidate(1, (1.0, 0.0, 0.0), 0.0, (0.0, 0.0)), Candidate(2, (9.0, 0.0, 0.0), 0.0, (0.0, 0.0))]
-    assert rank(far, labelled, weight=0.0, seek=1) == [2, 1] and 0 < SEEK_FLOOR < 1
-    # A capture no model has looked at gets the mean chance.
-    unseen = [Candidate(1, (9.0, 0.0, 0.0), 0.0, (0.0, 1.0)), Candidate(2, (10.0, 0.0, 0.0), 0.0, None),
-              Candidate(3, (10.0, 0.0, 0.0), 0.0, (0.0, 0.0))]
-    assert rank(unseen, labelled, weight=0.0, seek=1) == [1, 2, 3]
 
 
 # --- shares of the building ----------------------------------------------------------------------

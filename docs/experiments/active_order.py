@@ -4,7 +4,7 @@ random (the protocol's quarters) or in the active order (app/active_order.py).
     .venv/bin/python docs/experiments/active_order.py --general models/weights/general-small.pt \\
         [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
         [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
-        [--ranking WEIGHT:COVERAGE] [--seek] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S] \\
+        [--ranking WEIGHT:COVERAGE] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S] \\
         [--pseudo-rule R] [--pseudo-statuses yes|no] [--student-from general|teacher]] [--device auto] \\
         [--work runs/active-order] [--out FILE.json] [--table-only]
 
@@ -110,12 +110,6 @@ def load_building(name: str, folder: Path, seed: int, max_images: int | None) ->
     return Building(name, samples, poses, test, pool, quarter)
 
 
-def door_counts(labels) -> np.ndarray:
-    """[closed, open] doors among `labels` (doors without a status left out)."""
-    labels = np.asarray(labels, dtype=int)
-    return np.bincount(labels[labels >= 0], minlength=2)[:2]
-
-
 class Run:
     """The kept results of one general detector, recipe and image limit (the --work tree)."""
 
@@ -128,8 +122,7 @@ class Run:
         self.tag = f"gd{sha[:8]}-recipe{recipe_tag[:6]}-n{args.max_images or 'all'}"
         self.root = Path(args.work) / self.tag
         self.weight, self.coverage = args.ranking
-        self.seek = args.seek
-        self.active = active_name(self.weight, self.coverage) + ("-seek" if self.seek else "")
+        self.active = active_name(self.weight, self.coverage)
 
     def place(self, building: Building, seed: int) -> Path:
         path = self.root / building.name / f"seed{seed}"
@@ -177,7 +170,7 @@ class Run:
 
     def active_selection(self, building: Building, seed: int, share: int) -> list[int]:
         """The share below's captures plus those the latest model's ranking adds to complete it."""
-        from app.active_order import rank, rarer_status, uncertainty_weight
+        from app.active_order import rank, uncertainty_weight
         from models import Detector, protocol
 
         below = [s for s in SHARES if s < share]
@@ -197,17 +190,7 @@ class Run:
         candidates = self.candidates(model, building, pending)
         poses = [building.poses[i] for i in labelled if building.poses[i] is not None]
         weight = uncertainty_weight(len(labelled), len(building.pool)) if self.weight is None else self.weight
-        if not self.seek:
-            picked = rank(candidates, poses, greedy=needed, weight=weight, coverage=self.coverage)[:needed]
-        else:  # as the UI ranks again after each save, with the doors labelled so far
-            picked, left = [], list(candidates)
-            doors = sum((door_counts(building.samples[i].labels) for i in labelled), np.zeros(2, int))
-            for _ in range(needed):
-                at = rank(left, poses, greedy=1, weight=weight, coverage=self.coverage, seek=rarer_status(doors))[0]
-                picked.append(at)
-                left = [c for c in left if c.capture_id != at]
-                poses += [building.poses[at]] if building.poses[at] is not None else []
-                doors = doors + door_counts(building.samples[at].labels)
+        picked = rank(candidates, poses, greedy=needed, weight=weight, coverage=self.coverage)[:needed]
         print(f"  {building.name} seed {seed}: {self.active} QD{share} adds {len(picked)} captures ranked by "
               f"the {ranker} model", flush=True)
         return labelled + picked
@@ -216,7 +199,7 @@ class Run:
         """The pending captures as the ranking sees them: pose and the model's uncertainty."""
         from PIL import Image
 
-        from app.active_order import Candidate, query_uncertainty, status_presence
+        from app.active_order import Candidate, query_uncertainty
         from app.settings import WorkerSettings
         from app.ui.suggestions import suggestions_from
 
@@ -228,8 +211,7 @@ class Run:
             pixels = [np.asarray(Image.open(building.samples[i].image).convert("RGB")) for i in chunk]
             for i, rgb, found in zip(chunk, pixels, model.predict_batch(pixels, floor)):
                 kept = suggestions_from(found, rgb.shape[1], rgb.shape[0], None, floor)
-                out.append(Candidate(i, building.poses[i], query_uncertainty(s.score for s in kept),
-                                     status_presence((s.box.status, s.score) for s in kept)))
+                out.append(Candidate(i, building.poses[i], query_uncertainty(s.score for s in kept)))
         return out
 
     def fit(self, building: Building, seed: int, chosen: list[int], teacher: str | None = None) -> dict:
@@ -417,8 +399,6 @@ def main(argv=None) -> int:
     parser.add_argument("--max-images", type=int, default=None, help="only each dataset's first N images (a check)")
     parser.add_argument("--ranking", type=ranking, default=None, metavar="WEIGHT:COVERAGE",
                         help="the active ranking's uncertainty weight and coverage (default the app's)")
-    parser.add_argument("--seek", action="store_true",
-                        help="the active ranking also seeks doors of the status labelled less so far")
     parser.add_argument("--pseudo", type=int, nargs="?", const=1, default=0, metavar="ROUNDS",
                         help="also each order with its model's pseudo-labels of the other training captures; "
                              "ROUNDS > 1: again with the self-trained model as the teacher (default 1)")
