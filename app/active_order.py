@@ -38,7 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from models.protocol import share_size
+from models.rows import share_size
 from storage.quarters import TEST_QUARTER
 from storage.records import Capture
 

@@ -3,7 +3,7 @@
     document = build_report(store, env, mode="paper")   # what `doorqual report --json` prints
     paths = write_report(store, env, document)           # reports/<env>/report.json + 2 PNGs
 
-The table is the paper's layout (models.protocol.table): GD, QD25, QD50, QD75 (QD100 when
+The table is the paper's layout (models.table.table): GD, QD25, QD50, QD75 (QD100 when
 deployed, flagged as having no honest test set), AP per status with the increment over the row
 above, TP% / FP% / BFD% at rho_c, and the hours of labelling each row's training data cost. An
 environment labelled in the active order has its rows by labelled share instead, GD, QD15,
@@ -27,21 +27,21 @@ from typing import Any
 from app.errors import UsageError
 from labeling.importer import AUTHOR as IMPORT_AUTHOR
 from models import metrics
-from models.protocol import (TABLE_ROWS, format_by_tag, format_table, fraction, ordered_row, row_label, table,
-                             table_rows_of)
+from models.rows import fraction, ordered_row, row_label, table_rows_of
+from models.table import format_by_tag, format_table, table
 from models.self_training import SELF_TRAINING_COUNTS
 from storage.quarters import QUARTERS, TEST_QUARTER
 from storage.queue import JobQueue
 from storage.records import TechnicianWork
 from storage.results import EvaluationRecord, ModelRecord, Results
-from vocabulary import PROTOCOL, RHO_C, TEST_SPLIT
+from vocabulary import PROTOCOL, RHO_C, TABLE_ROWS, TEST_SPLIT
 
 FRACTION_OF = {row: fraction(row) for row in TABLE_ROWS}  # % of the building's data each row trains on
 
 
 def qualification_table(store, env_id: int, *, mode: str = "paper", picked=None) -> dict[str, Any]:
     """The environment's qualification table as every view shows it (`doorqual report`, the
-    API, the Dashboard, the plots): models.protocol.table(...) of `latest_rows`, plus, per row,
+    API, the Dashboard, the plots): models.table.table(...) of `latest_rows`, plus, per row,
     its model, whether it is stale and when it was evaluated ("by_tag" {lighting: scores} when
     its evaluation was split by lighting), and the self-training counts of a self-trained row.
 
@@ -162,7 +162,7 @@ def _latest_qd_sweep(picked: dict[str, tuple]) -> dict[str, Any] | None:
 # --- text and files -----------------------------------------------------------------------------
 
 def format_report(report: dict[str, Any]) -> str:
-    """The paper's layout (models.protocol.format_table) with labelling progress and staleness,
+    """The paper's layout (models.table.format_table) with labelling progress and staleness,
     the rows by lighting when the test quarter was split, and the technicians' figures."""
     quarters = report["quarters"]
     progress = ", ".join(f"q{q} {c['labelled'] + c['skipped']}/{c['total']}" for q, c in quarters.items())

@@ -24,20 +24,20 @@ from typing import Any
 from app.datasets import environment_samples
 from app.errors import UsageError
 from app.settings import WorkerSettings, general_checkpoint
-from models import protocol
+from models.rows import share_size
 from storage.errors import AlreadyExists
 from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, utc
 from storage.records import Capture
 from storage.results import ModelRecord, Results
-from vocabulary import ACTIVE, JOB_KINDS, SHARE_QUARTERS, TEST_SPLIT
+from vocabulary import ACTIVE, JOB_KINDS, ORDERED_ROWS, PROTOCOL, SHARE_QUARTERS, SHARES, TEST_SPLIT, TRAINING_QUARTERS
 
 # {training fraction (as jobs and model rows name a qualified row): the quarters it trains on}.
-FRACTION_QUARTERS = {protocol.fraction(row): quarters for row, quarters in protocol.TRAINING_QUARTERS.items()}
+FRACTION_QUARTERS = {SHARES[row]: quarters for row, quarters in TRAINING_QUARTERS.items()}
 # {order: the training fractions whose captures it picks}; QD100 (all four quarters) is the
 # same in every order, and trains on FRACTION_QUARTERS[100].
-ORDER_FRACTIONS = {order: tuple(protocol.fraction(row) for row in rows)
-                   for order, rows in protocol.ORDERED_ROWS.items()}
+ORDER_FRACTIONS = {order: tuple(SHARES[row] for row in rows)
+                   for order, rows in ORDERED_ROWS.items()}
 # Lower runs first, in the vocabulary's order of the job kinds.
 PRIORITY = {kind: rank for rank, kind in enumerate(JOB_KINDS)}
 
@@ -50,14 +50,14 @@ def label_fingerprint(store, env_id: int, quarters: tuple[int, ...]) -> str:
 
 def picks_captures(order: str, fraction: int) -> bool:
     """Whether `order` (not the protocol's quarters) picks the training captures at `fraction`."""
-    return order != protocol.PROTOCOL and fraction in ORDER_FRACTIONS.get(order, ())
+    return order != PROTOCOL and fraction in ORDER_FRACTIONS.get(order, ())
 
 
 def share_captures(store, env_id: int, fraction: int) -> list[Capture] | None:
     """The training captures the active order's row at `fraction` trains on, or None while
     that share of the building is not complete.
 
-    A share is complete when at least `models.protocol.share_size(fraction, N)` of the N
+    A share is complete when at least `models.rows.share_size(fraction, N)` of the N
     captures of the training quarters are done (labelled or skipped); the row trains on the
     first that many done, in the order they were first done (`Capture.first_done_at`, which
     later edits keep), of which the skipped are left out as in the protocol. Labelling more
@@ -65,7 +65,7 @@ def share_captures(store, env_id: int, fraction: int) -> list[Capture] | None:
     a share need one more.
     """
     training = [c for c in store.captures(env_id) if c.quarter in SHARE_QUARTERS]
-    needed = protocol.share_size(fraction, len(training))
+    needed = share_size(fraction, len(training))
     done = sorted((c for c in training if c.first_done_at is not None), key=lambda c: (c.first_done_at, c.id))
     return done[:needed] if needed and len(done) >= needed else None
 
@@ -75,12 +75,12 @@ def share_progress(store, env_id: int) -> list[tuple[int, int, int]]:
     order, smallest first (the needed count is 0 while the training quarters are empty)."""
     training = [c for c in store.captures(env_id) if c.quarter in SHARE_QUARTERS]
     done = sum(1 for c in training if c.first_done_at is not None)
-    return [(fraction, min(done, protocol.share_size(fraction, len(training))),
-             protocol.share_size(fraction, len(training))) for fraction in ORDER_FRACTIONS[ACTIVE]]
+    return [(fraction, min(done, share_size(fraction, len(training))),
+             share_size(fraction, len(training))) for fraction in ORDER_FRACTIONS[ACTIVE]]
 
 
 def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int,
-                         order: str = protocol.PROTOCOL) -> str | None:
+                         order: str = PROTOCOL) -> str | None:
     """Which labels and which general detector a qualified model at `fraction` comes from, its
     training captures picked by `order`; None when an order's share is not complete yet."""
     if not picks_captures(order, fraction):
@@ -91,7 +91,7 @@ def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int
     return f"{(general.sha256 or '')[:12]}:{order}:{store.captures_fingerprint(c.id for c in chosen)}"
 
 
-def training_samples(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> list:
+def training_samples(store, env_id: int, fraction: int, order: str = PROTOCOL) -> list:
     """The labelled captures a qualified model at `fraction` trains on, as models.Sample: its
     quarters (`environment_samples`), or the share `order` picked (empty while incomplete)."""
     if not picks_captures(order, fraction):
@@ -100,7 +100,7 @@ def training_samples(store, env_id: int, fraction: int, order: str = protocol.PR
     return [s for s in environment_samples(store, env_id, SHARE_QUARTERS) if s.image_id in chosen]
 
 
-def unlabelled_samples(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> list:
+def unlabelled_samples(store, env_id: int, fraction: int, order: str = PROTOCOL) -> list:
     """The training captures outside the row at `fraction` that a self-training fine-tune may
     pseudo-label (app.job_compute.qualify_samples), as models.Sample without boxes: for a row
     `order` picked, every capture of the training quarters it does not train on (their labels,
@@ -115,7 +115,7 @@ def unlabelled_samples(store, env_id: int, fraction: int, order: str = protocol.
             if c.quarter in SHARE_QUARTERS and c.id not in chosen and c.state != "skipped"]
 
 
-def training_label_hours(store, env_id: int, fraction: int, order: str = protocol.PROTOCOL) -> float:
+def training_label_hours(store, env_id: int, fraction: int, order: str = PROTOCOL) -> float:
     """The hours spent labelling what a qualified model at `fraction` trains on."""
     if not picks_captures(order, fraction):
         return store.label_hours(env_id, FRACTION_QUARTERS[fraction])
@@ -179,7 +179,7 @@ class Triggers:
         order = self.store.environment(env_id).label_order
         # QD100 trains on the test quarter too: only when deploying.
         fractions = sorted(f for f in FRACTION_QUARTERS if f < 100 or self.settings.deploy)
-        if order != protocol.PROTOCOL:
+        if order != PROTOCOL:
             fractions = [*ORDER_FRACTIONS[order], *(f for f in fractions if f == 100)]
         for fraction in fractions:
             if picks_captures(order, fraction):

@@ -4,7 +4,7 @@ Storage assigns each capture its quarter at ingest (`storage.quarters`: a seeded
 kept balanced as captures arrive); this module holds what labelling does with them: the order
 in which quarters are labelled (the test quarter first, then the training quarters) and the
 ingest order that makes a batch's quarters independent of the order its files came in. Which
-quarters train which row is `models.protocol.TRAINING_QUARTERS`.
+quarters train which row is `vocabulary.TRAINING_QUARTERS`.
 """
 from __future__ import annotations
 

@@ -22,7 +22,8 @@ from app.triggers import Triggers, share_captures, share_progress, training_fing
 from app.ui import dashboard
 from app.ui.session import LabelSession, protocol_order
 from app.ui.view import share_panel
-from models import protocol
+from models.rows import share_size
+from models.table import format_table, table
 from storage import Box, Store, StoreError, Suggestion
 from storage.queue import JobQueue
 from storage.results import Results
@@ -104,27 +105,27 @@ def test_facility_coverage_counts_what_is_labelled():
 # --- shares of the building ----------------------------------------------------------------------
 
 def test_share_sizes_are_of_the_training_quarters():
-    assert [protocol.share_size(s, 12) for s in (15, 25, 50, 75)] == [2, 4, 8, 12]
-    assert [protocol.share_size(s, 507) for s in (15, 25, 50, 75)] == [101, 169, 338, 507]
-    assert protocol.share_size(15, 3) == 1 and protocol.share_size(15, 0) == 0
+    assert [share_size(s, 12) for s in (15, 25, 50, 75)] == [2, 4, 8, 12]
+    assert [share_size(s, 507) for s in (15, 25, 50, 75)] == [101, 169, 338, 507]
+    assert share_size(15, 3) == 1 and share_size(15, 0) == 0
     with pytest.raises(Exception, match="percent"):
-        protocol.share_size(0, 10)
+        share_size(0, 10)
 
 
 def test_the_active_table_names_its_order_and_the_protocol_table_is_unchanged():
     evaluation = {"iou": 0.5, "rho_c": 0.75, "images": 3,
                   "paper": {"ap": {"closed": 0.5, "open": 0.4}}, "standard": {"ap": {"closed": 0.6, "open": 0.5}},
                   "robot": {"gt": 4, "tp": 3, "fp": 1, "bfd": 0, "tp_pct": 75.0, "fp_pct": 25.0, "bfd_pct": 0.0}}
-    protocol_doc = protocol.table({"GD": evaluation, "QD25": evaluation})
+    protocol_doc = table({"GD": evaluation, "QD25": evaluation})
     assert [r["name"] for r in protocol_doc["rows"]] == ["GD", "QD25"]
     assert "order" not in protocol_doc["rows"][1] and protocol_doc["rows"][1]["training_quarters"] == [1]
     with pytest.raises(Exception, match="unknown table rows"):
-        protocol.table({"QD15": evaluation})
-    active = protocol.table({"QD25": evaluation, "GD": evaluation, "QD15": evaluation}, order="active")
+        table({"QD15": evaluation})
+    active = table({"QD25": evaluation, "GD": evaluation, "QD15": evaluation}, order="active")
     assert [(r["name"], r.get("order")) for r in active["rows"]] == [("GD", None), ("QD15", "active"),
                                                                       ("QD25", "active")]
     assert active["rows"][1]["training_quarters"] is None
-    assert re.search(r"QD15 \(active\) +Closed +50", protocol.format_table(active))
+    assert re.search(r"QD15 \(active\) +Closed +50", format_table(active))
 
 
 # --- the store ----------------------------------------------------------------------------------
@@ -174,7 +175,7 @@ def test_active_order_puts_the_test_quarter_first_then_what_is_done_then_the_ran
                                        Suggestion(Box(100, 10, 160, 90, 1), 0.45)], model="gd@1")
     # Below 15 % of the 12 training captures labelled (2): coverage alone, the uncertain one
     # counts for nothing (with nothing labelled every place is as far: the first comes first).
-    assert protocol.share_size(COVERAGE_FIRST_SHARE, len(pool)) == 2
+    assert share_size(COVERAGE_FIRST_SHARE, len(pool)) == 2
     order = [c.id for c in active_order(posed, env.id)]
     assert order[:4] == test and order[4] == pool[0].id and sorted(order) == sorted(c.id for c in captures)
     # With 2 labelled, uncertainty counts: the uncertain one first, then far from it.
@@ -192,7 +193,7 @@ def test_active_order_puts_the_test_quarter_first_then_what_is_done_then_the_ran
 def test_uncertainty_counts_from_the_first_share_on():
     assert uncertainty_weight(0, 248) == uncertainty_weight(49, 248) == 0.0
     assert uncertainty_weight(50, 248) == uncertainty_weight(200, 248) == UNCERTAINTY_WEIGHT
-    assert protocol.share_size(COVERAGE_FIRST_SHARE, 248) == 50
+    assert share_size(COVERAGE_FIRST_SHARE, 248) == 50
 
 
 def test_stored_suggestions_and_marks_per_environment(posed):

@@ -12,7 +12,8 @@ import torch
 from app.cli import main
 from app.datasets import coco_lighting, coco_quarters, environment_lighting, environment_samples, lighting_tags
 from app.report import build_report, format_report
-from models import Detector, ModelError, protocol
+from models import Detector, ModelError
+from models.table import format_by_tag, table
 from models.evaluation import ground_truth, score
 from storage import Box
 from storage.results import Results
@@ -52,22 +53,22 @@ def test_score_splits_ap_and_robot_counts_by_tag():
 def test_protocol_rows_and_text_by_tag():
     split = {"GD": score({i: p[:1] for i, p in PREDICTIONS.items()}, TRUTH, tags=TAGS),
              "QD25": score(PREDICTIONS, TRUTH, tags=TAGS)}
-    document = protocol.table(split)
+    document = table(split)
     gd, qd25 = document["rows"]
     assert gd["by_tag"]["day"]["tp"] == 2 and gd["by_tag"]["night"]["fp"] == 0
     assert qd25["by_tag"]["night"] == {
         "images": 2, "gt": 2, "ap": {"closed": 0.5, "open": None}, "ap_paper": {"closed": 0.5, "open": None},
         "ap_standard": {"closed": 0.5, "open": None}, "tp": 1, "fp": 1, "bfd": 1,
         "tp_pct": 50.0, "fp_pct": 50.0, "bfd_pct": 50.0}
-    text = protocol.format_by_tag(document, "lighting")
+    text = format_by_tag(document, "lighting")
     lines = text.splitlines()
     assert lines[0] == "by lighting (paper mode, rho_c 0.75)"
     assert lines[1].split() == ["Exp.", "Lighting", "Images", "GT", "AP", "closed", "AP", "open", "TP", "(TP%)",
                                 "FP", "(FP%)", "BFD", "(BFD%)"]
     assert lines[4].split() == ["QD25", "day", "2", "3", "100", "100", "3", "(100%)", "0", "(0%)", "0", "(0%)"]
     assert lines[5].split() == ["night", "2", "2", "50", "--", "1", "(50%)", "1", "(50%)", "1", "(50%)"]
-    plain = protocol.table({"GD": score(PREDICTIONS, TRUTH)})
-    assert "by_tag" not in plain["rows"][0] and protocol.format_by_tag(plain, "lighting") == ""
+    plain = table({"GD": score(PREDICTIONS, TRUTH)})
+    assert "by_tag" not in plain["rows"][0] and format_by_tag(plain, "lighting") == ""
 
 
 # --- COCO folders: evaluate and qualify ----------------------------------------------------------

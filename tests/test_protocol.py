@@ -12,11 +12,13 @@ from models import Detector, ModelError, Sample, metrics
 from models import protocol
 from models.evaluation import evaluate_detector, ground_truth, predict_samples, score
 from models.recipes import qualified_recipe
+from models.table import aggregate, format_aggregate, format_table, table, table_rows
 from models.train import Stop
 
 torch.set_num_threads(1)
 
 from tests.test_train import scene  # the same small walls with doors
+from vocabulary import ROW_ORDER
 
 
 def tiny_general(seed: int = 0) -> Detector:
@@ -45,7 +47,7 @@ def found(doors: list[int]) -> dict:
 def test_table_rows_give_ap_increments_and_label_hours_as_the_paper():
     evaluations = {"QD50": found([0, 1, 2, 3]), "GD": found([0]), "QD25": found([0, 1]), "QD75": found([0, 1, 2, 3])}
     hours = {1: 1.0, 2: 0.5, 3: 0.25, 4: 2.0}
-    rows = protocol.table_rows(evaluations, label_hours=hours, train_images={"QD25": 150})
+    rows = table_rows(evaluations, label_hours=hours, train_images={"QD25": 150})
     assert [r["name"] for r in rows] == ["GD", "QD25", "QD50", "QD75"]
     assert [r["ap"]["closed"] for r in rows] == [0.25, 0.5, 1.0, 1.0]
     # Relative to the row above, as in the paper's tables (34 -> 55 is reported as +62 %).
@@ -55,28 +57,28 @@ def test_table_rows_give_ap_increments_and_label_hours_as_the_paper():
     assert [r["label_hours"] for r in rows] == [0.0, 1.0, 1.5, 1.75]
     assert [r["tp"] for r in rows] == [1, 2, 4, 4] and rows[0]["tp_pct"] == 25.0 and rows[0]["gt"] == 4
     assert rows[1]["train_images"] == 150 and rows[1]["training_quarters"] == [1]
-    document = protocol.table(evaluations, label_hours=hours)
+    document = table(evaluations, label_hours=hours)
     assert document["mode"] == "paper" and document["test_images"] == 1 and document["gt"] == 4
     json.dumps(document)
-    text = protocol.format_table(document)
+    text = format_table(document)
     assert "QD25   Closed    50      +100%   +25" in text
     assert "GD         4      1 (25%)       0 (0%)       0 (0%)" in text
 
 
 def test_increment_is_undefined_over_a_zero_row_and_qd100_says_it_is_not_tested():
-    rows = protocol.table_rows({"GD": found([]), "QD25": found([0]), "QD100": found([0, 1, 2, 3])})
+    rows = table_rows({"GD": found([]), "QD25": found([0]), "QD100": found([0, 1, 2, 3])})
     assert rows[0]["ap"]["closed"] == 0.0 and rows[1]["increment"]["closed"] is None
     assert rows[1]["increment_points"]["closed"] == 0.25
     assert "not an honest test" in rows[2]["note"] and rows[2]["training_quarters"] == [1, 2, 3, 4]
-    assert "note: QD100" in protocol.format_table(protocol.table({"QD100": found([0])}))
+    assert "note: QD100" in format_table(table({"QD100": found([0])}))
     with pytest.raises(ModelError, match="unknown table rows"):
-        protocol.table_rows({"QD10": found([0])})
+        table_rows({"QD10": found([0])})
     with pytest.raises(ModelError, match="mode"):
-        protocol.table_rows({"GD": found([0])}, mode="coco")
+        table_rows({"GD": found([0])}, mode="coco")
 
 
 def test_ready_rows_need_every_training_quarter_labelled():
-    assert protocol.ready_rows(QUARTERS) == protocol.ROW_ORDER
+    assert protocol.ready_rows(QUARTERS) == ROW_ORDER
     assert protocol.ready_rows({1: QUARTERS[1], 2: QUARTERS[2], 4: QUARTERS[4]}) == ("GD", "QD25", "QD50")
     assert protocol.ready_rows({2: QUARTERS[2], 4: QUARTERS[4]}) == ("GD",)
 
@@ -201,9 +203,9 @@ def test_qualification_raises_ap_when_the_building_is_the_training_data(tmp_path
 def test_aggregate_is_the_papers_table_one():
     # Two environments: closed AP 0.25 -> 0.5 and 0.5 -> 1.0 (relative increments 1.0 and 1.0),
     # so GD 0.375 +- 0.125, QD25 0.75 +- 0.25, mean increment +100 % +- 0.
-    one = protocol.table({"GD": found([0]), "QD25": found([0, 1])})
-    two = protocol.table({"GD": found([0, 1]), "QD25": found([0, 1, 2, 3])})
-    summary = protocol.aggregate([one, two])
+    one = table({"GD": found([0]), "QD25": found([0, 1])})
+    two = table({"GD": found([0, 1]), "QD25": found([0, 1, 2, 3])})
+    summary = aggregate([one, two])
     gd, qd25 = summary["rows"]
     assert summary["environments"] == 2 and summary["mode"] == "paper"
     assert gd["ap"]["closed"] == 0.375 and gd["ap_std"]["closed"] == 0.125
@@ -211,12 +213,12 @@ def test_aggregate_is_the_papers_table_one():
     assert qd25["increment"]["closed"] == 1.0 and qd25["increment_std"]["closed"] == 0.0
     assert gd["increment"]["closed"] is None and gd["ap"]["open"] is None and gd["ap_n"]["open"] == 0
     assert qd25["tp_pct"] == 75.0 and qd25["tp_pct_std"] == 25.0
-    text = protocol.format_aggregate(summary)
+    text = format_aggregate(summary)
     assert qd25["increment_points"]["closed"] == 0.375 and qd25["increment_points_std"]["closed"] == 0.125
     assert "QD25   Closed    75     25      +100%      0   +38     12" in text
     assert "mean over 2 environments" in text
     json.dumps(summary)
     with pytest.raises(ModelError, match="mix evaluation modes"):
-        protocol.aggregate([one, protocol.table({"GD": found([0])}, mode="standard")])
+        aggregate([one, table({"GD": found([0])}, mode="standard")])
     with pytest.raises(ModelError, match="no qualification results"):
-        protocol.aggregate([])
+        aggregate([])

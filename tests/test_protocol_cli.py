@@ -117,7 +117,7 @@ def test_qualify_several_buildings_adds_the_mean_and_sigma_table(setup, tmp_path
     assert summary["environments"] == 2 and [b["name"] for b in summary["buildings"]] == ["building_00", "building_01"]
     assert [r["name"] for r in summary["rows"]] == ["GD", "QD25", "QD50", "QD75"]
     # The summary is the aggregate of the buildings' own tables.
-    from models.protocol import aggregate
+    from models.table import aggregate
     assert summary["rows"] == json.loads(json.dumps(aggregate(summary["buildings"])["rows"]))
     assert all(len(b["rows"]) == 4 and b["test_images"] == 1 for b in summary["buildings"])
     assert "== building_01" in err

@@ -6,7 +6,7 @@ import ast
 from pathlib import Path
 
 import vocabulary as words
-from models import metrics, protocol
+from models import metrics, rows
 from storage import quarters, queue, records, results
 from storage.results import ModelRecord
 
@@ -34,13 +34,12 @@ def test_every_layer_takes_the_vocabularys_words():
     from labeling import quarters as labeling_quarters
 
     assert quarters.QUARTERS is words.QUARTERS and quarters.TEST_QUARTER == words.TEST_QUARTER
-    assert protocol.TRAINING_QUARTERS is words.TRAINING_QUARTERS and protocol.TABLE_ROWS is words.TABLE_ROWS
     assert records.LABEL_ORDERS is words.ORDERS and results.FRACTIONS is words.FRACTIONS
     assert results.MODES is words.MODES and metrics.MODES is words.MODES
     assert queue.STATES is words.JOB_STATES and queue.LIVE_STATES is words.LIVE_STATES
     assert list(triggers.PRIORITY) == list(words.JOB_KINDS)
     assert triggers.FRACTION_QUARTERS == {words.SHARES[r]: q for r, q in words.TRAINING_QUARTERS.items()}
-    assert dashboard.table_rows_of is protocol.table_rows_of  # the rows of the environment's order
+    assert dashboard.table_rows_of is rows.table_rows_of  # the rows of the environment's order
     assert list(report.FRACTION_OF) == list(words.TABLE_ROWS)
     assert labeling_quarters.LABEL_ORDER == (4, 1, 2, 3)
 

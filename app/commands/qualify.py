@@ -100,7 +100,7 @@ def _detector(path: str | None):
 def evaluate_command(args) -> int:
     from app.cli import emit
     from models.evaluation import evaluate_detector
-    from models.protocol import format_row, row
+    from models.table import format_row, row
 
     _check_scoring(args)
     samples = coco_samples(args.dataset)
@@ -135,16 +135,16 @@ def evaluate_command(args) -> int:
 
 
 def format_by_lighting(document: dict[str, Any]) -> str:
-    """The rows' scores on day and night images apart (models.protocol.format_by_tag), or ""
+    """The rows' scores on day and night images apart (models.table.format_by_tag), or ""
     when the images were not split by lighting."""
-    from models.protocol import format_by_tag
+    from models.table import format_by_tag
 
     return format_by_tag(document, "lighting")
 
 
 def format_qualification(document: dict[str, Any]) -> str:
     """One building's table in the paper's layout, then its rows by lighting when split."""
-    from models.protocol import format_table
+    from models.table import format_table
 
     return "\n\n".join(part for part in (format_table(document), format_by_lighting(document)) if part)
 
@@ -153,7 +153,7 @@ def format_sweep(sweep: list[dict[str, Any]]) -> str:
     """The paper's Fig. 7 as a table: TP%, FP%, BFD% and paper AP for each rho_c."""
     lines = [f"{'rho_c':>5} {'TP%':>6} {'FP%':>6} {'BFD%':>6} {'AP closed':>10} {'AP open':>8}"]
 
-    from models.protocol import percent
+    from models.table import percent
 
     def pct(value: float | None) -> str:
         return percent(value, scale=1)
@@ -169,7 +169,8 @@ def format_sweep(sweep: list[dict[str, Any]]) -> str:
 
 def qualify_command(args) -> int:
     from app.cli import emit
-    from models.protocol import TEST_QUARTER, aggregate, format_aggregate
+    from models.table import aggregate, format_aggregate
+    from vocabulary import TEST_QUARTER
 
     _check_scoring(args)
     if args.epochs is not None and args.epochs < 1:
@@ -232,7 +233,8 @@ def _qualify_one(args, model_tag: str, general, quarters: dict[int, list], name:
     """models.protocol.qualify on one environment's quarters, with progress on stderr; the test
     quarter is scored by lighting too when it holds day and night images (`lighting`: {image
     file: lighting})."""
-    from models.protocol import ROW_ORDER, TEST_QUARTER, qualify, ready_rows
+    from models.protocol import qualify, ready_rows
+    from vocabulary import ROW_ORDER, TEST_QUARTER
     from models.recipes import qualified_recipe
     from models.train import samples_digest
 

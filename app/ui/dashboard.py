@@ -17,7 +17,8 @@ import viser
 
 from app import deployment
 from app.report import qualification_table, self_training_text, technicians
-from models.protocol import fraction, percent, table_rows_of  # noqa: F401  (table_rows_of: the rows of an order)
+from models.rows import fraction, table_rows_of  # noqa: F401  (table_rows_of: the rows of an order)
+from models.table import percent
 from models.self_training import SELF_TRAINING_COUNTS
 from storage import Store
 from storage.queue import JobQueue
@@ -99,7 +100,7 @@ def table_markdown(rows: list[Row]) -> str:
 
 
 def _by_lighting(by_tag: dict) -> tuple[LightingScores, ...]:
-    """A table row's "by_tag" ({lighting: scores}, models.protocol.tag_scores) as LightingScores,
+    """A table row's "by_tag" ({lighting: scores}, models.table.tag_scores) as LightingScores,
     in its order."""
     found = []
     for lighting, scores in by_tag.items():

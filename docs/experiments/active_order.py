@@ -161,17 +161,19 @@ class Run:
 
     def random_selection(self, building: Building, share: int) -> list[int]:
         """The protocol's rows: quarters 1, 1-2, 1-3; QD15 the first of quarter 1's captures."""
-        from models import protocol
+        from models.rows import share_size
+        from vocabulary import TRAINING_QUARTERS
 
         row = f"QD{share}"
-        if row in protocol.TRAINING_QUARTERS:
-            return [i for i in building.pool if building.quarter[i] in protocol.TRAINING_QUARTERS[row]]
-        return building.pool[:protocol.share_size(share, len(building.pool))]
+        if row in TRAINING_QUARTERS:
+            return [i for i in building.pool if building.quarter[i] in TRAINING_QUARTERS[row]]
+        return building.pool[:share_size(share, len(building.pool))]
 
     def active_selection(self, building: Building, seed: int, share: int) -> list[int]:
         """The share below's captures plus those the latest model's ranking adds to complete it."""
         from app.active_order import rank, uncertainty_weight
-        from models import Detector, protocol
+        from models import Detector
+        from models.rows import share_size
 
         below = [s for s in SHARES if s < share]
         if below:
@@ -182,7 +184,7 @@ class Run:
             ranker = f"QD{below[-1]}"
         else:
             labelled, model, ranker = [], self.general, "GD"
-        needed = protocol.share_size(share, len(building.pool)) - len(labelled)
+        needed = share_size(share, len(building.pool)) - len(labelled)
         taken = set(labelled)
         pending = [i for i in building.pool if i not in taken]
         if needed >= len(pending):
@@ -226,7 +228,7 @@ class Run:
 
         ordered = sorted(chosen, key=building.pool.index)
         names = [Path(building.samples[i].image).name for i in ordered]
-        recipe, pseudo = self.recipe, []
+        recipe = self.recipe
         if teacher:
             recipe = recipe.with_(pseudo_share=self.args.pseudo_share, pseudo_min_score=self.args.pseudo_min_score,
                                   pseudo_rule=self.args.pseudo_rule, pseudo_statuses=self.args.pseudo_statuses,
