@@ -6,7 +6,7 @@
 - quarters 1..k and 4 complete -> `qualify` k (QD25, QD50, QD75; QD100 as `deploy` when the
   settings ask for it); a model whose test labels changed is `evaluate`d again;
 - in an environment labelled in the active order, a share complete instead of a quarter ->
-  `qualify` that share (QD15, QD25, QD50, QD75; see `share_captures` for when one is);
+  `qualify` that share (QD15, QD25, QD50, QD75; see `app.training_sets.share_captures` for when one is);
 - unlabelled captures a model has not seen yet -> `prelabel` them with the best fresh model.
 
 Each result remembers the `fingerprint` of the labels it came from (ids, versions and states of
@@ -21,105 +21,18 @@ import os
 from dataclasses import dataclass
 from typing import Any
 
-from app.datasets import environment_samples
 from app.errors import UsageError
 from app.settings import WorkerSettings, general_checkpoint
-from models.rows import share_size
+from app.training_sets import (FRACTION_QUARTERS, ORDER_FRACTIONS, label_fingerprint, picks_captures,
+                               training_fingerprint)
 from storage.errors import AlreadyExists
 from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, utc
-from storage.records import Capture
 from storage.results import ModelRecord, Results
-from vocabulary import ACTIVE, JOB_KINDS, ORDERED_ROWS, PROTOCOL, SHARE_QUARTERS, SHARES, TEST_SPLIT, TRAINING_QUARTERS
+from vocabulary import JOB_KINDS, PROTOCOL, TEST_SPLIT
 
-# {training fraction (as jobs and model rows name a qualified row): the quarters it trains on}.
-FRACTION_QUARTERS = {SHARES[row]: quarters for row, quarters in TRAINING_QUARTERS.items()}
-# {order: the training fractions whose captures it picks}; QD100 (all four quarters) is the
-# same in every order, and trains on FRACTION_QUARTERS[100].
-ORDER_FRACTIONS = {order: tuple(SHARES[row] for row in rows)
-                   for order, rows in ORDERED_ROWS.items()}
 # Lower runs first, in the vocabulary's order of the job kinds.
 PRIORITY = {kind: rank for rank, kind in enumerate(JOB_KINDS)}
-
-
-def label_fingerprint(store, env_id: int, quarters: tuple[int, ...]) -> str:
-    """A hash of (id, version, state) of every capture of these quarters: any save, skip or new
-    capture changes it (`Store.label_fingerprint`)."""
-    return store.label_fingerprint(env_id, quarters)
-
-
-def picks_captures(order: str, fraction: int) -> bool:
-    """Whether `order` (not the protocol's quarters) picks the training captures at `fraction`."""
-    return order != PROTOCOL and fraction in ORDER_FRACTIONS.get(order, ())
-
-
-def share_captures(store, env_id: int, fraction: int) -> list[Capture] | None:
-    """The training captures the active order's row at `fraction` trains on, or None while
-    that share of the building is not complete.
-
-    A share is complete when at least `models.rows.share_size(fraction, N)` of the N
-    captures of the training quarters are done (labelled or skipped); the row trains on the
-    first that many done, in the order they were first done (`Capture.first_done_at`, which
-    later edits keep), of which the skipped are left out as in the protocol. Labelling more
-    never changes an earlier share's captures; a new capture in the training quarters may make
-    a share need one more.
-    """
-    training = [c for c in store.captures(env_id) if c.quarter in SHARE_QUARTERS]
-    needed = share_size(fraction, len(training))
-    done = sorted((c for c in training if c.first_done_at is not None), key=lambda c: (c.first_done_at, c.id))
-    return done[:needed] if needed and len(done) >= needed else None
-
-
-def share_progress(store, env_id: int) -> list[tuple[int, int, int]]:
-    """[(fraction, captures done towards it, captures it needs)] for each row of the active
-    order, smallest first (the needed count is 0 while the training quarters are empty)."""
-    training = [c for c in store.captures(env_id) if c.quarter in SHARE_QUARTERS]
-    done = sum(1 for c in training if c.first_done_at is not None)
-    return [(fraction, min(done, share_size(fraction, len(training))),
-             share_size(fraction, len(training))) for fraction in ORDER_FRACTIONS[ACTIVE]]
-
-
-def training_fingerprint(store, env_id: int, general: ModelRecord, fraction: int,
-                         order: str = PROTOCOL) -> str | None:
-    """Which labels and which general detector a qualified model at `fraction` comes from, its
-    training captures picked by `order`; None when an order's share is not complete yet."""
-    if not picks_captures(order, fraction):
-        return f"{(general.sha256 or '')[:12]}:{label_fingerprint(store, env_id, FRACTION_QUARTERS[fraction])}"
-    chosen = share_captures(store, env_id, fraction)
-    if chosen is None:
-        return None
-    return f"{(general.sha256 or '')[:12]}:{order}:{store.captures_fingerprint(c.id for c in chosen)}"
-
-
-def training_samples(store, env_id: int, fraction: int, order: str = PROTOCOL) -> list:
-    """The labelled captures a qualified model at `fraction` trains on, as models.Sample: its
-    quarters (`environment_samples`), or the share `order` picked (empty while incomplete)."""
-    if not picks_captures(order, fraction):
-        return environment_samples(store, env_id, FRACTION_QUARTERS[fraction])
-    chosen = {c.id for c in share_captures(store, env_id, fraction) or ()}
-    return [s for s in environment_samples(store, env_id, SHARE_QUARTERS) if s.image_id in chosen]
-
-
-def unlabelled_samples(store, env_id: int, fraction: int, order: str = PROTOCOL) -> list:
-    """The training captures outside the row at `fraction` that a self-training fine-tune may
-    pseudo-label (app.job_compute.qualify_samples), as models.Sample without boxes: for a row
-    `order` picked, every capture of the training quarters it does not train on (their labels,
-    when they have some by now, unused; skipped ones left out); for the protocol's rows none, so
-    that they stay the paper's quarters exactly."""
-    from models import Sample
-
-    if not picks_captures(order, fraction):
-        return []
-    chosen = {c.id for c in share_captures(store, env_id, fraction) or ()}
-    return [Sample(str(store.image_path(c.id)), [], [], image_id=c.id) for c in store.captures(env_id)
-            if c.quarter in SHARE_QUARTERS and c.id not in chosen and c.state != "skipped"]
-
-
-def training_label_hours(store, env_id: int, fraction: int, order: str = PROTOCOL) -> float:
-    """The hours spent labelling what a qualified model at `fraction` trains on."""
-    if not picks_captures(order, fraction):
-        return store.label_hours(env_id, FRACTION_QUARTERS[fraction])
-    return store.capture_label_hours(c.id for c in share_captures(store, env_id, fraction) or ())
 
 
 @dataclass(frozen=True)

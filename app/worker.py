@@ -19,7 +19,7 @@ Job kinds (payloads as the triggers write them):
 - `evaluate` {environment_id, model_id}: the model on the environment's test quarter;
 - `qualify` {environment_id, fraction, general_id}: fine-tune the general detector on quarters
   1..k (QD25/50/75), evaluate on the test quarter; with "order": "active", on the share of the
-  building labelled first instead (QD15/25/50/75, app.triggers.share_captures), and on
+  building labelled first instead (QD15/25/50/75, app.training_sets.share_captures), and on
   pseudo-labels of the other training captures when the recipe's `pseudo_share` is above 0
   (app.job_compute.qualify_samples);
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
@@ -48,8 +48,9 @@ from app.datasets import environment_lighting, environment_samples, lighting_tag
 from app.errors import UsageError
 from app.job_compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.settings import WorkerSettings, general_checkpoint
-from app.triggers import (FRACTION_QUARTERS, Triggers, picks_captures, training_fingerprint,
-                          training_label_hours, training_samples, unlabelled_samples)
+from app.training_sets import (FRACTION_QUARTERS, picks_captures, training_fingerprint, training_label_hours,
+                               training_samples, unlabelled_samples)
+from app.triggers import Triggers
 from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
 from models import checkpoint

@@ -18,7 +18,8 @@ from app.active_order import (COVERAGE_FIRST_SHARE, UNCERTAINTY_WEIGHT, YAW_METR
 from app.cli import main
 from app.report import build_report, format_report
 from app.settings import WorkerSettings
-from app.triggers import Triggers, share_captures, share_progress, training_fingerprint
+from app.training_sets import share_captures, share_progress, training_fingerprint
+from app.triggers import Triggers
 from app.ui import dashboard
 from app.ui.session import LabelSession, protocol_order
 from app.ui.view import share_panel
@@ -409,7 +410,7 @@ def test_a_worker_trains_the_active_shares(store, env, active):
 
 
 def test_the_captures_outside_an_active_share_are_what_self_training_pseudo_labels(store, env, active):
-    from app.triggers import unlabelled_samples
+    from app.training_sets import unlabelled_samples
 
     label(store, store.captures(env.id, quarter=4), active)
     pool = [c for c in store.captures(env.id) if c.quarter != 4]

@@ -29,7 +29,7 @@ def test_the_rows_shares_and_quarters_agree():
 
 
 def test_every_layer_takes_the_vocabularys_words():
-    from app import report, triggers
+    from app import report, training_sets, triggers
     from app.ui import dashboard
     from labeling import quarters as labeling_quarters
 
@@ -38,7 +38,7 @@ def test_every_layer_takes_the_vocabularys_words():
     assert results.MODES is words.MODES and metrics.MODES is words.MODES
     assert queue.STATES is words.JOB_STATES and queue.LIVE_STATES is words.LIVE_STATES
     assert list(triggers.PRIORITY) == list(words.JOB_KINDS)
-    assert triggers.FRACTION_QUARTERS == {words.SHARES[r]: q for r, q in words.TRAINING_QUARTERS.items()}
+    assert training_sets.FRACTION_QUARTERS == {words.SHARES[r]: q for r, q in words.TRAINING_QUARTERS.items()}
     assert dashboard.table_rows_of is rows.table_rows_of  # the rows of the environment's order
     assert list(report.FRACTION_OF) == list(words.TABLE_ROWS)
     assert labeling_quarters.LABEL_ORDER == (4, 1, 2, 3)

@@ -173,7 +173,7 @@ def test_jobs_run_as_ray_tasks_and_a_killed_task_resumes_from_its_epoch_checkpoi
 
 def test_a_self_training_task_killed_in_its_student_resumes_there_and_equals_a_local_run(store, env, cluster,
                                                                                           tmp_path):
-    from app.triggers import training_samples, unlabelled_samples
+    from app.training_sets import training_samples, unlabelled_samples
 
     truth = add_scenes(store, env.id, 16, seed=8)
     label_quarter(store, env.id, 4, truth)

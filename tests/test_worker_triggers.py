@@ -7,7 +7,8 @@ import torch
 
 from app.settings import LOCAL_GENERAL, WorkerSettings, general_checkpoint
 from app.errors import UsageError
-from app.triggers import Triggers, label_fingerprint, training_fingerprint
+from app.training_sets import label_fingerprint, training_fingerprint
+from app.triggers import Triggers
 from models import Detector
 from storage.queue import JobQueue, utc
 from storage.results import Results
