@@ -84,7 +84,7 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
         raise ModelError("no training samples for fine-tuning; label at least one image of quarter 1")
     pseudo = list(pseudo) if recipe.pseudo_share > 0 else []
     if pseudo:  # the labelled captures and the pseudo-labelled ones share each batch as renders and real photos do
-        recipe = recipe.with_(real_share=recipe.pseudo_share, real_statuses=recipe.pseudo_statuses)
+        recipe = recipe.with_(mixed_share=recipe.pseudo_share, mixed_statuses=recipe.pseudo_statuses)
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
     detector = Detector(copy.deepcopy(general.model), copy.deepcopy(general.meta))
@@ -101,14 +101,14 @@ def fine_tune(general: Detector, samples: Sequence[Sample], recipe: Recipe, work
 
     started = time.monotonic()
     detector = train(detector, list(samples), recipe, workdir=workdir, callback=relay, threads=threads, seed=seed,
-                     device=device or general.device, real_samples=pseudo)
+                     device=device or general.device, mixed_samples=pseudo)
     if stopped:
         raise Stop(f"fine-tuning stopped at epoch {stopped[0].epoch}; run it again with {workdir} to resume")
     detector.meta.update({
         "kind": "qualified",
         "parent": general.meta.get("init") or general.meta.get("kind", "general"),
         "fine_tune_seconds": round(time.monotonic() - started, 1),
-        "pseudo_images": detector.meta.pop("real_images", 0),  # train() calls the mixed-in samples real
+        "pseudo_images": detector.meta.pop("mixed_images", 0),  # the mixed-in samples were the pseudo-labelled
     })
     return detector
 

@@ -14,6 +14,9 @@ from typing import Any
 from models.config import DetrConfig, ModelError, get_config
 
 PAPER_SCALES = tuple(range(256, 577, 32))
+# Fields by their earlier names: the mixed-in samples were called real photos.
+RENAMED_FIELDS = {"real_share": "mixed_share", "real_statuses": "mixed_statuses",
+                  "real_empty_share": "mixed_empty_share", "real_open_share": "mixed_open_share"}
 
 
 @dataclass(frozen=True)
@@ -50,15 +53,17 @@ class Recipe:
     p_crop: float = 0.0
     crop_min: float = 0.6
     p_camera: float = 0.0
-    # With real photos given beside the simulated images: the share of each batch drawn from them,
-    # and whether their statuses are used (False: every real box trains "a door", status unknown).
-    real_share: float = 0.0
-    real_statuses: bool = True
-    # The share of those real photos that show no door (hard negatives); -1: as the set has them.
-    real_empty_share: float = -1.0
-    # Of the real photos with a door (when real_empty_share >= 0), the share drawn from those
-    # showing an open door; -1: as the set has them.
-    real_open_share: float = -1.0
+    # Mixed-in samples given beside the training samples (real photos beside the renders of a
+    # general detector; pseudo-labelled captures beside a qualified one's labels): the share of
+    # each batch drawn from them, and whether their statuses are used (False: every box trains
+    # "a door", status unknown).
+    mixed_share: float = 0.0
+    mixed_statuses: bool = True
+    # The share of the mixed-in samples that show no door (hard negatives); -1: as the set has them.
+    mixed_empty_share: float = -1.0
+    # Of those with a door (when mixed_empty_share >= 0), the share drawn from those showing an
+    # open door; -1: as the set has them.
+    mixed_open_share: float = -1.0
     # Fine-tuning with pseudo-labelled captures (models/pseudo_labels.py) beside the labelled ones:
     # the share of each batch drawn from them (0 = none), the score their boxes need, and how
     # many times the model they trained becomes the teacher of the next (app.job_compute);
@@ -78,6 +83,9 @@ class Recipe:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Recipe":
         data = dict(data)
+        for old, new in RENAMED_FIELDS.items():  # a recipe written before the rename reads the same
+            if old in data:
+                data.setdefault(new, data.pop(old))
         if "freeze_stem" in data:  # the stem alone (stride 4) or nothing, as frozen_stride says it
             data.setdefault("frozen_stride", 4 if data.pop("freeze_stem") else 0)
         unknown = sorted(set(data) - set(cls.__dataclass_fields__))
@@ -109,7 +117,7 @@ SMALL_GENERAL = Recipe(
 # doors in real photos 3 to 4 points less often (the model card, with what each part measured).
 SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
     name="small-gd-real-finetune", epochs=3, warmup_steps=100,
-    p_crop=0.3, p_camera=0.5, real_share=0.5, real_empty_share=0.25,
+    p_crop=0.3, p_camera=0.5, mixed_share=0.5, mixed_empty_share=0.25,
 )
 
 # Fine-tuning the small GD on one building's labelled quarter(s): the paper's shape (40 epochs,

@@ -147,12 +147,13 @@ def best_score(val: dict) -> float:
 def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir: "str | Path",
           callback: Callable[[Progress], None] | None = None, threads: int | None = None, seed: int = 0,
           val_samples: "list[Sample] | dict[str, list[Sample]] | None" = None,
-          real_samples: list[Sample] | None = None,
+          mixed_samples: list[Sample] | None = None,
           device: "str | torch.device | None" = None) -> Detector:
     """Train `detector` in place on `samples` with `recipe`; returns it (in eval mode).
 
-    real_samples: real photos mixed into every batch at the recipe's `real_share` (their door
-    boxes may lack a status); an epoch is still one pass over `samples`. val_samples: held-out
+    mixed_samples: samples mixed into every batch at the recipe's `mixed_share` (real photos
+    beside renders, pseudo-labelled captures beside labelled ones; their door boxes may lack a
+    status); an epoch is still one pass over `samples`. val_samples: held-out
     samples scored after each epoch, or several named sets {name: samples}: each is a curve
     (history "val_sets"), the first is "val" and picks best.pt. device: where to train
     (models.device; default the CPU); the detector stays there afterwards."""
@@ -163,7 +164,7 @@ def train(detector: Detector, samples: list[Sample], recipe: Recipe, *, workdir:
         torch.set_num_threads(threads)  # leave the other cores to the UI and the server
     try:
         detector.to(resolve_device(device or "cpu"))
-        return _train(detector, samples, recipe, Path(workdir), callback, seed, val_samples, real_samples)
+        return _train(detector, samples, recipe, Path(workdir), callback, seed, val_samples, mixed_samples)
     finally:
         torch.set_num_threads(previous_threads)
 
@@ -191,66 +192,66 @@ def run_fingerprint(model: torch.nn.Module, samples: list[Sample]) -> str:
     return samples_digest(samples, digest).hexdigest()
 
 
-def epoch_batches(n_samples: int, real_doors: "list[bool] | np.ndarray", recipe: Recipe, seed: int,
-                  epoch: int, real_open: "list[bool] | np.ndarray | None" = None) -> list[np.ndarray]:
-    """One epoch's batches, as indices into samples + real_samples.
+def epoch_batches(n_samples: int, mixed_doors: "list[bool] | np.ndarray", recipe: Recipe, seed: int,
+                  epoch: int, mixed_open: "list[bool] | np.ndarray | None" = None) -> list[np.ndarray]:
+    """One epoch's batches, as indices into samples + mixed_samples.
 
-    An epoch is one pass over the (simulated) samples in a seeded order; with real photos
-    (`real_doors`: whether each shows a door), each batch also takes `round(batch_size *
-    real_share)` of them, drawn in their own seeded order (cycled: a small real set is seen many
-    times an epoch); with `real_empty_share` >= 0, that share of them from the photos without a
-    door and the rest from those with one, and of those, with `real_open_share` >= 0, that share
-    from the photos showing an open door (`real_open`: whether each does).
+    An epoch is one pass over the samples in a seeded order; with mixed-in samples
+    (`mixed_doors`: whether each shows a door), each batch also takes `round(batch_size *
+    mixed_share)` of them, drawn in their own seeded order (cycled: a small set is seen many
+    times an epoch); with `mixed_empty_share` >= 0, that share of them from those without a
+    door and the rest from those with one, and of those, with `mixed_open_share` >= 0, that share
+    from those showing an open door (`mixed_open`: whether each does).
     """
     order = np.random.default_rng([seed, epoch]).permutation(n_samples)
-    real_doors = np.asarray(real_doors, dtype=bool)
-    n_real = len(real_doors)
-    per_real = round(recipe.batch_size * recipe.real_share) if n_real else 0
-    per_sample = recipe.batch_size - per_real
+    mixed_doors = np.asarray(mixed_doors, dtype=bool)
+    n_mixed = len(mixed_doors)
+    per_mixed = round(recipe.batch_size * recipe.mixed_share) if n_mixed else 0
+    per_sample = recipe.batch_size - per_mixed
     steps = math.ceil(n_samples / per_sample)
-    if per_real == 0:
+    if per_mixed == 0:
         return [order[b * per_sample:(b + 1) * per_sample] for b in range(steps)]
     rng = np.random.default_rng([seed, epoch, 1])
-    slots = steps * per_real
+    slots = steps * per_mixed
 
     def cycled(pool: np.ndarray, count: int) -> np.ndarray:
         rounds = math.ceil(count / max(1, len(pool)))
         return np.concatenate([rng.permutation(pool) for _ in range(rounds)])[:count] if rounds else pool[:0]
 
-    groups = [np.flatnonzero(real_doors), np.flatnonzero(~real_doors)]
-    opened = np.zeros(n_real, bool) if real_open is None else np.asarray(real_open, dtype=bool) & real_doors
-    door_groups = [np.flatnonzero(opened), np.flatnonzero(real_doors & ~opened)]
+    groups = [np.flatnonzero(mixed_doors), np.flatnonzero(~mixed_doors)]
+    opened = np.zeros(n_mixed, bool) if mixed_open is None else np.asarray(mixed_open, dtype=bool) & mixed_doors
+    door_groups = [np.flatnonzero(opened), np.flatnonzero(mixed_doors & ~opened)]
 
-    def door_photos(count: int) -> np.ndarray:
-        if recipe.real_open_share < 0 or not all(len(g) for g in door_groups):
+    def with_doors(count: int) -> np.ndarray:
+        if recipe.mixed_open_share < 0 or not all(len(g) for g in door_groups):
             return cycled(groups[0], count)
-        drawn, is_open = np.empty(count, dtype=np.int64), rng.random(count) < recipe.real_open_share
+        drawn, is_open = np.empty(count, dtype=np.int64), rng.random(count) < recipe.mixed_open_share
         drawn[is_open], drawn[~is_open] = cycled(door_groups[0], int(is_open.sum())), cycled(door_groups[1], int((~is_open).sum()))
         return drawn
 
-    if recipe.real_empty_share < 0 or not all(len(g) for g in groups):
-        real = cycled(np.arange(n_real), slots)
+    if recipe.mixed_empty_share < 0 or not all(len(g) for g in groups):
+        mixed = cycled(np.arange(n_mixed), slots)
     else:
-        empty = rng.random(slots) < recipe.real_empty_share
-        real = np.empty(slots, dtype=np.int64)
-        real[~empty], real[empty] = door_photos(int((~empty).sum())), cycled(groups[1], int(empty.sum()))
-    real = n_samples + real
-    return [np.concatenate([order[b * per_sample:(b + 1) * per_sample], real[b * per_real:(b + 1) * per_real]])
+        empty = rng.random(slots) < recipe.mixed_empty_share
+        mixed = np.empty(slots, dtype=np.int64)
+        mixed[~empty], mixed[empty] = with_doors(int((~empty).sum())), cycled(groups[1], int(empty.sum()))
+    mixed = n_samples + mixed
+    return [np.concatenate([order[b * per_sample:(b + 1) * per_sample], mixed[b * per_mixed:(b + 1) * per_mixed]])
             for b in range(steps)]
 
 
-def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real_samples):
+def _train(detector, samples, recipe, workdir, callback, seed, val_samples, mixed_samples):
     model, cfg, device = detector.model, detector.config, detector.device
-    real_samples = list(real_samples or [])
-    if not recipe.real_statuses:
-        real_samples = [Sample(s.image, s.boxes, np.full(len(s.labels), UNKNOWN_STATUS), s.image_id)
-                        for s in real_samples]
-    if real_samples and not 0 < round(recipe.batch_size * recipe.real_share) < recipe.batch_size:
-        raise ModelError(f"recipe {recipe.name} gives real photos {recipe.real_share:.2f} of a batch of "
-                         f"{recipe.batch_size}, which is no image or every image; set real_share so that "
-                         "real photos take part of each batch")
-    start = run_fingerprint(model, samples + real_samples)
-    pool = samples + real_samples
+    mixed_samples = list(mixed_samples or [])
+    if not recipe.mixed_statuses:
+        mixed_samples = [Sample(s.image, s.boxes, np.full(len(s.labels), UNKNOWN_STATUS), s.image_id)
+                         for s in mixed_samples]
+    if mixed_samples and not 0 < round(recipe.batch_size * recipe.mixed_share) < recipe.batch_size:
+        raise ModelError(f"recipe {recipe.name} gives mixed-in samples {recipe.mixed_share:.2f} of a batch of "
+                         f"{recipe.batch_size}, which is no image or every image; set mixed_share so that "
+                         "they take part of each batch")
+    start = run_fingerprint(model, samples + mixed_samples)
+    pool = samples + mixed_samples
     freeze_up_to_stride(model.backbone[0], recipe.frozen_stride)
     criterion = build_criterion(
         cfg.num_classes, cfg.num_queries, eos_coef=recipe.eos_coef, cost_class=recipe.cost_class,
@@ -261,9 +262,9 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     groups = [{"params": rest, "lr": recipe.lr}, {"params": backbone, "lr": recipe.lr_backbone}]
     optimizer = torch.optim.AdamW(groups, lr=recipe.lr, weight_decay=recipe.weight_decay)
 
-    real_doors = [len(s.labels) > 0 for s in real_samples]
-    real_open = [bool((np.asarray(s.labels) == STATUSES.index("open")).any()) for s in real_samples]
-    steps_per_epoch = len(epoch_batches(len(samples), real_doors, recipe, seed, 0, real_open))
+    mixed_doors = [len(s.labels) > 0 for s in mixed_samples]
+    mixed_open = [bool((np.asarray(s.labels) == STATUSES.index("open")).any()) for s in mixed_samples]
+    steps_per_epoch = len(epoch_batches(len(samples), mixed_doors, recipe, seed, 0, mixed_open))
     total_steps = steps_per_epoch * recipe.epochs
     epoch, done_in_epoch, history, epoch_losses = 0, 0, [], []
     best = None  # {"epoch", "score"} of workdir/best.pt
@@ -295,7 +296,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
     # eta stays defined when a run resumes right at an epoch's end (a stop on its last step).
     started, steps_this_run, eta = time.monotonic(), 0, 0.0
     while epoch < recipe.epochs:
-        batches = epoch_batches(len(samples), real_doors, recipe, seed, epoch, real_open)
+        batches = epoch_batches(len(samples), mixed_doors, recipe, seed, epoch, mixed_open)
         model.train()
         ready = EpochBatches(pool, batches, done_in_epoch, recipe, seed, epoch, cfg)
         workers = loader_workers(device)
@@ -359,7 +360,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, real
             except Stop:
                 return detector_eval(detector)
     detector.meta.update({"recipe": recipe.to_dict(), "seed": seed, "history": history,
-                          "train_images": len(samples), "real_images": len(real_samples),
+                          "train_images": len(samples), "mixed_images": len(mixed_samples),
                           **({"best": best} if best else {})})
     return detector_eval(detector)
 

@@ -443,7 +443,7 @@ def test_an_active_share_self_trains_when_the_recipe_gives_pseudo_labels_a_share
     [model] = Results(store).models(environment_id=env.id, kind="qualified")
     meta = Detector.load(model_file(Results(store), model)).meta
     assert (meta["unlabelled_images"], meta["pseudo_images"]) == (len(pool) - 2, len(pool) - 2)
-    assert meta["recipe"]["real_share"] == 0.5
+    assert meta["recipe"]["mixed_share"] == 0.5
     assert meta["train_images"] == 2
     report = build_report(store, env)
     assert [(r["name"], r.get("order"), r["train_images"], r.get("pseudo_images"), r.get("unlabelled_images"))

@@ -125,8 +125,8 @@ def test_fine_tuning_takes_the_pseudo_labels_at_their_share_of_every_batch(tmp_p
     with_pseudo = fine_tune(general, labelled, recipe, tmp_path / "a", pseudo=pseudo,
                             callback=lambda p: steps.append(p.step) if not p.epoch_done else None)
     assert steps == [1, 2]                       # two labelled captures a batch: still one pass over them
-    assert with_pseudo.meta["pseudo_images"] == 3 and with_pseudo.meta["recipe"]["real_share"] == 0.5
-    assert "real_images" not in with_pseudo.meta
+    assert with_pseudo.meta["pseudo_images"] == 3 and with_pseudo.meta["recipe"]["mixed_share"] == 0.5
+    assert "mixed_images" not in with_pseudo.meta
     alone = fine_tune(general, labelled, recipe, tmp_path / "b")
     assert not all(torch.equal(a, b) for a, b in zip(weights(with_pseudo), weights(alone)))
     # With pseudo_share 0 pseudo-labels given are not used.

@@ -51,7 +51,7 @@ def test_matcher_and_criterion_take_doors_without_status():
 
 
 def test_real_photos_take_their_share_of_every_batch_and_an_epoch_is_one_pass_over_the_rest():
-    recipe = TINY.with_(batch_size=4, real_share=0.25, real_empty_share=-1.0)
+    recipe = TINY.with_(batch_size=4, mixed_share=0.25, mixed_empty_share=-1.0)
     batches = epoch_batches(9, [True, False], recipe, seed=0, epoch=0)
     assert len(batches) == 3                                   # 9 simulated images, 3 per batch
     assert sorted(i for b in batches for i in b if i < 9) == list(range(9))
@@ -62,20 +62,20 @@ def test_real_photos_take_their_share_of_every_batch_and_an_epoch_is_one_pass_ov
 
 def test_training_with_real_photos_with_and_without_statuses(tmp_path):
     real = [Sample(s.image, s.boxes, np.full(len(s.labels), UNKNOWN_STATUS), s.image_id) for s in SAMPLES[:3]]
-    mixed = TINY.with_(batch_size=4, real_share=0.25, p_camera=0.5, p_crop=0.5)
+    mixed = TINY.with_(batch_size=4, mixed_share=0.25, p_camera=0.5, p_crop=0.5)
     before = weights(tiny_detector())
-    detector = train(tiny_detector(), SAMPLES, mixed, workdir=tmp_path / "a", real_samples=real)
-    assert detector.meta["real_images"] == 3
+    detector = train(tiny_detector(), SAMPLES, mixed, workdir=tmp_path / "a", mixed_samples=real)
+    assert detector.meta["mixed_images"] == 3
     assert not all(torch.equal(x, y) for x, y in zip(before, weights(detector)))
-    again = train(tiny_detector(), SAMPLES, mixed, workdir=tmp_path / "b", real_samples=real)
+    again = train(tiny_detector(), SAMPLES, mixed, workdir=tmp_path / "b", mixed_samples=real)
     assert all(torch.equal(x, y) for x, y in zip(weights(detector), weights(again)))   # seeded
     labelled = [scene(40 + k) for k in range(3)]
-    with_status = train(tiny_detector(), SAMPLES, mixed, workdir=tmp_path / "c", real_samples=labelled)
-    without = train(tiny_detector(), SAMPLES, mixed.with_(real_statuses=False), workdir=tmp_path / "d",
-                    real_samples=labelled)
+    with_status = train(tiny_detector(), SAMPLES, mixed, workdir=tmp_path / "c", mixed_samples=labelled)
+    without = train(tiny_detector(), SAMPLES, mixed.with_(mixed_statuses=False), workdir=tmp_path / "d",
+                    mixed_samples=labelled)
     assert not all(torch.equal(x, y) for x, y in zip(weights(with_status), weights(without)))
-    with pytest.raises(ModelError, match="real_share"):
-        train(tiny_detector(), SAMPLES, TINY.with_(real_share=0.0), workdir=tmp_path / "e", real_samples=real)
+    with pytest.raises(ModelError, match="mixed_share"):
+        train(tiny_detector(), SAMPLES, TINY.with_(mixed_share=0.0), workdir=tmp_path / "e", mixed_samples=real)
 
 
 def test_random_crop_keeps_doors_it_cuts_to_at_least_half():
@@ -122,9 +122,9 @@ def test_door_ap_ignores_the_status():
 
 def test_real_photos_without_doors_can_be_given_their_share():
     doors = [True] * 5 + [False] * 45                         # a set of mostly negatives
-    recipe = TINY.with_(batch_size=8, real_share=0.5, real_empty_share=-1.0)
+    recipe = TINY.with_(batch_size=8, mixed_share=0.5, mixed_empty_share=-1.0)
     natural = [i - 100 for b in epoch_batches(100, doors, recipe, 0, 0) for i in b if i >= 100]
-    balanced = [i - 100 for b in epoch_batches(100, doors, recipe.with_(real_empty_share=0.25), 0, 0)
+    balanced = [i - 100 for b in epoch_batches(100, doors, recipe.with_(mixed_empty_share=0.25), 0, 0)
                 for i in b if i >= 100]
     assert len(natural) == len(balanced) == 100
     assert sum(doors[i] for i in natural) == 10                # 5 of 50, two passes
@@ -134,9 +134,9 @@ def test_real_photos_without_doors_can_be_given_their_share():
 def test_real_photos_with_an_open_door_can_be_given_their_share():
     doors = [True] * 20 + [False] * 20
     opened = [True] * 2 + [False] * 38                         # 2 of the 20 door photos show an open door
-    recipe = TINY.with_(batch_size=8, real_share=0.5, real_empty_share=0.25)
+    recipe = TINY.with_(batch_size=8, mixed_share=0.5, mixed_empty_share=0.25)
     drawn = lambda r: [i - 200 for b in epoch_batches(200, doors, r, 0, 0, opened) for i in b if i >= 200]
-    as_set, open_heavy = drawn(recipe), drawn(recipe.with_(real_open_share=0.4))
+    as_set, open_heavy = drawn(recipe), drawn(recipe.with_(mixed_open_share=0.4))
     assert as_set == [i - 200 for b in epoch_batches(200, doors, recipe, 0, 0) for i in b if i >= 200]
     door_draws = [i for i in open_heavy if doors[i]]
     assert 0.3 <= sum(opened[i] for i in door_draws) / len(door_draws) <= 0.5   # about 2 in 5, not 1 in 10

@@ -159,10 +159,10 @@ def test_the_real_camera_stage_is_the_scratch_recipe_with_real_photos_for_three_
     from models.recipes import NAMED, named_recipe
 
     scratch, real = general_recipe("small"), named_recipe("small-gd-real-finetune")
-    assert scratch.real_share == 0 and scratch.p_crop == 0 and scratch.p_camera == 0
-    assert (real.epochs, real.real_share, real.real_empty_share, real.p_crop, real.p_camera) == (3, 0.5, 0.25, 0.3, 0.5)
-    assert real.with_(**{k: getattr(scratch, k) for k in ("name", "epochs", "warmup_steps", "real_share",
-                                                          "real_empty_share", "p_crop", "p_camera")}) == scratch
+    assert scratch.mixed_share == 0 and scratch.p_crop == 0 and scratch.p_camera == 0
+    assert (real.epochs, real.mixed_share, real.mixed_empty_share, real.p_crop, real.p_camera) == (3, 0.5, 0.25, 0.3, 0.5)
+    assert real.with_(**{k: getattr(scratch, k) for k in ("name", "epochs", "warmup_steps", "mixed_share",
+                                                          "mixed_empty_share", "p_crop", "p_camera")}) == scratch
     assert set(NAMED) >= {"paper-gd", "paper-qd", "small-gd-scratch", "small-gd-real-finetune", "small-qd"}
     with pytest.raises(ModelError, match="no recipe is called 'fast'"):
         named_recipe("fast")
@@ -221,3 +221,12 @@ def test_several_held_out_sets_are_each_a_curve_and_the_first_picks_best(tmp_pat
     train(tiny_detector(), SAMPLES, TINY, workdir=tmp_path, val_samples=held)
     history = [json.loads(line) for line in (tmp_path / "history.jsonl").read_text().splitlines()]
     assert all(set(r["val_sets"]) == {"real", "sim"} and r["val"] == r["val_sets"]["real"] for r in history)
+
+
+def test_a_recipe_written_with_the_earlier_names_reads_the_same():
+    from models.recipes import NAMED
+
+    now = NAMED["small-gd-real-finetune"]
+    earlier = {("real" + k[len("mixed"):] if k.startswith("mixed_") else k): v for k, v in now.to_dict().items()}
+    earlier["freeze_stem"] = earlier.pop("frozen_stride") == 4
+    assert "real_share" in earlier and Recipe.from_dict(earlier) == now

@@ -32,10 +32,10 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     train.add_argument("--epochs", type=int, help="override the recipe's number of epochs")
     train.add_argument("--recipe", metavar="NAME|JSON", default=None,
                        help='a recipe by name (e.g. small-gd-real-finetune, after --init and with --real) or '
-                            'fields to override, e.g. \'{"real_share": 0.25, "lr": 1e-4}\' (models/recipes.py)')
+                            'fields to override, e.g. \'{"mixed_share": 0.25, "lr": 1e-4}\' (models/recipes.py)')
     train.add_argument("--real", nargs="*", default=[], metavar="DIR",
                        help="COCO folders of real photos (door boxes may have no status: category 'door'), "
-                            "mixed into every batch at the recipe's real_share (doorqual prepare-real writes one)")
+                            "mixed into every batch at the recipe's mixed_share (doorqual prepare-real writes one)")
     train.add_argument("--val", nargs="*", default=[], metavar="DIR",
                        help="held-out COCO folders, each its own curve (loss, AP per epoch); the first picks best.pt")
     train.add_argument("--keep", choices=["last", "best"], default="last",
@@ -133,7 +133,7 @@ def train_general(args) -> int:
 
     detector = train(detector, samples, recipe, workdir=workdir, callback=report, threads=args.threads,
                      device=args.device,
-                     seed=args.seed, val_samples=val, real_samples=real)
+                     seed=args.seed, val_samples=val, mixed_samples=real)
     seconds = time.monotonic() - started
     history, best = detector.meta.get("history", []), detector.meta.get("best")
     kept = f"epoch {recipe.epochs}"

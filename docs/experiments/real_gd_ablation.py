@@ -6,7 +6,7 @@ effects), and is scored on the real validation photos and on a never-seen simula
 
     python docs/experiments/real_gd_ablation.py NAME --init models/weights/general-small.pt \\
         --sim datasets/sim-base --real datasets/real/train --steps 1500 \\
-        --recipe '{"real_share": 0.25}' --out runs/ablation
+        --recipe '{"mixed_share": 0.25}' --out runs/ablation
 
 writes runs/ablation/NAME.json (recipe, minutes, AP per status in both modes, door AP) and
 appends one line to runs/ablation/results.jsonl. Scratch runs leave out --init.
@@ -60,14 +60,14 @@ def main() -> None:
     real = [s for folder in coco_folders(args.real) for s in load_coco_folder(folder)] if args.real else None
     recipe = recipe_with(general_recipe("small"), args.recipe)
     # The step budget decides the epoch: a fixed number of steps whatever the data's size.
-    per_step = recipe.batch_size - (round(recipe.batch_size * recipe.real_share) if real else 0)
+    per_step = recipe.batch_size - (round(recipe.batch_size * recipe.mixed_share) if real else 0)
     rng = np.random.default_rng(args.seed)
     order = np.concatenate([rng.permutation(len(sim)) for _ in range(-(-args.steps * per_step // len(sim)))])
     sim = [sim[i] for i in order[:args.steps * per_step]]   # cycled when the set is small
     recipe = recipe.with_(epochs=1)
     started = time.monotonic()
     detector = train(detector, sim, recipe, workdir=out / f"{args.name}.work", threads=args.threads,
-                     seed=args.seed, real_samples=real,
+                     seed=args.seed, mixed_samples=real,
                      callback=lambda p: p.step % 100 == 0 and print(f"{args.name} step {p.step}/{p.steps} "
                                                                     f"loss {p.loss:.2f}", flush=True))
     minutes = (time.monotonic() - started) / 60
