@@ -89,8 +89,8 @@ def default_name() -> str:
 
 
 def default_threads() -> int:
-    """All cores but one, which stays with the UI and the server. (On a busy 2-core machine one
-    thread also trains faster than two: measured 1.1 vs 6.6 s per image, see README.)"""
+    """All cores but one, which stays with the UI and the server (on a busy 2-core machine one
+    thread also trains faster than two fighting the UI for the cores: docs/worker.md)."""
     return max(1, (os.cpu_count() or 2) - 1)
 
 

@@ -78,7 +78,7 @@ class DetrConfig:
         if unknown:
             raise ModelError(f"unknown model config fields {unknown}; this checkpoint is from a newer doorqual")
         values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
-        # Checkpoints from before the field existed were all computed with -0.5.
+        # A checkpoint without the field uses -0.5; without a backbone field it is a ResNet.
         values.setdefault("position_offset", LEGACY_POSITION_OFFSET)
         return cls(**values)
 

@@ -99,11 +99,10 @@ class Recipe:
 
 # From random weights on 2 CPU cores (docs/general-detector/accelerators.md): rates 20x the
 # paper's, the whole backbone trained, warm-up + cosine decay, clipping, auxiliary decoding
-# losses, batches of 8 at the robot camera's 320x240 with mild rescaling. 8 epochs because
-# buildings, not epochs, are what the detector lacks: 28 simulated buildings (14,100 images)
-# are 14,100 steps, 80 min here. Renders only: with real photos in half of every batch from
-# random weights, 5 epochs scored 0.53 / 0.45 on a never-seen building against 0.73 / 0.74,
-# and hardly better on real photos (the model card); real photos come in a second stage.
+# losses, batches of 8 at the robot camera's 320x240 with mild rescaling. Few epochs over many
+# buildings, because buildings, not epochs, are what the detector lacks. Renders only: real
+# photos in the batches from random weights cost the renders more than they gave the photos
+# (the model card), so they come in a second stage.
 SMALL_GENERAL = Recipe(
     name="small-gd-scratch", epochs=8, batch_size=8, lr=2e-4, lr_backbone=2e-4, weight_decay=1e-4,
     frozen_stride=0, schedule="cosine", warmup_steps=200, clip_max_norm=0.1, aux_loss=True,
@@ -113,8 +112,7 @@ SMALL_GENERAL = Recipe(
 # The second stage for real cameras (`train-general --init GD --real DIR --recipe
 # small-gd-real-finetune`): three passes over 8 simulated buildings with real photos taking
 # half of every batch (three in four of them with a door), random crops and camera effects to
-# vary what the renderer makes too clean. About 3,170 steps, 23 min here; one pass found closed
-# doors in real photos 3 to 4 points less often (the model card, with what each part measured).
+# vary what the renderer makes too clean (what each part measured: the model card).
 SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
     name="small-gd-real-finetune", epochs=3, warmup_steps=100,
     p_crop=0.3, p_camera=0.5, mixed_share=0.5, mixed_empty_share=0.25,
@@ -123,12 +121,9 @@ SMALL_GENERAL_REAL_FINETUNE = SMALL_GENERAL.with_(
 # Fine-tuning the small GD on one building's labelled quarter(s): the paper's shape (40 epochs,
 # from the GD weights, a fresh optimizer, stem frozen) at rates for a model trained at 2e-4.
 # Where the rest of the building is given too (the active order's rows), its pseudo-labels take
-# half of every batch: with 15 % of a building labelled that gained 1 to 5 points of paper AP
-# in every order tried, on two never-seen buildings (bench/README.md). Their boxes train as
-# doors of no status: a teacher of 15 % puts its strongest box on a third of the open doors it
-# is sure of as closed, and leaving statuses to the labels scored as well or better on both
-# buildings. The student starts from its teacher's weights: +0.8 and +2.8 points of paper AP
-# over starting from the GD's, and the app's 15 % then level with random 25 % (bench/README.md).
+# half of every batch, their boxes doors of no status (a teacher of few labels calls many open
+# doors closed), and the student starts from its teacher's weights; each of the three was
+# measured against its alternative on two never-seen buildings (bench/README.md).
 SMALL_QUALIFIED = Recipe(
     name="small-qd", epochs=40, batch_size=4, lr=5e-5, lr_backbone=5e-6, weight_decay=1e-4,
     frozen_stride=4, schedule="constant", clip_max_norm=0.1, aux_loss=True,
