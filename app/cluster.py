@@ -24,7 +24,6 @@ this module.
 from __future__ import annotations
 
 import logging
-import os
 import queue
 import tempfile
 import threading
@@ -38,6 +37,7 @@ import ray
 
 from app.errors import UsageError
 from app.job_compute import EvaluateWork, QualifyWork, Step, StepReport, evaluate_samples, qualify_samples
+from storage.filesystems import write_atomically
 
 log = logging.getLogger("doorqual.cluster")
 
@@ -166,22 +166,6 @@ def ship(samples) -> list[ShippedSample]:
     """Samples whose images are files here, as data for a node."""
     return [ShippedSample(Path(s.image).read_bytes(), Path(s.image).suffix, s.boxes, s.labels, s.image_id)
             for s in samples]
-
-
-def write_atomically(path: Path, data: bytes) -> None:
-    """Write `data` to `path` through a temporary file, fsynced and renamed: a crash leaves the
-    old file or the new one, never half of one."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def _events(stream, check: Callable[[], None]) -> Iterator[Any]:

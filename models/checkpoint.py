@@ -20,6 +20,9 @@ VERSION = 1
 
 
 def save_file(path: "str | Path", payload: dict[str, Any]) -> Path:
+    """torch.save `payload` to `path` atomically (temporary file, fsync, rename). models imports
+    nothing of ours, so this is its own copy of storage.filesystems.write_atomically, streaming
+    the tensors to the file rather than through one bytes object."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)

@@ -1,10 +1,12 @@
-"""Where the data directory lives: SQLite in WAL mode keeps its lock and index in shared memory
-(the `-shm` file, mmapped), which only processes of one machine can share. Over a network file
+"""Files on the data directory's disk: writing one so a crash never leaves half of it, and
+where the directory lives. SQLite in WAL mode keeps its lock and index in shared memory (the
+`-shm` file, mmapped), which only processes of one machine can share. Over a network file
 system (NFS, SMB, sshfs, ...) it corrupts the database or locks up, so the store refuses one.
 """
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 MOUNTS = Path("/proc/self/mounts")
@@ -45,3 +47,21 @@ def network_filesystem(path: "str | Path", mounts: Path | None = None) -> str | 
     """The network file system type `path` is on, or None when it is a local one."""
     kind = filesystem_of(path, mounts)
     return kind if kind in NETWORK_FILESYSTEMS else None
+
+
+def write_atomically(path: "str | Path", data: bytes) -> Path:
+    """Write `data` to `path` through a temporary file in the same folder, fsynced and renamed:
+    a crash leaves the old file or the new one (or a stray temporary), never half of one."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, temporary = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(temporary, path)
+    except BaseException:
+        Path(temporary).unlink(missing_ok=True)
+        raise
+    return path

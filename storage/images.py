@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import io
 import os
-import tempfile
 import threading
 import warnings
 from concurrent.futures import ThreadPoolExecutor
@@ -18,6 +17,7 @@ import numpy as np
 from PIL import Image, UnidentifiedImageError
 
 from storage.errors import StoreError
+from storage.filesystems import write_atomically
 
 MAX_PIXELS = 40_000_000
 PARALLEL_FSYNCS = 16
@@ -107,18 +107,7 @@ class ImageFiles:
         final = self.path(sha256, ext)
         if final.exists():
             return False
-        final.parent.mkdir(parents=True, exist_ok=True)
-        # A crash leaves at most a stray temp file, never a partial image under its final name.
-        fd, temp = tempfile.mkstemp(dir=final.parent, prefix=".tmp-", suffix=f".{ext}")
-        try:
-            with os.fdopen(fd, "wb") as out:
-                out.write(data)
-                out.flush()
-                os.fsync(out.fileno())
-            os.replace(temp, final)
-        except BaseException:
-            Path(temp).unlink(missing_ok=True)
-            raise
+        write_atomically(final, data)  # never a partial image under its final name
         return True
 
     def put_many(self, files: list[tuple[bytes, str, str]]) -> list[str]:
