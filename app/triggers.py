@@ -25,9 +25,10 @@ from app.errors import UsageError
 from app.settings import WorkerSettings, general_checkpoint
 from app.training_sets import (FRACTION_QUARTERS, ORDER_FRACTIONS, label_fingerprint, picks_captures,
                                training_fingerprint)
+from storage.clock import utc
 from storage.errors import AlreadyExists
 from storage.quarters import TEST_QUARTER
-from storage.queue import Job, JobQueue, utc
+from storage.queue import Job, JobQueue
 from storage.results import ModelRecord, Results
 from vocabulary import JOB_KINDS, PROTOCOL, TEST_SPLIT
 

@@ -14,9 +14,9 @@ import re
 import secrets
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
 from typing import Callable
 
+from storage.clock import utc
 from storage.errors import AlreadyExists, StoreError
 
 # scrypt cost: ~16 MiB and ~50 ms per check on a laptop core (RFC 7914's interactive setting).
@@ -53,10 +53,6 @@ class RobotToken:
 class User:
     id: int
     name: str
-
-
-def _iso(seconds: float) -> str:
-    return datetime.fromtimestamp(seconds, tz=timezone.utc).isoformat(timespec="seconds")
 
 
 def _sha256(*parts: str) -> str:
@@ -113,7 +109,7 @@ class Accounts:
             envs = self._environment_ids(environments)
             cursor = self._conn.execute(
                 "INSERT INTO tokens (robot, salt, hash, created) VALUES (?, ?, ?, ?)",
-                (robot, salt, _sha256(salt, secret), _iso(self.clock())),
+                (robot, salt, _sha256(salt, secret), utc(at=self.clock())),
             )
             token_id = cursor.lastrowid
             self._conn.executemany(
@@ -145,7 +141,7 @@ class Accounts:
         now = self.clock()
         self._conn.execute(
             "UPDATE tokens SET last_used = ? WHERE id = ? AND (last_used IS NULL OR last_used < ?)",
-            (_iso(now), token_id, _iso(now - TOUCH_INTERVAL_S)),
+            (utc(at=now), token_id, utc(at=now - TOUCH_INTERVAL_S)),
         )
 
     def revoke_token(self, token_id: int) -> None:
@@ -180,7 +176,7 @@ class Accounts:
         try:
             cursor = self._conn.execute(
                 "INSERT INTO users (name, salt, hash, created) VALUES (?, ?, ?, ?)",
-                (name, salt, _scrypt(password, salt), _iso(self.clock())),
+                (name, salt, _scrypt(password, salt), utc(at=self.clock())),
             )
         except Exception as error:
             if "UNIQUE" in str(error):
@@ -220,7 +216,7 @@ class Accounts:
             )
             self._conn.execute("DELETE FROM login_attempts WHERE at < ?", (now - 10 * LOGIN_WINDOW_S,))
             if ok:
-                self._conn.execute("UPDATE users SET last_login = ? WHERE id = ?", (_iso(now), row[0]))
+                self._conn.execute("UPDATE users SET last_login = ? WHERE id = ?", (utc(at=now), row[0]))
         return User(row[0], name) if ok else None
 
     # -- sessions -----------------------------------------------------------------------------

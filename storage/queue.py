@@ -18,9 +18,9 @@ from __future__ import annotations
 import json
 import sqlite3
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
 from typing import Any, Iterable
 
+from storage.clock import utc
 from storage.errors import AlreadyExists, StoreError
 from vocabulary import JOB_STATES as STATES
 from vocabulary import LIVE_STATES
@@ -58,12 +58,6 @@ class Job:
 
     def to_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
-
-
-def utc(offset_s: float = 0.0) -> str:
-    """UTC time `offset_s` from now, ISO 8601 with microseconds (the store's format: sorts as text)."""
-    moment = datetime.now(timezone.utc) + timedelta(seconds=offset_s)
-    return moment.isoformat(timespec="microseconds")
 
 
 class JobQueue:

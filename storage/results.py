@@ -18,7 +18,7 @@ from pathlib import Path
 from typing import Any
 
 from storage.errors import StoreError
-from storage.queue import utc
+from storage.clock import utc
 from storage.records import LABEL_ORDERS
 from vocabulary import FRACTIONS, MODES, PROTOCOL  # noqa: F401  (re-exported: the API and CLI take MODES from here)
 

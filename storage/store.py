@@ -15,7 +15,6 @@ import secrets
 import sqlite3
 import threading
 from collections.abc import Iterable, Iterator, Sequence
-from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +22,7 @@ import numpy as np
 import sqlite_utils
 
 from storage import filesystems
+from storage.clock import utc
 from storage.errors import AlreadyExists, StaleVersion, StoreError
 from storage.images import ImageFiles, ImageInfo, decode_rgb, probe
 from storage.quarters import QUARTERS, pick_quarter, quarter_key
@@ -48,11 +48,6 @@ BUSY_TIMEOUT_S = 30.0
 BOX_SOURCES = ("human", "prelabel", "imported")
 MAX_NAME = 100
 MAX_PARAMS = 500  # bound parameters per query, well under SQLite's limit
-
-
-def now() -> str:
-    """UTC time as ISO 8601 with microseconds (sorts as text)."""
-    return datetime.now(timezone.utc).isoformat(timespec="microseconds")
 
 
 class Store:
@@ -160,7 +155,7 @@ class Store:
             with self.transaction() as db:
                 db.execute(
                     "INSERT INTO environments (name, seed, created) VALUES (?, ?, ?)",
-                    [name, seed, now()],
+                    [name, seed, utc()],
                 )
         except sqlite3.IntegrityError:
             raise AlreadyExists(f"environment {name!r} exists already; use it or pick another name") from None
@@ -269,7 +264,7 @@ class Store:
                         " quarter, quarter_key, created)"
                         " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                         [env.id, sha256, info.ext, info.width, info.height, item.captured_at,
-                         item.robot, *pose, item.camera_height, item.lighting, quarter, key, now()],
+                         item.robot, *pose, item.camera_height, item.lighting, quarter, key, utc()],
                     ).lastrowid
                 by_sha = {sha256: self.capture(capture_id) for sha256, capture_id in ids.items()}
         except BaseException:
@@ -435,7 +430,7 @@ class Store:
         return capture
 
     def _replace_labels(self, capture: Capture, boxes: list[Box], state: str, author: str | None) -> None:
-        db, stamp = self.db, now()
+        db, stamp = self.db, utc()
         if capture.version > 0:  # a set that some save put there: keep it for undo and audit
             old = self.boxes(capture.id)
             row = db.execute("SELECT labelled_by, labelled_at FROM captures WHERE id = ?",
@@ -468,7 +463,7 @@ class Store:
         with self.transaction() as db:
             db.execute(
                 "INSERT INTO label_time (capture_id, author, seconds, recorded) VALUES (?, ?, ?, ?)",
-                [int(capture_id), author, float(seconds), now()],
+                [int(capture_id), author, float(seconds), utc()],
             )
 
     def label_hours(self, env_id: int, quarters: Iterable[int] = QUARTERS) -> float:
@@ -572,7 +567,7 @@ class Store:
                 if not 0.0 <= suggestion.score <= 1.0:
                     raise StoreError(f"suggestion {index}: score must be in 0..1, got {suggestion.score}")
             db.execute("DELETE FROM suggestions WHERE capture_id = ?", [capture.id])
-            stamp = now()
+            stamp = utc()
             db.conn.executemany(
                 "INSERT INTO suggestions (capture_id, model, x1, y1, x2, y2, status, score, created)"
                 " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
@@ -616,7 +611,7 @@ class Store:
         with self.transaction() as db:
             self.capture(capture_id)
             db.execute("INSERT OR REPLACE INTO prelabelled (capture_id, model, created) VALUES (?, ?, ?)",
-                       [int(capture_id), model, now()])
+                       [int(capture_id), model, utc()])
 
     def captures_to_prelabel(self, env_id: int, model: str) -> list[Capture]:
         """The environment's unlabelled captures that `model` has not pre-labelled, in arrival order."""

@@ -10,7 +10,8 @@ import time
 import pytest
 
 from storage import AlreadyExists, Store, StoreError
-from storage.queue import JobQueue, LostJob, utc
+from storage.clock import utc
+from storage.queue import JobQueue, LostJob
 
 
 @pytest.fixture
@@ -211,3 +212,20 @@ def test_two_processes_never_claim_the_same_job(store, tmp_path):
     for job in queue.jobs():
         assert job.state == "done" and job.attempts == 1
         assert job.id in claimed[job.result["by"]]
+
+
+def test_every_table_stamps_time_in_one_format(tmp_path):
+    # Text order is time order only when every row writes the same format: UTC with microseconds.
+    import re
+
+    from storage import Store
+    from storage.accounts import Accounts
+
+    store = Store.open(tmp_path / "data")
+    env = store.create_environment("floor")
+    job = JobQueue(store).enqueue("evaluate", {"env": env.id})
+    Accounts(store).add_user("ana", "a long password")
+    stamp = re.compile(r"^\d{4}-\d\d-\d\dT\d\d:\d\d:\d\d\.\d{6}\+00:00$")
+    stamps = [env.created, job.created, store.db.execute("SELECT created FROM users").fetchone()[0], utc(at=0)]
+    assert all(stamp.match(s) for s in stamps), stamps
+    assert utc(at=0) == "1970-01-01T00:00:00.000000+00:00" and utc(60, at=0) < utc(61, at=0)

@@ -10,7 +10,8 @@ from app.errors import UsageError
 from app.training_sets import label_fingerprint, training_fingerprint
 from app.triggers import Triggers
 from models import Detector
-from storage.queue import JobQueue, utc
+from storage.clock import utc
+from storage.queue import JobQueue
 from storage.results import Results
 from tests.worker_support import add_scenes, label_quarter
 from vocabulary import TEST_SPLIT

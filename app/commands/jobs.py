@@ -87,7 +87,7 @@ def jobs_command(args) -> None:
 def format_jobs(jobs) -> str:
     if not jobs:
         return "no jobs yet (label the test quarter of an environment; a worker queues them)"
-    from storage.queue import utc
+    from storage.clock import utc
 
     now = utc()
     lines = [f"{'id':>4}  {'kind':<8}  {'state':<9}  {'progress':>8}  {'epoch':>7}  {'loss':>7}  "
