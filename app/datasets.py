@@ -108,6 +108,8 @@ def coco_lighting(paths: list[str]) -> dict[str, str]:
     """{image file: lighting} for every image of the COCO folders named by `paths` (see
     coco_folders), the file as models.data.load_coco_folder names it; an image whose entry in
     annotations.json has no lighting, or another word, is "unknown"."""
+    from models.data import coco_image_path
+
     lighting: dict[str, str] = {}
     for folder in coco_folders(paths):
         try:
@@ -117,9 +119,7 @@ def coco_lighting(paths: list[str]) -> dict[str, str]:
         for image in images if isinstance(images, list) else []:
             if not isinstance(image, dict) or "file_name" not in image:
                 continue
-            file = folder / str(image["file_name"])
-            if not file.is_file() and (folder / "images" / str(image["file_name"])).is_file():
-                file = folder / "images" / str(image["file_name"])
+            file = coco_image_path(folder, image["file_name"])
             lighting[str(file)] = image.get("lighting") if image.get("lighting") in LIGHTING else "unknown"
     return lighting
 

@@ -50,6 +50,15 @@ def read_rgb(path: "str | Path") -> np.ndarray:
     return cv2.cvtColor(image, cv2.COLOR_BGR2RGB)
 
 
+def coco_image_path(folder: Path, file_name: str) -> Path:
+    """The image an annotations.json in `folder` means by `file_name`: relative to the folder,
+    else to its images/ (both layouts are common); the first when neither exists."""
+    file = folder / str(file_name)
+    if not file.is_file() and (folder / "images" / str(file_name)).is_file():
+        return folder / "images" / str(file_name)
+    return file
+
+
 def load_coco_folder(folder: "str | Path") -> list[Sample]:
     """Read a COCO folder (`annotations.json` + images, what `doorqual simulate` writes).
 
@@ -77,9 +86,7 @@ def load_coco_folder(folder: "str | Path") -> list[Sample]:
         per_image.setdefault(ann["image_id"], []).append(ann)
     samples = []
     for img in images:
-        file = folder / img["file_name"]
-        if not file.is_file() and (folder / "images" / img["file_name"]).is_file():
-            file = folder / "images" / img["file_name"]
+        file = coco_image_path(folder, img["file_name"])
         if not file.is_file():
             raise ModelError(f"{path} lists {img['file_name']}, which is neither in {folder} nor in its images/; "
                              "restore the image or drop it from annotations.json")
