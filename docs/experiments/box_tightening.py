@@ -11,7 +11,7 @@ then fits it. Printed: mean IoU to the true box before and after, the share of b
 scripted technician keeps as they are (IoU >= KEEP_IOU) and the share over 0.9, how far a side
 moved at most.
 
-Corrections, counted offline with the scripted technician's policy (`app.ui.technician`):
+Corrections, counted offline with the scripted technician's policy (`tests/technician.py`):
 
 - drawn boxes: a rough box under KEEP_IOU costs the corner drags `corners_to_drag` names; per
   capture, without and with "tighten new boxes" (which costs no key);
@@ -52,7 +52,7 @@ def rough_boxes(truth, plane, rng):
 
 def drag_corrections(boxes, truth, plane) -> int:
     """Corner drags the scripted technician makes so each box fits its door (IoU >= KEEP_IOU)."""
-    from app.ui.technician import KEEP_IOU, corners_to_drag, iou
+    from tests.technician import KEEP_IOU, corners_to_drag, iou
 
     return sum(len(corners_to_drag(box, door, plane)) for box, door in zip(boxes, truth)
                if iou(box, door) < KEEP_IOU)
@@ -62,7 +62,7 @@ def main(sim_dir=str(ROOT / "datasets/sim-base/building_09"), seed="0", model=No
     from PIL import Image
 
     from app.ui.geometry import ImagePlane
-    from app.ui.technician import KEEP_IOU, iou, truth_by_image
+    from tests.technician import KEEP_IOU, iou, truth_by_image
     from labeling.tighten import MAX_MOVE_PX, tighten_box
 
     folder, rng = Path(sim_dir), np.random.default_rng(int(seed))
@@ -106,7 +106,7 @@ def suggestion_corrections(folder, coco, doors, pixels, planes, model) -> None:
     import torch
 
     from app.ui.session import shown_suggestions
-    from app.ui.technician import LOOSE_IOU, iou
+    from tests.technician import LOOSE_IOU, iou
     from labeling import Box, DoorStatus
     from labeling.tighten import tighten_box
     from models import Detector

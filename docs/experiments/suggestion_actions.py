@@ -7,7 +7,7 @@ Without --coco it simulates the e2e tests' demo building (`app.demo`: building 1
 height 0.7; kept in SIM_DIR, default /tmp/doorqual-demo-sim), runs MODEL (default the shipped
 general detector) on every capture, keeps what the canvas would show (`shown_suggestions`) and
 sorts it the way the scripted technician of tests/e2e/test_ui_technician.py does
-(`app.ui.technician.sort_suggestions`): kept, right box but wrong status, loose (fitted by
+(`tests/technician.py`, `sort_suggestions`): kept, right box but wrong status, loose (fitted by
 dragging corners), missed, and suggestions that are no door. It then counts that technician's
 actions offline (its policy, `correct`, without the clicks a crowded canvas would bury), for
 several score thresholds: from scratch 3 per door (two clicks, a status key) + 1 to go on; with
@@ -29,7 +29,7 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 def actions_with(proposals, truth, plane) -> tuple[int, dict]:
     """The scripted technician's clicks + keys on one capture, and how its suggestions sorted."""
-    from app.ui.technician import all_at_once_is_cheaper, sort_suggestions
+    from tests.technician import all_at_once_is_cheaper, sort_suggestions
 
     good, wrong, loose, junk, missing = sort_suggestions(proposals, truth, plane)
     fixes = len(wrong) + sum(len(corners) + (door.status != proposals[i].status)
@@ -47,7 +47,7 @@ def main(model=None, sim_dir="/tmp/doorqual-demo-sim", coco_dir=None):
     from app.demo import DEMO_BUILDING, DEMO_SEED
     from app.ui.geometry import ImagePlane
     from app.ui.session import shown_suggestions
-    from app.ui.technician import truth_by_image
+    from tests.technician import truth_by_image
     from labeling import Box, DoorStatus
     from models import Detector
     from models.weights import shipped_general_path

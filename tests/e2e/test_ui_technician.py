@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from app.ui.technician import KEEP_IOU, all_at_once_is_cheaper, iou, sort_suggestions, truth_by_image
+from tests.technician import KEEP_IOU, all_at_once_is_cheaper, iou, sort_suggestions, truth_by_image
 from labeling import Box, DoorStatus
 from bench.browser import ARTIFACTS, browser_page
 

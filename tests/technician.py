@@ -1,7 +1,8 @@
 """A model technician's judgement of a capture's suggestions, for counting what labelling costs.
 
-The browser test of the scripted technician and the offline count of its actions
-(docs/experiments/suggestion_actions.py) both sort the suggestions against the simulator's
+Not part of the app: it lives beside its users. The browser test of the scripted technician
+(tests/e2e/test_ui_technician.py) and the offline count of its actions
+(docs/experiments/suggestion_actions.py, box_tightening.py) both sort the suggestions against the simulator's
 ground truth the same way, with the same thresholds:
 
 - `truth_by_image(coco)`: the doors a technician would label in each image of a COCO file
