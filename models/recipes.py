@@ -66,13 +66,11 @@ class Recipe:
     mixed_open_share: float = -1.0
     # Fine-tuning with pseudo-labelled captures (models/pseudo_labels.py) beside the labelled ones:
     # the share of each batch drawn from them (0 = none), the score their boxes need, and how
-    # many times the model they trained becomes the teacher of the next (app.job_compute);
-    # pseudo_rule: what the detections are taken to be (models.pseudo_labels.PSEUDO_RULES);
+    # many times the model they trained becomes the teacher of the next (models.self_training);
     # pseudo_statuses False: every pseudo box trains "a door", its status learnt from labels only;
     # pseudo_student: the weights each student starts from (models.pseudo_labels.PSEUDO_STUDENTS).
     pseudo_share: float = 0.0
     pseudo_min_score: float = 0.7
-    pseudo_rule: str = "confident"
     pseudo_statuses: bool = True
     pseudo_student: str = "general"
     pseudo_rounds: int = 1              # each round's model pseudo-labels anew for the next
@@ -86,6 +84,11 @@ class Recipe:
         for old, new in RENAMED_FIELDS.items():  # a recipe written before the rename reads the same
             if old in data:
                 data.setdefault(new, data.pop(old))
+        # The detections were once taken by a choice of rules; "confident" (as they are) is what remains.
+        if data.get("pseudo_rule", "confident") != "confident":
+            raise ModelError(f"pseudo_rule {data['pseudo_rule']!r} is no longer offered: pseudo-labels are the "
+                             "model's confident detections as they are; drop the field")
+        data.pop("pseudo_rule", None)
         if "freeze_stem" in data:  # the stem alone (stride 4) or nothing, as frozen_stride says it
             data.setdefault("frozen_stride", 4 if data.pop("freeze_stem") else 0)
         unknown = sorted(set(data) - set(cls.__dataclass_fields__))

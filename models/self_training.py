@@ -72,7 +72,7 @@ def self_train(general: Detector, labelled: Sequence[Sample], unlabelled: Sequen
     detector = teacher if teacher is not None else tune(general, [], recipe.with_(pseudo_share=0.0), 0)
     pseudo: list[Sample] = []
     for stage in range(1, len(shares)):
-        pseudo = pseudo_samples(detector, unlabelled, min_score=recipe.pseudo_min_score, rule=recipe.pseudo_rule)
+        pseudo = pseudo_samples(detector, unlabelled, min_score=recipe.pseudo_min_score)
         detector = tune(student_start(recipe.pseudo_student, general, detector), pseudo, recipe, stage)
     detector.meta.update(dict(zip(SELF_TRAINING_COUNTS, (len(pseudo), len(unlabelled)))))
     detector.meta["pseudo_boxes"] = int(sum(len(s.labels) for s in pseudo))

@@ -6,13 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from models import Detector
 from models.detector import Detection
 from models.protocol import fine_tune
 from models import ModelError
 from models.data import Sample
-from models.pseudo_labels import (AGREE_IOU, DOUBT_SCORE, DUPLICATE_IOU, agreed, distinct, pseudo_sample,
-                                  pseudo_samples, unmirrored)
+from models.pseudo_labels import DOUBT_SCORE, pseudo_sample, pseudo_samples
 from tests.test_protocol import TINY, tiny_general, weights
 from tests.test_train import scene
 
@@ -46,64 +44,16 @@ def test_a_box_thinner_than_two_pixels_after_clipping_is_dropped():
     assert made.boxes.tolist() == [[10, 5, 40, 90]]
 
 
-def test_a_door_found_twice_keeps_its_stronger_box_whatever_the_weaker_ones_status():
-    strong, twin, other_status = door(0.9, 0), door(0.72, 0, x1=11, x2=41), door(0.6, 1, x1=9, x2=39)
-    beside = door(0.5, 0, x1=60, x2=90)                      # another door: kept
-    assert distinct([twin, beside, other_status, strong]) == [strong, beside]
-    # Overlapping less than DUPLICATE_IOU: two doors (adjacent doors share edges).
-    half = door(0.8, 0, x1=25, x2=55)
-    assert distinct([strong, half]) == [strong, half]
-    assert 15 / 45 < DUPLICATE_IOU
+def test_a_recipe_asking_for_a_rule_no_longer_offered_is_refused():
+    from models.recipes import Recipe
 
-
-def test_mirrored_detections_come_back_in_the_images_coordinates():
-    assert unmirrored([door(0.9, 1, x1=10, x2=40)], 128) == [Detection(88, 5, 118, 90, 1, 0.9)]
-
-
-def test_a_door_both_views_agree_on_gets_the_mean_box_and_score_one_view_alone_is_doubtful():
-    plain = [door(0.9, 0, x1=10, x2=40), door(0.8, 1, x1=60, x2=90), door(0.9, 0, x1=11, x2=41)]
-    mirror = [door(0.7, 0, x1=12, x2=42), door(0.8, 0, x1=62, x2=92)]   # the second: other status
-    doors = agreed(plain, mirror)
-    assert doors[0] == Detection(11, 5, 41, 90, 0, pytest.approx(0.8))   # the duplicate merged first
-    assert sorted((d.x1, d.status, d.score) for d in doors[1:]) == [(60, 1, DOUBT_SCORE), (62, 0, DOUBT_SCORE)]
-    # Boxes overlapping less than AGREE_IOU are two doors, each seen once; noise stays noise.
-    apart = agreed([door(0.9, x1=10, x2=40)], [door(0.2, x1=30, x2=60)])
-    assert [d.score for d in apart] == [DOUBT_SCORE, 0.2] and 10 / 50 < AGREE_IOU
-    assert agreed([], []) == []
-
-
-def both_views(detector, pixels):
-    plain = detector.predict_batch(pixels, DOUBT_SCORE)
-    flipped = detector.predict_batch([np.ascontiguousarray(p[:, ::-1]) for p in pixels], DOUBT_SCORE)
-    return plain, flipped
-
-
-@pytest.mark.parametrize("rule", ["distinct", "mirrored"])
-@pytest.mark.parametrize("min_score", [0.0, 0.45])
-def test_the_rule_applies_to_the_detections_as_the_pseudo_rule_takes_them(rule, min_score):
-    detector, images = tiny_general(seed=3), [scene(40 + i) for i in range(5)]
-    pixels = [s.rgb() for s in images]
-    plain, flipped = both_views(detector, pixels)
-    taken = ([distinct(a) for a in plain] if rule == "distinct" else
-             [agreed(a, unmirrored(b, p.shape[1])) for p, a, b in zip(pixels, plain, flipped)])
-    expected = [pseudo_sample(s.image, p.shape[:2], doors, min_score, s.image_id)
-                for s, p, doors in zip(images, pixels, taken)]
-    expected = [e for e in expected if e is not None]
-    made = pseudo_samples(detector, images, min_score=min_score, rule=rule)
-    assert [m.image_id for m in made] == [e.image_id for e in expected]
-    assert all(np.array_equal(m.boxes, e.boxes) and np.array_equal(m.labels, e.labels)
-               for m, e in zip(made, expected))
-    confident = pseudo_samples(detector, images, min_score=min_score)
-    assert [(m.image_id, m.boxes.tolist()) for m in made] != [(c.image_id, c.boxes.tolist()) for c in confident]
-
-
-def test_an_unknown_rule_is_refused_with_the_known_ones():
-    with pytest.raises(ModelError, match="unknown pseudo_rule 'both'; use one of confident, distinct, mirrored"):
-        pseudo_samples(tiny_general(), [scene(1)], min_score=0.7, rule="both")
+    assert Recipe.from_dict({"pseudo_rule": "confident"}) == Recipe()
+    with pytest.raises(ModelError, match="pseudo_rule 'mirrored' is no longer offered"):
+        Recipe.from_dict({"pseudo_rule": "mirrored"})
 
 
 @pytest.mark.parametrize("min_score", [0.0, 0.45, 1.01])
-def test_pseudo_samples_are_the_rule_applied_to_the_detectors_own_predictions(min_score):
+def test_pseudo_samples_are_the_detectors_own_predictions(min_score):
     detector, images = tiny_general(seed=3), [scene(40 + i) for i in range(5)]
     predicted = detector.predict_batch([s.rgb() for s in images], DOUBT_SCORE)
     expected = [pseudo_sample(s.image, s.rgb().shape[:2], found, min_score, s.image_id)

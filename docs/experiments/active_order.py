@@ -5,7 +5,7 @@ random (the protocol's quarters) or in the active order (app/active_order.py).
         [--dataset building_08 building_09 real-val | PATH ...] [--order random active] \\
         [--share 15 25 50 75] [--seeds 0 1 2] [--epochs N] [--max-images N] [--threads 1] \\
         [--ranking WEIGHT:COVERAGE] [--pseudo [ROUNDS] [--pseudo-share F] [--pseudo-min-score S] \\
-        [--pseudo-rule R] [--pseudo-statuses yes|no] [--student-from general|teacher]] [--device auto] \\
+        [--pseudo-statuses yes|no] [--student-from general|teacher]] [--device auto] \\
         [--work runs/active-order] [--out FILE.json] [--table-only]
 
 For each dataset (a COCO folder: the held-out simulated buildings 08 and 09 by default, and the
@@ -37,8 +37,8 @@ With --pseudo each order also has a self-trained row, named e.g. `random+pseudo0
 teacher) pseudo-labels every other training capture (models.pseudo_labels), and the GD is
 fine-tuned on both, as the worker's active rows are (app.job_compute.qualify_samples). With
 --pseudo 2, `random+pseudo0.5@0.7+pseudo0.5@0.7` is the same again with that self-trained
-model as the teacher. A --pseudo-rule other than "confident" is named after the score, e.g.
-`random+pseudo0.5@0.7-mirrored`; with pseudo-labels of no status (--pseudo-statuses no, the
+model as the teacher (rows measured with the pseudo-label rules "distinct" and "mirrored",
+removed since, are named `-distinct` / `-mirrored` after the score). With pseudo-labels of no status (--pseudo-statuses no, the
 `small-qd` recipe's: the pseudo boxes train "a door", statuses left to the labelled captures)
 `-doors` follows, and with students starting from their teacher's weights (--student-from
 teacher, `small-qd`'s; general: from the GD's) `-fromteacher`, e.g.
@@ -231,12 +231,10 @@ class Run:
         recipe = self.recipe
         if teacher:
             recipe = recipe.with_(pseudo_share=self.args.pseudo_share, pseudo_min_score=self.args.pseudo_min_score,
-                                  pseudo_rule=self.args.pseudo_rule, pseudo_statuses=self.args.pseudo_statuses,
+                                  pseudo_statuses=self.args.pseudo_statuses,
                                   pseudo_student=self.args.student_from)
             names += [teacher, recipe.pseudo_share, recipe.pseudo_min_score]
             # What the rows before these settings had is left out, so that their fits keep their names.
-            if recipe.pseudo_rule != "confident":
-                names.append(recipe.pseudo_rule)
             if not recipe.pseudo_statuses:
                 names.append("doors")
             if recipe.pseudo_student == "teacher":
@@ -388,7 +386,7 @@ def table_text(document: dict) -> str:
 
 
 def main(argv=None) -> int:
-    from models.pseudo_labels import PSEUDO_RULES, PSEUDO_STUDENTS
+    from models.pseudo_labels import PSEUDO_STUDENTS
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--general", required=True, help="the general detector checkpoint every row starts from")
@@ -408,8 +406,6 @@ def main(argv=None) -> int:
                         help="their share of every batch (default the recipe's)")
     parser.add_argument("--pseudo-min-score", type=float, default=None,
                         help="the score their boxes need (default the recipe's)")
-    parser.add_argument("--pseudo-rule", choices=PSEUDO_RULES, default=None,
-                        help="what the teacher's detections are taken to be (default the recipe's)")
     parser.add_argument("--pseudo-statuses", choices=("yes", "no"), default=None,
                         help="no: the pseudo boxes train 'a door', status from the labelled captures only "
                              "(default the recipe's pseudo_statuses)")
@@ -438,7 +434,6 @@ def main(argv=None) -> int:
     args.pseudo_share = recipe.pseudo_share if args.pseudo_share is None else args.pseudo_share
     if args.pseudo_min_score is None:
         args.pseudo_min_score = recipe.pseudo_min_score
-    args.pseudo_rule = args.pseudo_rule or recipe.pseudo_rule
     args.pseudo_statuses = recipe.pseudo_statuses if args.pseudo_statuses is None else args.pseudo_statuses == "yes"
     args.student_from = args.student_from or recipe.pseudo_student
     run = Run(args, general, recipe)
@@ -454,7 +449,6 @@ def main(argv=None) -> int:
                 run.gd(building, seed)
                 orders = [run.active if o == "active" else o for o in args.order]
                 suffix = f"+pseudo{args.pseudo_share:g}@{args.pseudo_min_score:g}"
-                suffix += "" if args.pseudo_rule == "confident" else f"-{args.pseudo_rule}"
                 suffix += "" if args.pseudo_statuses else "-doors"
                 suffix += "" if args.student_from == "general" else "-fromteacher"
                 orders = [o + suffix * rounds for o in orders for rounds in range(args.pseudo + 1)]

@@ -1,12 +1,11 @@
-"""Experiment: how right a teacher's pseudo-labels are, per rule, against the simulator's truth.
+"""Experiment: how right a teacher's pseudo-labels are against the simulator's truth.
 
     .venv/bin/python docs/experiments/pseudo_label_quality.py --work runs/active-order/TAG \\
         --dataset building_08 --seed 0 --order active-cover15-w0.5-nearest [--threads 2]
 
 The teacher is a QD15 model the active-order experiment kept (docs/experiments/active_order.py,
 its row `ORDER-QD15.json` in WORK/DATASET/seedS); the captures it pseudo-labels are the other
-training captures of that split, as there. For each rule of models.pseudo_labels.PSEUDO_RULES
-(at the recipe's min score): the captures used, those whose pseudo-labels are exactly their
+training captures of that split, as there. At the recipe's min score: the captures used, those whose pseudo-labels are exactly their
 true doors ("right"), and per status the pseudo boxes matching a true door of that status at
 IoU >= 0.5 (greedy, best first), the pseudo boxes in all and the true doors in the captures used;
 then the same with a door of either status matching (what pseudo-labels without statuses,
@@ -67,7 +66,7 @@ def main(argv=None) -> int:
 
     import active_order
     from models import Detector
-    from models.pseudo_labels import PSEUDO_RULES, pseudo_samples
+    from models.pseudo_labels import pseudo_samples
     from models.recipes import SMALL_QUALIFIED
 
     torch.set_num_threads(args.threads)
@@ -82,9 +81,8 @@ def main(argv=None) -> int:
     teacher = Detector.load(place / f"fit-{row['fit']}.pt")
     print(f"{building.name} seed {args.seed}, teacher {args.order} QD15: {len(rest)} other training captures, "
           f"{sum(len(s.labels) for s in rest)} doors; min score {min_score}")
-    print(f"{'rule':<10} {'used':>5} {'right':>5}   closed: matched / boxes / doors   open: matched / boxes / doors")
-    for rule in PSEUDO_RULES:
-        made = pseudo_samples(teacher, rest, min_score=min_score, rule=rule)
+    print(f"{'used':>5} {'right':>5}   closed: matched / boxes / doors   open: matched / boxes / doors")
+    for made in [pseudo_samples(teacher, rest, min_score=min_score)]:
         total, right, doors_found = {0: [0, 0, 0], 1: [0, 0, 0]}, 0, 0
         for pseudo in made:
             counts, exact = matched(pseudo, truth[pseudo.image_id])
@@ -95,7 +93,7 @@ def main(argv=None) -> int:
         boxes = sum(c[1] for c in total.values())
         doors = sum(c[2] for c in total.values())
         precision = sum(c[0] for c in total.values()) / max(1, boxes)
-        print(f"{rule:<10} {len(made):>5} {right:>5}   {' / '.join(map(str, total[0])):>24}   "
+        print(f"{len(made):>5} {right:>5}   {' / '.join(map(str, total[0])):>24}   "
               f"{' / '.join(map(str, total[1])):>20}   precision {precision:.2f}; as doors, status aside: "
               f"precision {doors_found / max(1, boxes):.2f}, {doors_found} of {doors} doors found")
     return 0
