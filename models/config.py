@@ -8,12 +8,32 @@ ImageNet weights come from a PyPI package (models/efficientnet.py).
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 
 class ModelError(Exception):
     """Bad input to `models` (a wrong checkpoint, config name or sample): the message says how to fix it."""
+
+
+class PlainData:
+    """A frozen dataclass kept as JSON (in checkpoints, settings, job payloads): `to_dict`,
+    `with_`, and `from_fields`, which turns JSON's lists back into tuples and refuses fields the
+    class does not have."""
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def with_(self, **changes: Any):
+        return replace(self, **changes)
+
+    @classmethod
+    def from_fields(cls, data: dict[str, Any], unknown: str):
+        """cls(**data); ModelError naming the unknown fields, followed by `unknown` (what to do)."""
+        extra = sorted(set(data) - set(cls.__dataclass_fields__))
+        if extra:
+            raise ModelError(f"unknown {cls.KIND} fields {extra}; {unknown}")
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
 LEGACY_POSITION_OFFSET = -0.5
@@ -27,7 +47,8 @@ PIXEL_NORMS: dict[str, tuple[tuple[float, float, float], tuple[float, float, flo
 
 
 @dataclass(frozen=True)
-class DetrConfig:
+class DetrConfig(PlainData):
+    KIND = "model config"
     name: str = "r50"
     # Backbone: "resnet" (the fields below) or "efficientnet-lite0" (fixed widths; models/efficientnet.py).
     backbone: str = "resnet"
@@ -68,22 +89,11 @@ class DetrConfig:
     input_short: int = 480
     input_max: int = 800
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "DetrConfig":
-        known = {f for f in cls.__dataclass_fields__}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ModelError(f"unknown model config fields {unknown}; this checkpoint is from a newer doorqual")
-        values = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
         # A checkpoint without the field uses -0.5; without a backbone field it is a ResNet.
-        values.setdefault("position_offset", LEGACY_POSITION_OFFSET)
-        return cls(**values)
-
-    def with_(self, **changes: Any) -> "DetrConfig":
-        return replace(self, **changes)
+        values = {"position_offset": LEGACY_POSITION_OFFSET, **data}
+        return cls.from_fields(values, "this checkpoint is from a newer doorqual")
 
     @property
     def num_channels(self) -> int:

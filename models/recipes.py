@@ -8,10 +8,10 @@ docs/general-detector/accelerators.md (each a field here, so an ablation switche
 """
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import dataclass
 from typing import Any
 
-from models.config import DetrConfig, ModelError, get_config
+from models.config import DetrConfig, ModelError, PlainData, get_config
 
 PAPER_SCALES = tuple(range(256, 577, 32))
 # Fields by their earlier names: the mixed-in samples were called real photos.
@@ -20,7 +20,8 @@ RENAMED_FIELDS = {"real_share": "mixed_share", "real_statuses": "mixed_statuses"
 
 
 @dataclass(frozen=True)
-class Recipe:
+class Recipe(PlainData):
+    KIND = "recipe"
     name: str = "paper-gd"
     epochs: int = 60
     batch_size: int = 1
@@ -75,9 +76,6 @@ class Recipe:
     pseudo_student: str = "general"
     pseudo_rounds: int = 1              # each round's model pseudo-labels anew for the next
 
-    def to_dict(self) -> dict[str, Any]:
-        return asdict(self)
-
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Recipe":
         data = dict(data)
@@ -91,13 +89,7 @@ class Recipe:
         data.pop("pseudo_rule", None)
         if "freeze_stem" in data:  # the stem alone (stride 4) or nothing, as frozen_stride says it
             data.setdefault("frozen_stride", 4 if data.pop("freeze_stem") else 0)
-        unknown = sorted(set(data) - set(cls.__dataclass_fields__))
-        if unknown:
-            raise ModelError(f"unknown recipe fields {unknown}; known: {sorted(cls.__dataclass_fields__)}")
-        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
-
-    def with_(self, **changes: Any) -> "Recipe":
-        return replace(self, **changes)
+        return cls.from_fields(data, f"known: {sorted(cls.__dataclass_fields__)}")
 
 
 # From random weights on 2 CPU cores (docs/general-detector/accelerators.md): rates 20x the
