@@ -17,9 +17,9 @@ from app.active_order import (COVERAGE_FIRST_SHARE, UNCERTAINTY_WEIGHT, YAW_METR
                               pose_distances, query_uncertainty, rank, uncertainty_weight)
 from app.cli import main
 from app.report import build_report, format_report
-from app.settings import WorkerSettings
-from app.training_sets import share_captures, share_progress, training_fingerprint
-from app.triggers import Triggers
+from app.worker.settings import WorkerSettings
+from app.worker.training_sets import share_captures, share_progress, training_fingerprint
+from app.worker.triggers import Triggers
 from app.ui import dashboard
 from app.ui.session import LabelSession, protocol_order
 from app.ui.view import share_panel
@@ -291,7 +291,7 @@ def test_the_label_tab_shows_share_progress_in_the_active_order(posed):
 @pytest.fixture
 def active(store, env):
     """16 drawn captures (4 a quarter), the environment in the active order, a general detector."""
-    from app.settings import LOCAL_GENERAL
+    from app.worker.settings import LOCAL_GENERAL
     from models import Detector
 
     truth = add_scenes(store, env.id, 16, seed=3)
@@ -387,7 +387,7 @@ def test_report_and_dashboard_rows_name_their_order(store, env, tmp_path):
 def test_a_worker_trains_the_active_shares(store, env, active):
     import torch
 
-    from app.worker import run_worker
+    from app.worker.run import run_worker
     from tests.worker_support import tiny_general, tiny_settings
 
     torch.set_num_threads(1)
@@ -410,7 +410,7 @@ def test_a_worker_trains_the_active_shares(store, env, active):
 
 
 def test_the_captures_outside_an_active_share_are_what_self_training_pseudo_labels(store, env, active):
-    from app.training_sets import unlabelled_samples
+    from app.worker.training_sets import unlabelled_samples
 
     label(store, store.captures(env.id, quarter=4), active)
     pool = [c for c in store.captures(env.id) if c.quarter != 4]
@@ -428,7 +428,7 @@ def test_the_captures_outside_an_active_share_are_what_self_training_pseudo_labe
 def test_an_active_share_self_trains_when_the_recipe_gives_pseudo_labels_a_share(store, env, active):
     import torch
 
-    from app.worker import model_file, run_worker
+    from app.worker.run import model_file, run_worker
     from models import Detector
     from tests.worker_support import tiny_general, tiny_settings
 

@@ -29,7 +29,8 @@ def test_the_rows_shares_and_quarters_agree():
 
 
 def test_every_layer_takes_the_vocabularys_words():
-    from app import report, training_sets, triggers
+    from app import report
+    from app.worker import training_sets, triggers
     from app.ui import dashboard
     from labeling import quarters as labeling_quarters
 

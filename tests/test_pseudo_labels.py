@@ -105,7 +105,7 @@ def test_pseudo_labels_without_statuses_train_their_doors_but_not_which_status(t
 
 @pytest.mark.parametrize("student", ["general", "teacher"])
 def test_a_student_starts_from_the_weights_the_recipe_names(tmp_path, student):
-    from app.job_compute import qualify_samples
+    from app.worker.compute import qualify_samples
 
     general, labelled = tiny_general(), [scene(i) for i in range(4)]
     others, test = [scene(20 + i) for i in range(4)], [scene(30)]
@@ -124,7 +124,7 @@ def test_a_student_starts_from_the_weights_the_recipe_names(tmp_path, student):
 
 def test_a_given_teacher_is_the_first_rounds_teacher(tmp_path):
     # The experiments hand self_train a kept teacher; the worker's job trains its own: one path.
-    from app.job_compute import qualify_samples
+    from app.worker.compute import qualify_samples
     from models.self_training import self_train
 
     general, labelled = tiny_general(), [scene(i) for i in range(4)]
@@ -140,7 +140,7 @@ def test_a_given_teacher_is_the_first_rounds_teacher(tmp_path):
 
 
 def test_an_unknown_student_is_refused_before_any_training(tmp_path):
-    from app.job_compute import qualify_samples
+    from app.worker.compute import qualify_samples
 
     recipe = TINY.with_(pseudo_share=0.5, pseudo_student="scratch")
     with pytest.raises(ModelError, match="pseudo_student 'scratch'; use one of general, teacher"):
@@ -155,7 +155,7 @@ def test_an_unknown_student_is_refused_before_any_training(tmp_path):
          ("student2", 1.0)]),
 ])
 def test_self_training_reports_one_progress_bar_over_teacher_and_students(tmp_path, rounds, ends):
-    from app.job_compute import TRAINING_SHARE, qualify_samples
+    from app.worker.compute import TRAINING_SHARE, qualify_samples
 
     labelled, others, test = [scene(i) for i in range(4)], [scene(20 + i) for i in range(4)], [scene(30)]
     recipe = TINY.with_(epochs=2, batch_size=2, pseudo_share=0.5, pseudo_min_score=0.0, pseudo_rounds=rounds)

@@ -10,9 +10,9 @@ import torch
 
 from app.cli import main
 from app.report import build_report, write_report
-from app.settings import WorkerSettings
-from app.triggers import Triggers
-from app.worker import run_worker
+from app.worker.settings import WorkerSettings
+from app.worker.triggers import Triggers
+from app.worker.run import run_worker
 from models import Detector
 from storage.queue import JobQueue
 from storage.results import Results

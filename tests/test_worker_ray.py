@@ -19,11 +19,11 @@ import ray
 import torch
 
 from app.datasets import environment_samples
-from app.job_compute import evaluate_samples, qualify_samples
-from app.settings import WorkerSettings
+from app.worker.compute import evaluate_samples, qualify_samples
+from app.worker.settings import WorkerSettings
 from app.report import build_report
-from app import worker as local_worker
-from app.worker import WORK_DIR, run_worker
+from app.worker import run as local_worker
+from app.worker.run import WORK_DIR, run_worker
 from models import Detector
 from storage.queue import JobQueue
 from storage.results import MODES, Results
@@ -173,7 +173,7 @@ def test_jobs_run_as_ray_tasks_and_a_killed_task_resumes_from_its_epoch_checkpoi
 
 def test_a_self_training_task_killed_in_its_student_resumes_there_and_equals_a_local_run(store, env, cluster,
                                                                                           tmp_path):
-    from app.training_sets import training_samples, unlabelled_samples
+    from app.worker.training_sets import training_samples, unlabelled_samples
 
     truth = add_scenes(store, env.id, 16, seed=8)
     label_quarter(store, env.id, 4, truth)

@@ -12,8 +12,8 @@ import time
 import pytest
 import torch
 
-from app.settings import WorkerSettings
-from app.worker import WORK_DIR, run_worker
+from app.worker.settings import WorkerSettings
+from app.worker.run import WORK_DIR, run_worker
 from app.cli import main
 from storage.queue import JobQueue
 from storage.results import Results

@@ -7,7 +7,7 @@ import pytest
 
 from app.cli import main
 from app.errors import UsageError
-from app.settings import WorkerSettings
+from app.worker.settings import WorkerSettings
 
 
 def test_settings_round_trip_through_the_store(store):

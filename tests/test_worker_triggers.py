@@ -5,10 +5,10 @@ from __future__ import annotations
 import pytest
 import torch
 
-from app.settings import LOCAL_GENERAL, WorkerSettings, general_checkpoint
+from app.worker.settings import LOCAL_GENERAL, WorkerSettings, general_checkpoint
 from app.errors import UsageError
-from app.training_sets import label_fingerprint, training_fingerprint
-from app.triggers import Triggers
+from app.worker.training_sets import label_fingerprint, training_fingerprint
+from app.worker.triggers import Triggers
 from models import Detector
 from storage.clock import utc
 from storage.queue import JobQueue

@@ -69,7 +69,7 @@ TINY_INPUT = {"input_short": 96, "input_max": 128}
 def tiny_general(store) -> None:
     """A `small` general detector at a tiny input size, as the data directory's own GD (random
     weights: the tests check the protocol's mechanics, not the detector's quality)."""
-    from app.settings import LOCAL_GENERAL
+    from app.worker.settings import LOCAL_GENERAL
     from models import Detector
     from models.config import get_config
 
@@ -79,7 +79,7 @@ def tiny_general(store) -> None:
 def tiny_settings(store, *, epochs: int = 1, batch_size: int = 2, recipe: dict | None = None, **changes) -> None:
     """Worker settings for tests: a 1-2 epoch recipe at the tiny input (with `recipe`'s other
     fields), no debounce, fast polls."""
-    from app.settings import WorkerSettings
+    from app.worker.settings import WorkerSettings
 
     recipe = {"epochs": epochs, "batch_size": batch_size, "scales": [96], "max_size": 128, **(recipe or {})}
     WorkerSettings(**{"qualified_recipe": recipe, "debounce_s": 0.0, "poll_s": 0.1, "heartbeat_s": 0.3,

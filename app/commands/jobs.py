@@ -59,7 +59,7 @@ def worker_command(args) -> int:
     import logging
 
     from app.errors import UsageError
-    from app.worker import run_worker
+    from app.worker.run import run_worker
 
     if args.threads is not None and args.threads < 1:
         raise UsageError(f"--threads must be at least 1, got {args.threads}")
@@ -117,8 +117,8 @@ def cancel_command(args) -> None:
 
 def deploy_command(args) -> None:
     from app.cli import emit
-    from app.settings import WorkerSettings
-    from app.triggers import Triggers
+    from app.worker.settings import WorkerSettings
+    from app.worker.triggers import Triggers
     from storage.queue import JobQueue
 
     with _store(args) as store:
@@ -133,7 +133,7 @@ def settings_command(args) -> None:
 
     from app.cli import emit
     from app.errors import UsageError
-    from app.settings import WorkerSettings
+    from app.worker.settings import WorkerSettings
 
     with _store(args) as store:
         current = WorkerSettings.load(store).to_dict()

@@ -176,7 +176,7 @@ def qualify_command(args) -> int:
     if args.epochs is not None and args.epochs < 1:
         raise UsageError(f"--epochs must be at least 1, got {args.epochs}")
     if args.env:
-        from app.settings import WorkerSettings, general_checkpoint
+        from app.worker.settings import WorkerSettings, general_checkpoint
         from storage import Store
 
         store = Store.open(args.data)

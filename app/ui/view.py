@@ -19,7 +19,7 @@ from app.ui.canvas import Canvas
 from app.ui.dashboard import Dashboard
 from app.ui.keys import HELP_MARKDOWN, KEYMAP
 from app.ui.mapview import MapView
-from app.training_sets import share_progress
+from app.worker.training_sets import share_progress
 from app.ui.session import QUARTER_ORDER, LabelSession
 from app.ui.suggestions import Suggester
 from labeling import DoorStatus

@@ -35,7 +35,7 @@ same order, make the same model, which is trained once and used for both.
 With --pseudo each order also has a self-trained row, named e.g. `random+pseudo0.5@0.7`
 (share of each batch @ the score the boxes need): the same captures, the row's model (the
 teacher) pseudo-labels every other training capture (models.pseudo_labels), and the GD is
-fine-tuned on both, as the worker's active rows are (app.job_compute.qualify_samples). With
+fine-tuned on both, as the worker's active rows are (app.worker.compute.qualify_samples). With
 --pseudo 2, `random+pseudo0.5@0.7+pseudo0.5@0.7` is the same again with that self-trained
 model as the teacher (rows measured with the pseudo-label rules "distinct" and "mirrored",
 removed since, are named `-distinct` / `-mirrored` after the score). With pseudo-labels of no status (--pseudo-statuses no, the
@@ -202,7 +202,7 @@ class Run:
         from PIL import Image
 
         from app.active_order import Candidate, query_uncertainty
-        from app.settings import WorkerSettings
+        from app.worker.settings import WorkerSettings
         from app.ui.suggestions import suggestions_from
 
         floor = WorkerSettings().prelabel_min_score

@@ -3,7 +3,7 @@
     run_worker("doorqual-data", threads=1)        # `doorqual worker --threads 1`
     run_worker("doorqual-data", ray_address="auto")  # `doorqual worker --ray auto`
 
-Each poll it re-queues jobs of dead workers, runs the triggers (app/triggers.py) and claims the
+Each poll it re-queues jobs of dead workers, runs the triggers (app/worker/triggers.py) and claims the
 next due job. While a job runs, a thread beats its heartbeat; training writes progress (epoch,
 loss, ETA) every few seconds and saves a checkpoint every epoch. SIGTERM (or `stop_event`) stops
 the job at the next step, saves where it was and hands the job back to the queue; a cancelled
@@ -11,17 +11,17 @@ job stops the same way. A SIGKILLed worker's job is re-queued once its heartbeat
 resumes from the last epoch checkpoint. Results (model and evaluation rows) are written in the
 same transaction that marks the job done, so a job makes its rows exactly once.
 
-The compute of evaluate and qualify jobs (app/job_compute.py) runs in this process, or with
-`ray_address` as a Ray task on a cluster (app/cluster.py); the queue, the heartbeats and the
+The compute of evaluate and qualify jobs (app/worker/compute.py) runs in this process, or with
+`ray_address` as a Ray task on a cluster (app/worker/cluster.py); the queue, the heartbeats and the
 rows stay here either way.
 
 Job kinds (payloads as the triggers write them):
 - `evaluate` {environment_id, model_id}: the model on the environment's test quarter;
 - `qualify` {environment_id, fraction, general_id}: fine-tune the general detector on quarters
   1..k (QD25/50/75), evaluate on the test quarter; with "order": "active", on the share of the
-  building labelled first instead (QD15/25/50/75, app.training_sets.share_captures), and on
+  building labelled first instead (QD15/25/50/75, app.worker.training_sets.share_captures), and on
   pseudo-labels of the other training captures when the recipe's `pseudo_share` is above 0
-  (app.job_compute.qualify_samples);
+  (app.worker.compute.qualify_samples);
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
@@ -46,11 +46,11 @@ import torch
 
 from app.datasets import environment_lighting, environment_samples, lighting_tags
 from app.errors import UsageError
-from app.job_compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
-from app.settings import WorkerSettings, general_checkpoint
-from app.training_sets import (FRACTION_QUARTERS, picks_captures, training_fingerprint, training_label_hours,
+from app.worker.compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
+from app.worker.settings import WorkerSettings, general_checkpoint
+from app.worker.training_sets import (FRACTION_QUARTERS, picks_captures, training_fingerprint, training_label_hours,
                                training_samples, unlabelled_samples)
-from app.triggers import Triggers
+from app.worker.triggers import Triggers
 from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
 from models import checkpoint
@@ -70,7 +70,7 @@ PREDICT_BATCH = 8
 
 
 class Compute(Protocol):
-    """Where a job's compute runs: app.job_compute.LocalCompute or app.cluster.RayCompute."""
+    """Where a job's compute runs: app.worker.compute.LocalCompute or app.worker.cluster.RayCompute."""
 
     def evaluate(self, work: EvaluateWork, report: StepReport, check: Callable[[], None]) -> dict[str, Any]: ...
 
@@ -113,7 +113,7 @@ def run_worker(data_dir: str | Path, *, threads: int | None = None, stop_event: 
         resolve_device(device)   # a device that is not here fails now, not in the first job
         compute = LocalCompute(threads or default_threads(), device)
     else:
-        from app.cluster import RayCompute
+        from app.worker.cluster import RayCompute
 
         compute = RayCompute.connect(ray_address, cpus=threads or 1, device=device)
     threads = threads or default_threads()  # with Ray, for the jobs that stay here (pre-labels)

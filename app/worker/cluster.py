@@ -36,7 +36,7 @@ import numpy as np
 import ray
 
 from app.errors import UsageError
-from app.job_compute import EvaluateWork, QualifyWork, Step, StepReport, evaluate_samples, qualify_samples
+from app.worker.compute import EvaluateWork, QualifyWork, Step, StepReport, evaluate_samples, qualify_samples
 from storage.filesystems import write_atomically
 
 log = logging.getLogger("doorqual.cluster")

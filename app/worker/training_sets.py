@@ -2,7 +2,7 @@
 
 The protocol's rows train on whole quarters; an environment labelled in the active order has
 rows by labelled share (QD15, QD25, ...), each on the first captures labelled towards it. The
-triggers (app/triggers.py) queue jobs from these; the worker reads the same sets to run them.
+triggers (app/worker/triggers.py) queue jobs from these; the worker reads the same sets to run them.
 """
 from __future__ import annotations
 
@@ -78,7 +78,7 @@ def training_samples(store, env_id: int, fraction: int, order: str = PROTOCOL) -
 
 def unlabelled_samples(store, env_id: int, fraction: int, order: str = PROTOCOL) -> list:
     """The training captures outside the row at `fraction` that a self-training fine-tune may
-    pseudo-label (app.job_compute.qualify_samples), as models.Sample without boxes: for a row
+    pseudo-label (app.worker.compute.qualify_samples), as models.Sample without boxes: for a row
     `order` picked, every capture of the training quarters it does not train on (their labels,
     when they have some by now, unused; skipped ones left out); for the protocol's rows none, so
     that they stay the paper's quarters exactly."""

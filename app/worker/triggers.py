@@ -6,7 +6,7 @@
 - quarters 1..k and 4 complete -> `qualify` k (QD25, QD50, QD75; QD100 as `deploy` when the
   settings ask for it); a model whose test labels changed is `evaluate`d again;
 - in an environment labelled in the active order, a share complete instead of a quarter ->
-  `qualify` that share (QD15, QD25, QD50, QD75; see `app.training_sets.share_captures` for when one is);
+  `qualify` that share (QD15, QD25, QD50, QD75; see `app.worker.training_sets.share_captures` for when one is);
 - unlabelled captures a model has not seen yet -> `prelabel` them with the best fresh model.
 
 Each result remembers the `fingerprint` of the labels it came from (ids, versions and states of
@@ -22,8 +22,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from app.errors import UsageError
-from app.settings import WorkerSettings, general_checkpoint
-from app.training_sets import (FRACTION_QUARTERS, ORDER_FRACTIONS, label_fingerprint, picks_captures,
+from app.worker.settings import WorkerSettings, general_checkpoint
+from app.worker.training_sets import (FRACTION_QUARTERS, ORDER_FRACTIONS, label_fingerprint, picks_captures,
                                training_fingerprint)
 from storage.clock import utc
 from storage.errors import AlreadyExists
