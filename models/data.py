@@ -15,6 +15,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from models.box_ops import box_xyxy_to_cxcywh
 from models.classes import STATUSES, UNKNOWN_NAME, UNKNOWN_STATUS
 from models.config import ModelError
 
@@ -197,6 +198,6 @@ def target(boxes: np.ndarray, labels: np.ndarray, height: int, width: int) -> di
     b = torch.as_tensor(boxes, dtype=torch.float32).reshape(-1, 4)
     b = b.clamp(min=0) / torch.tensor([width, height, width, height], dtype=torch.float32)
     b = b.clamp(max=1)
-    cxcywh = torch.stack([(b[:, 0] + b[:, 2]) / 2, (b[:, 1] + b[:, 3]) / 2, b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]], 1)
+    cxcywh = box_xyxy_to_cxcywh(b)
     keep = (cxcywh[:, 2] > 0) & (cxcywh[:, 3] > 0)
     return {"boxes": cxcywh[keep], "labels": torch.as_tensor(labels, dtype=torch.int64)[keep]}

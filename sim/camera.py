@@ -33,10 +33,6 @@ class PinholeCamera:
         """Focal length in pixels (square pixels, as MuJoCo renders)."""
         return (self.height / 2) / math.tan(math.radians(self.fovy) / 2)
 
-    @property
-    def fovx(self) -> float:
-        return math.degrees(2 * math.atan((self.width / 2) / self.focal))
-
     @staticmethod
     def rotation(pose: Pose) -> np.ndarray:
         """[3, 3] world-from-camera rotation; columns: right, up, backward (MuJoCo's camera axes)."""

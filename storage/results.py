@@ -164,10 +164,6 @@ class Results:
                 return model
         return None
 
-    def model_for_job(self, job_id: int) -> ModelRecord | None:
-        rows = list(self.store.db["models"].rows_where("job_id = ?", [int(job_id)]))
-        return _model(rows[0]) if rows else None
-
     def _row(self, table: str, row_id: int, what: str) -> dict[str, Any]:
         rows = list(self.store.db[table].rows_where("id = ?", [int(row_id)]))
         if not rows:
