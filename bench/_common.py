@@ -26,10 +26,12 @@ def machine(where: str) -> str:
             f"{platform.release()}, {where}")
 
 
-def jpegs(count: int, seed: int) -> list[bytes]:
-    """Distinct camera-like 320x240 JPEGs (smooth gradients plus noise, about 10-20 kB)."""
+def jpegs(count: int, seed: int, size: tuple[int, int] = (320, 240)) -> list[bytes]:
+    """Distinct camera-like JPEGs of `size` (width, height; smooth gradients plus noise, about
+    10-20 kB at 320x240)."""
     rng = np.random.default_rng(seed)
-    base = np.linspace(0, 255, 320, dtype=np.float32)[None, :, None].repeat(240, 0).repeat(3, 2)
+    width, height = size
+    base = np.linspace(0, 255, width, dtype=np.float32)[None, :, None].repeat(height, 0).repeat(3, 2)
     out = []
     for _ in range(count):
         pixels = np.clip(base + rng.normal(0, 12, base.shape), 0, 255).astype(np.uint8)
