@@ -107,6 +107,22 @@ class Detector:
             reset_heads(model)
         return cls(model, {"init": f"official:{Path(path).name}", "keep_heads": keep_heads})
 
+    def take_transformer(self, donor: "Detector", name: str = "") -> list[str]:
+        """Copy `donor`'s transformer, queries and heads into this detector, whose backbone
+        stays: a new backbone then starts under a decoder that already finds doors (DETR's
+        transformer is what converges slowly). Everything outside `backbone` and `input_proj`
+        (which reads the backbone's channels) must match in name and shape; returns the names
+        copied. `name` is recorded in the meta's "init"."""
+        own, given = self.model.state_dict(), donor.model.state_dict()
+        wanted = [k for k in own if not k.startswith(("backbone.", "input_proj."))]
+        misfit = [k for k in wanted if k not in given or given[k].shape != own[k].shape]
+        if misfit:
+            raise ModelError(f"the donor's transformer does not fit this {self.config.name} model ({misfit[0]} "
+                             f"differs): give a checkpoint with the same hidden size, layers and queries")
+        self.model.load_state_dict({**own, **{k: given[k] for k in wanted}})
+        self.meta["init"] = "; ".join(filter(None, [self.meta.get("init"), f"transformer: {name or 'donor'}"]))
+        return wanted
+
     def save(self, path: "str | Path", meta: dict[str, Any] | None = None) -> Path:
         self.meta.update(meta or {})
         return checkpoint.save_file(path, checkpoint.checkpoint_payload(

@@ -108,3 +108,20 @@ def test_old_checkpoint_configs_read_as_resnets():
     config = DetrConfig.from_dict({k: v for k, v in CONFIGS["small"].to_dict().items()
                                    if k not in ("backbone", "pretrained_backbone", "feature_stride", "pixel_norm")})
     assert config == CONFIGS["small"]
+
+
+def test_a_lite0_detector_takes_a_small_detectors_transformer_and_keeps_its_backbone():
+    small, lite0 = Detector.build("small", seed=1), Detector.build("lite0", seed=0)
+    backbone = lite0.model.backbone[0].body._blocks[9]._project_conv.weight.clone()
+    projection = lite0.model.input_proj.weight.clone()
+    copied = lite0.take_transformer(small, "small.pt")
+    assert "query_embed.weight" in copied and not any(k.startswith(("backbone.", "input_proj.")) for k in copied)
+    assert torch.equal(lite0.model.transformer.decoder.layers[1].linear2.weight,
+                       small.model.transformer.decoder.layers[1].linear2.weight)
+    assert torch.equal(lite0.model.class_embed.weight, small.model.class_embed.weight)
+    assert torch.equal(lite0.model.backbone[0].body._blocks[9]._project_conv.weight, backbone)
+    assert torch.equal(lite0.model.input_proj.weight, projection)   # it reads 1280 channels, not 256
+    assert lite0.meta["init"].endswith("transformer: small.pt")
+    wider = Detector.build(CONFIGS["small"].with_(hidden_dim=64, dim_feedforward=128), seed=0)
+    with pytest.raises(ModelError, match="does not fit this lite0 model"):
+        Detector.build("lite0").take_transformer(wider)

@@ -26,6 +26,9 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     train.add_argument("--config", default=None, metavar="NAME",
                        help="model configuration for a fresh model: a name in models.config.CONFIGS (default small)")
     train.add_argument("--init", metavar="CKPT", help="start from our checkpoint or the official DETR .pth")
+    train.add_argument("--transformer-from", metavar="CKPT", default=None,
+                       help="start the transformer, queries and heads from this checkpoint's (same sizes; its "
+                            "backbone is not used): a new backbone under a decoder that already finds doors")
     train.add_argument("--input", metavar="SHORTxLONGEST", default=None,
                        help="the detector's input: shorter image side and longest side in pixels, e.g. "
                             "288x384 (default: the config's, or the --init checkpoint's)")
@@ -78,6 +81,11 @@ def initial_detector(args):
     from models import Detector
 
     detector = Detector.build(args.config or "small", seed=args.seed) if not args.init else loaded_detector(args)
+    if args.transformer_from:
+        if not Path(args.transformer_from).is_file():
+            raise UsageError(f"--transformer-from {args.transformer_from} does not exist; give a checkpoint "
+                             "written by doorqual train-general")
+        detector.take_transformer(Detector.load(args.transformer_from), Path(args.transformer_from).name)
     if args.input:  # the input size is pre-processing only: any weights take it
         short, longest = input_size(args.input)
         detector.model.config = detector.config.with_(input_short=short, input_max=longest)
