@@ -22,7 +22,9 @@ from storage.clock import utc
 from storage.records import LABEL_ORDERS
 from vocabulary import FRACTIONS, MODES, PROTOCOL  # noqa: F401  (re-exported: the API and CLI take MODES from here)
 
-MODEL_KINDS = ("general", "qualified")
+MODEL_KINDS = ("general", "qualified", "assist")
+# An assist model's name in the table of models (it is never a row of the qualification table).
+ASSIST_NAME = "assist"
 
 
 @dataclass(frozen=True)
@@ -44,10 +46,14 @@ class ModelRecord:
     # The order that picked its training captures (one of LABEL_ORDERS): the quarters of the
     # protocol, or the first captures labelled in the active order.
     label_order: str = PROTOCOL
+    train_images: int | None = None  # the labelled images it was trained on (None: not recorded)
 
     @property
     def row_name(self) -> str:
-        """The table's row name: GD, QD15, QD25, QD50, QD75, QD100."""
+        """The table's row name: GD, QD15, QD25, QD50, QD75, QD100; an assist model's is
+        "assist", which no table has."""
+        if self.kind == "assist":
+            return ASSIST_NAME
         return "GD" if self.kind == "general" else f"QD{self.fraction}"
 
     @property
@@ -103,7 +109,8 @@ class Results:
                   fraction: int | None = None, parent_id: int | None = None, name: str | None = None,
                   sha256: str | None = None, recipe: dict[str, Any] | None = None,
                   fingerprint: str | None = None, label_hours: float | None = None,
-                  job_id: int | None = None, label_order: str = PROTOCOL) -> ModelRecord:
+                  job_id: int | None = None, label_order: str = PROTOCOL,
+                  train_images: int | None = None) -> ModelRecord:
         """Record a checkpoint file (it must exist; its sha256 is computed when not given)."""
         if kind not in MODEL_KINDS:
             raise StoreError(f"model kind must be one of {', '.join(MODEL_KINDS)}, got {kind!r}")
@@ -117,11 +124,11 @@ class Results:
         with self.store.transaction() as db:
             cursor = db.execute(
                 "INSERT INTO models (kind, environment_id, fraction, parent_id, name, path, sha256,"
-                " recipe, created, fingerprint, label_hours, job_id, label_order)"
-                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                " recipe, created, fingerprint, label_hours, job_id, label_order, train_images)"
+                " VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                 [kind, environment_id, fraction, parent_id, name, self._relative(absolute),
                  sha256 or file_sha256(absolute), None if recipe is None else json.dumps(recipe),
-                 utc(), fingerprint, label_hours, job_id, label_order])
+                 utc(), fingerprint, label_hours, job_id, label_order, train_images])
             model_id = cursor.lastrowid
         return self.model(model_id)
 
@@ -153,6 +160,12 @@ class Results:
         """The newest fresh qualified model of an environment at a training fraction."""
         found = self.models(environment_id=environment_id, kind="qualified", fraction=fraction,
                             fresh_only=True)
+        return found[-1] if found else None
+
+    def assist_model(self, environment_id: int, parent_id: int | None = None) -> ModelRecord | None:
+        """The environment's newest fresh assist model (fine-tuned from `parent_id` when given)."""
+        found = [m for m in self.models(environment_id=environment_id, kind="assist", fresh_only=True)
+                 if parent_id is None or m.parent_id == parent_id]
         return found[-1] if found else None
 
     def deployed_model(self, environment_id: int, parent_id: int | None = None) -> ModelRecord | None:
@@ -254,7 +267,7 @@ def _model(row: dict) -> ModelRecord:
         parent_id=row["parent_id"], name=row["name"], path=row["path"], sha256=row["sha256"],
         recipe=_loads(row["recipe"]), created=row["created"], fingerprint=row["fingerprint"],
         label_hours=row["label_hours"], stale=bool(row["stale"]), job_id=row["job_id"],
-        label_order=row["label_order"],
+        label_order=row["label_order"], train_images=row["train_images"],
     )
 
 

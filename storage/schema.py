@@ -270,8 +270,39 @@ CREATE UNIQUE INDEX models_by_job ON models (job_id) WHERE job_id IS NOT NULL;
 CREATE INDEX models_by_environment ON models (environment_id, fraction, id);
 """
 
+# Assist models (fine-tuned on every capture labelled so far, for suggestions only) are a third
+# kind of model row, and a model records how many labelled images it trained on.
+SCHEMA_5_ASSIST = """
+CREATE TABLE models_5 (
+    id INTEGER PRIMARY KEY,
+    kind TEXT NOT NULL CHECK (kind IN ('general', 'qualified', 'assist')),
+    environment_id INTEGER REFERENCES environments(id) ON DELETE SET NULL,
+    fraction INTEGER CHECK (fraction IN (15, 25, 50, 75, 100)),
+    parent_id INTEGER REFERENCES models(id) ON DELETE SET NULL,
+    name TEXT,
+    path TEXT NOT NULL,                   -- checkpoint, relative to the data directory
+    sha256 TEXT,
+    recipe TEXT,                          -- JSON
+    created TEXT NOT NULL,
+    fingerprint TEXT,
+    label_hours REAL,
+    stale INTEGER NOT NULL DEFAULT 0,
+    job_id INTEGER REFERENCES jobs(id) ON DELETE SET NULL,
+    label_order TEXT NOT NULL DEFAULT 'protocol' CHECK (label_order IN ('protocol', 'active')),
+    train_images INTEGER
+);
+INSERT INTO models_5 (id, kind, environment_id, fraction, parent_id, name, path, sha256, recipe, created,
+                      fingerprint, label_hours, stale, job_id, label_order)
+    SELECT id, kind, environment_id, fraction, parent_id, name, path, sha256, recipe, created,
+           fingerprint, label_hours, stale, job_id, label_order FROM models;
+DROP TABLE models;
+ALTER TABLE models_5 RENAME TO models;
+CREATE UNIQUE INDEX models_by_job ON models (job_id) WHERE job_id IS NOT NULL;
+CREATE INDEX models_by_environment ON models (environment_id, fraction, id);
+"""
+
 # Append only. Each entry is a script run in one transaction; its index + 1 is the user_version.
-MIGRATIONS: list[str] = [SCHEMA_1, SCHEMA_2_ACCOUNTS, SCHEMA_3_WORKER, SCHEMA_4_ACTIVE_ORDER]
+MIGRATIONS: list[str] = [SCHEMA_1, SCHEMA_2_ACCOUNTS, SCHEMA_3_WORKER, SCHEMA_4_ACTIVE_ORDER, SCHEMA_5_ASSIST]
 
 
 def migrate(conn: sqlite3.Connection) -> int:

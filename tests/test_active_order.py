@@ -306,7 +306,7 @@ def label(store, captures, truth):
 
 
 def triggers(store):
-    return Triggers(store, JobQueue(store), WorkerSettings(debounce_s=0.0, prelabel=False))
+    return Triggers(store, JobQueue(store), WorkerSettings(debounce_s=0.0, prelabel=False, assist=False))
 
 
 def test_a_share_is_complete_when_its_first_captures_are_done(store, env, active):

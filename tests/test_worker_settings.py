@@ -21,7 +21,10 @@ def test_settings_round_trip_through_the_store(store):
     ({"poll_s": "soon"}, "poll_s must be int or float"),
     ({"prelabel": 1}, "prelabel must be bool"),
     ({"debounce_s": -1}, "must be 0 or more"),
-    ({"heartbeat_s": 0}, "more than 0 seconds"),
+    ({"heartbeat_s": 0}, "heartbeat_s must be more than 0"),
+    ({"assist_first": 0}, "assist_first must be more than 0"),
+    ({"assist_growth": 1.0}, "assist_growth must be more than 1"),
+    ({"assist": "yes"}, "assist must be bool"),
     ({"threads": 2}, "unknown worker settings ['threads']"),
 ])
 def test_bad_settings_are_refused_with_the_reason(bad, reason):

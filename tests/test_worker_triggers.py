@@ -32,7 +32,8 @@ def truth(store, env):
 
 
 def triggers(store, **settings):
-    return Triggers(store, JobQueue(store), WorkerSettings(**{"debounce_s": 0.0, "prelabel": False, **settings}))
+    return Triggers(store, JobQueue(store),
+                    WorkerSettings(**{"debounce_s": 0.0, "prelabel": False, "assist": False, **settings}))
 
 
 def fake_evaluation(results, model_id, env_id, fingerprint):

@@ -78,9 +78,9 @@ def tiny_general(store) -> None:
 
 def tiny_settings(store, *, epochs: int = 1, batch_size: int = 2, recipe: dict | None = None, **changes) -> None:
     """Worker settings for tests: a 1-2 epoch recipe at the tiny input (with `recipe`'s other
-    fields), no debounce, fast polls."""
+    fields), no debounce, fast polls; no pre-labels and no assist models unless asked."""
     from app.worker.settings import WorkerSettings
 
     recipe = {"epochs": epochs, "batch_size": batch_size, "scales": [96], "max_size": 128, **(recipe or {})}
     WorkerSettings(**{"qualified_recipe": recipe, "debounce_s": 0.0, "poll_s": 0.1, "heartbeat_s": 0.3,
-                      "prelabel": False, **changes}).save(store)
+                      "prelabel": False, "assist": False, **changes}).save(store)

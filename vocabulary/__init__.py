@@ -46,8 +46,10 @@ MODES = (PAPER, STANDARD)
 IOU = 0.5
 RHO_C = 0.75
 
-# The worker's jobs, most urgent first (suggestions help the technician now, the baseline is
-# quick, training is long), and the states a job passes through.
-JOB_KINDS = ("prelabel", "evaluate", "qualify", "deploy")
+# The worker's jobs, most urgent first: suggestions help the technician now, the baseline is
+# quick, a qualified row is what the protocol is for; an assist model (suggestions that learn
+# the building's labels) waits behind a row, so a row never waits for one queued before it;
+# the deployed model last. And the states a job passes through.
+JOB_KINDS = ("prelabel", "evaluate", "qualify", "assist", "deploy")
 JOB_STATES = ("queued", "running", "done", "failed", "cancelled")
 LIVE_STATES = ("queued", "running")

@@ -10,12 +10,14 @@ from __future__ import annotations
 import logging
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
+from datetime import datetime, timezone
 from pathlib import Path
 from typing import Callable, Iterable
 
 from labeling import Box
 from storage import Store
 from storage.records import Capture, Suggestion, box_problem
+from storage.results import Results
 
 log = logging.getLogger(__name__)
 
@@ -132,3 +134,16 @@ class Suggester:
                 torch.set_num_threads(self.threads)
                 self._detector = Detector.load(self.model_path)
             return self._detector
+
+
+def suggestion_source(store: Store, env_id: int, model: str, now: datetime | None = None) -> str:
+    """Where a capture's suggestions come from, as the labelling tab says it: an assist model
+    as "assist model, 24 labels, 3 min ago" (it learns the building while the technician
+    labels, so its age and labels matter), any other model as "model `LABEL`"."""
+    for record in Results(store).models(environment_id=env_id, kind="assist"):
+        if record.label == model:
+            made = datetime.fromisoformat(record.created)
+            minutes = max(0, int(((now or datetime.now(timezone.utc)) - made).total_seconds() // 60))
+            ago = "just now" if minutes == 0 else f"{minutes} min ago" if minutes < 120 else f"{minutes // 60} h ago"
+            return f"assist model, {record.train_images} labels, {ago}"
+    return f"model `{model}`"

@@ -21,7 +21,7 @@ from app.ui.keys import HELP_MARKDOWN, KEYMAP
 from app.ui.mapview import MapView
 from app.worker.training_sets import share_progress
 from app.ui.session import QUARTER_ORDER, LabelSession
-from app.ui.suggestions import Suggester
+from app.ui.suggestions import Suggester, suggestion_source
 from labeling import DoorStatus
 from storage import Store
 from vocabulary import ACTIVE, ORDERED_ROWS, PROTOCOL, TEST_QUARTER, TRAINING_QUARTERS
@@ -341,7 +341,8 @@ class ClientView:
         if self._suggesting == s.capture.id:  # "0 suggestions" would tell the technician to draw
             set_text(self.model_line, f"Suggestions: computing with model `{model}` …")
         else:
-            set_text(self.model_line, f"Suggestions: {len(s.suggestions)} from model `{model}`"
+            source = suggestion_source(self.store, s.environment_id, model)
+            set_text(self.model_line, f"Suggestions: {len(s.suggestions)} from {source}"
                      + (" · Enter accepts all · Shift+Enter accepts and goes on" if s.suggestions else ""))
         set_text(self.quarters, share_panel(self.store, s.environment_id) if s.label_order == ACTIVE
                  else quarter_panel(self.store, s.environment_id))

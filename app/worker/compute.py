@@ -85,10 +85,11 @@ def evaluate_samples(detector: Detector, test: list[Sample], *, start: float, re
 
 def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample], recipe: Recipe, workdir: Path, *,
                     seed: int, threads: int | None, report: StepReport, tags: list[str] | None = None,
-                    device: str = "cpu", unlabelled: list[Sample] = ()) -> tuple[Detector, dict[str, Any]]:
+                    device: str = "cpu", unlabelled: list[Sample] = ()) -> tuple[Detector, dict[str, Any] | None]:
     """Fine-tune a copy of `parent` on `training` on `device` (epoch checkpoints in `workdir`,
     resumed from there), then evaluate it on `test`. Returns (the qualified detector, its
-    evaluation).
+    evaluation); with no `test` (an assist model: it trained on the test quarter too) nothing is
+    evaluated and the evaluation is None.
 
     With `unlabelled` captures and a recipe whose `pseudo_share` is above 0, it is
     models.self_training.self_train (a teacher in workdir/teacher, students in workdir/student,
@@ -116,6 +117,9 @@ def qualify_samples(parent: Detector, training: list[Sample], test: list[Sample]
     else:
         detector = fine_tune(parent, training, recipe, workdir, callback=relay("", 0.0, 1.0), threads=threads,
                              seed=seed, device=device)
+    if not test:
+        report(Step(1.0, force=True))
+        return detector, None
     return detector, evaluate_samples(detector, test, start=TRAINING_SHARE, report=report, tags=tags)
 
 

@@ -23,6 +23,8 @@ Job kinds (payloads as the triggers write them):
   pseudo-labels of the other training captures when the recipe's `pseudo_share` is above 0
   (app.worker.compute.qualify_samples);
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
+- `assist` {environment_id, general_id, labelled}: an assist model, the newest one (else the
+  general detector) fine-tuned on every capture labelled so far, for suggestions only;
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
 """
@@ -48,8 +50,8 @@ from app.datasets import environment_lighting, environment_samples, lighting_tag
 from app.errors import UsageError
 from app.worker.compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.worker.settings import WorkerSettings, general_checkpoint
-from app.worker.training_sets import (FRACTION_QUARTERS, picks_captures, training_fingerprint, training_label_hours,
-                               training_samples, unlabelled_samples)
+from app.worker.training_sets import (FRACTION_QUARTERS, assist_samples, picks_captures, training_fingerprint,
+                                      training_label_hours, training_samples, unlabelled_samples)
 from app.worker.triggers import Triggers
 from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
@@ -60,8 +62,8 @@ from models.train import Stop
 from storage import Store, StoreError
 from storage.quarters import TEST_QUARTER
 from storage.queue import Job, JobQueue, LostJob
-from storage.results import MODES, ModelRecord, Results
-from vocabulary import PROTOCOL, TEST_SPLIT
+from storage.results import ASSIST_NAME, MODES, ModelRecord, Results
+from vocabulary import PROTOCOL, QUARTERS, TEST_SPLIT
 
 log = logging.getLogger("doorqual.worker")
 
@@ -403,6 +405,7 @@ def qualify_job(ctx: JobContext) -> None:
         model = results.add_model("qualified", path, environment_id=env.id, fraction=fraction,
                                   parent_id=general.id, name=name, recipe=recipe.to_dict(),
                                   fingerprint=trained_on, label_hours=hours, job_id=ctx.job.id,
+                                  train_images=len(training),
                                   label_order=order if picks_captures(order, fraction) else PROTOCOL)
         ids = _record_evaluation(results, model, env.id, evaluation, tested_on, ctx.job.id)
         ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "evaluations": ids,
@@ -411,6 +414,38 @@ def qualify_job(ctx: JobContext) -> None:
     shutil.rmtree(workdir, ignore_errors=True)
     log.info("job %s: %s on %s (%s images): AP %s", ctx.job.id, name, env.name, len(training),
              evaluation["paper"]["ap"])
+
+
+def assist_job(ctx: JobContext) -> None:
+    """An assist model: the newest one (else the general detector) fine-tuned for the settings'
+    `assist_epochs` on every capture labelled now, for suggestions only: no evaluation, no row."""
+    payload, results, store = ctx.job.payload, ctx.results, ctx.store
+    env = store.environment(int(payload["environment_id"]))
+    general = results.model(int(payload["general_id"]))
+    with store.transaction():  # the labels and their fingerprint, read together
+        training = assist_samples(store, env.id)
+        trained_on = store.label_fingerprint(env.id, QUARTERS)
+    if not training:
+        raise UsageError(f"environment {env.name} has no labelled capture to train an assist model on")
+    previous = results.assist_model(env.id, parent_id=general.id)
+    start = previous if previous is not None and previous.train_images < len(training) else general
+    parent = load_detector(results, start)
+    recipe = recipe_for(parent, ctx.settings).with_(epochs=ctx.settings.assist_epochs, pseudo_share=0.0)
+    run = json.dumps([trained_on, start.id, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
+    workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{hashlib.sha256(run.encode()).hexdigest()[:10]}"
+    path = store.data_dir / "models" / f"env-{env.id}" / f"assist-job{ctx.job.id}.pt"
+    work = QualifyWork(parent, model_file(results, start), training, [], recipe, ctx.settings.seed, workdir, path,
+                       {"row": ASSIST_NAME, "environment": env.name, "train_images": len(training),
+                        "fingerprint": trained_on})
+    ctx.compute.qualify(work, ctx.report_step, ctx.check)
+    with store.transaction():
+        model = results.add_model("assist", path, environment_id=env.id, parent_id=general.id, name=ASSIST_NAME,
+                                  recipe=recipe.to_dict(), fingerprint=trained_on, job_id=ctx.job.id,
+                                  train_images=len(training))
+        ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "train_images": len(training),
+                                                   "started_from": start.id, "fingerprint": trained_on})
+    shutil.rmtree(workdir, ignore_errors=True)
+    log.info("job %s: assist model of %s on %s labelled captures", ctx.job.id, env.name, len(training))
 
 
 def prelabel_job(ctx: JobContext) -> None:
@@ -440,6 +475,7 @@ HANDLERS: dict[str, Callable[[JobContext], None]] = {
     "qualify": qualify_job,
     "deploy": qualify_job,  # QD100: the same steps on all four quarters
     "prelabel": prelabel_job,
+    "assist": assist_job,
 }
 
 

@@ -29,6 +29,12 @@ class WorkerSettings:
     prelabel: bool = True                 # store the best model's detections on unlabelled captures
     prelabel_min_score: float = 0.05      # detections below this are not stored as suggestions
     deploy: bool = False                  # train QD100 on all four quarters once they are labelled
+    # Assist models: a quick fine-tune on every capture labelled so far, whose detections are the
+    # suggestions until a qualified model trained on more is there (never a row of the table).
+    assist: bool = True
+    assist_first: int = 8                 # the first once this many captures are labelled ...
+    assist_growth: float = 1.5            # ... and again each time the labelled count grows this much
+    assist_epochs: int = 10               # passes over the labelled captures
 
     @classmethod
     def load(cls, store) -> "WorkerSettings":
@@ -58,7 +64,10 @@ class WorkerSettings:
             if isinstance(value, (int, float)) and not isinstance(value, bool) and value < 0:
                 raise UsageError(f"worker setting {name} must be 0 or more, got {value!r}")
             if name in POSITIVE and value <= 0:
-                raise UsageError(f"worker setting {name} must be more than 0 seconds, got {value!r}")
+                raise UsageError(f"worker setting {name} must be more than 0, got {value!r}")
+            if name == "assist_growth" and value <= 1:
+                raise UsageError(f"worker setting assist_growth must be more than 1 (1.5: again at half as many "
+                                 f"labels more), got {value!r}")
         return cls(**data)
 
     def with_(self, **changes: Any) -> "WorkerSettings":
@@ -70,8 +79,9 @@ TYPES: dict[str, tuple[type, ...]] = {
     "general": (str, type(None)), "qualified_recipe": (dict,), "seed": (int,), "debounce_s": (int, float),
     "poll_s": (int, float), "heartbeat_s": (int, float), "stale_after_s": (int, float),
     "prelabel": (bool,), "prelabel_min_score": (int, float), "deploy": (bool,),
+    "assist": (bool,), "assist_first": (int,), "assist_growth": (int, float), "assist_epochs": (int,),
 }
-POSITIVE = ("poll_s", "heartbeat_s", "stale_after_s")
+POSITIVE = ("poll_s", "heartbeat_s", "stale_after_s", "assist_first", "assist_epochs")
 
 
 def general_checkpoint(store, settings: WorkerSettings) -> Path:

@@ -6,11 +6,13 @@ triggers (app/worker/triggers.py) queue jobs from these; the worker reads the sa
 """
 from __future__ import annotations
 
+import math
+
 from app.datasets import environment_samples
 from models.rows import share_size
 from storage.records import Capture
 from storage.results import ModelRecord
-from vocabulary import ACTIVE, ORDERED_ROWS, PROTOCOL, SHARE_QUARTERS, SHARES, TRAINING_QUARTERS
+from vocabulary import ACTIVE, ORDERED_ROWS, PROTOCOL, QUARTERS, SHARE_QUARTERS, SHARES, TRAINING_QUARTERS
 
 # {training fraction (as jobs and model rows name a qualified row): the quarters it trains on}.
 FRACTION_QUARTERS = {SHARES[row]: quarters for row, quarters in TRAINING_QUARTERS.items()}
@@ -96,3 +98,24 @@ def training_label_hours(store, env_id: int, fraction: int, order: str = PROTOCO
     if not picks_captures(order, fraction):
         return store.label_hours(env_id, FRACTION_QUARTERS[fraction])
     return store.capture_label_hours(c.id for c in share_captures(store, env_id, fraction) or ())
+
+
+def assist_threshold(labelled: int, first: int, growth: float) -> int | None:
+    """The assist model due with `labelled` captures labelled: the largest of first, first *
+    growth, first * growth**2, ... (each rounded up, each at least one more than the last) that
+    is at most `labelled`, or None below `first`. Each model trains on everything labelled when
+    it runs, so the work of all of them is a few times that of the last."""
+    if labelled < first:
+        return None
+    threshold = first
+    while True:
+        following = max(threshold + 1, math.ceil(threshold * growth))
+        if following > labelled:
+            return threshold
+        threshold = following
+
+
+def assist_samples(store, env_id: int) -> list:
+    """What an assist model trains on: every labelled capture of the environment, the test
+    quarter's included (it is never scored there)."""
+    return environment_samples(store, env_id, QUARTERS)

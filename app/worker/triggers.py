@@ -7,7 +7,11 @@
   settings ask for it); a model whose test labels changed is `evaluate`d again;
 - in an environment labelled in the active order, a share complete instead of a quarter ->
   `qualify` that share (QD15, QD25, QD50, QD75; see `app.worker.training_sets.share_captures` for when one is);
-- unlabelled captures a model has not seen yet -> `prelabel` them with the best fresh model.
+- enough captures labelled (any quarter) -> `assist`: a quick fine-tune on all of them, again as
+  the labels grow (`assist_threshold`), an older one still running cancelled;
+- unlabelled captures a model has not seen yet -> `prelabel` them with the suggestion model:
+  the fresh assist model when it trained on more labels than the best qualified one, else that
+  qualified model, else the general detector.
 
 Each result remembers the `fingerprint` of the labels it came from (ids, versions and states of
 the captures used). When the labels change, the result is marked stale and a re-run is queued to
@@ -23,8 +27,8 @@ from typing import Any
 
 from app.errors import UsageError
 from app.worker.settings import WorkerSettings, general_checkpoint
-from app.worker.training_sets import (FRACTION_QUARTERS, ORDER_FRACTIONS, label_fingerprint, picks_captures,
-                               training_fingerprint)
+from app.worker.training_sets import (FRACTION_QUARTERS, ORDER_FRACTIONS, assist_threshold, label_fingerprint,
+                               picks_captures, training_fingerprint)
 from storage.clock import utc
 from storage.errors import AlreadyExists
 from storage.quarters import TEST_QUARTER
@@ -75,12 +79,26 @@ class Triggers:
 
     def wants(self, env_id: int) -> list[Want]:
         counts = self.store.quarter_counts(env_id)
-        if not counts[TEST_QUARTER].complete:
-            return []
-        test = label_fingerprint(self.store, env_id, (TEST_QUARTER,))
         try:
             general = self.general()
         except UsageError:
+            general = None
+        wants = self._protocol(env_id, counts, general) if counts[TEST_QUARTER].complete else []
+        if general is None:
+            return wants
+        if self.settings.assist:  # from the first labels, whatever their quarter
+            wants.extend(self._assist(env_id, general))
+        # Before the test quarter is complete the UI runs the general detector itself; stored
+        # suggestions are wanted there only from a model that learnt the building.
+        if self.settings.prelabel and (counts[TEST_QUARTER].complete
+                                       or self.suggestion_model(env_id, general).kind == "assist"):
+            wants.extend(self._prelabel(env_id, general))
+        return wants
+
+    def _protocol(self, env_id: int, counts, general: ModelRecord | None) -> list[Want]:
+        """The protocol's jobs once the test quarter is labelled: the GD baseline, each row due."""
+        test = label_fingerprint(self.store, env_id, (TEST_QUARTER,))
+        if general is None:
             # Queue the baseline anyway: its job fails at once with the reason, where the
             # technician sees it (`doorqual jobs`, the dashboard), instead of nothing happening.
             return [Want("evaluate", f"evaluate:{env_id}:GD",
@@ -116,16 +134,36 @@ class Triggers:
             elif not self._evaluated(model.id, env_id, test):
                 wants.append(Want("evaluate", f"evaluate:{env_id}:{model.id}", {
                     "environment_id": env_id, "model_id": model.id, "fingerprint": f"{model.id}:{test}"}))
-        if self.settings.prelabel:
-            wants.extend(self._prelabel(env_id, general))
         return wants
 
-    def best_model(self, env_id: int, general: ModelRecord) -> ModelRecord:
-        """The fresh qualified model trained on the most data, else the general detector."""
-        return self.results.deployed_model(env_id, parent_id=general.id) or general
+    def suggestion_model(self, env_id: int, general: ModelRecord) -> ModelRecord:
+        """The model whose detections are the suggestions: the fresh assist model when it trained
+        on more labelled captures than the fresh qualified model trained on the most data (a
+        qualified model that recorded no count wins), else that qualified model, else the GD."""
+        qualified = self.results.deployed_model(env_id, parent_id=general.id)
+        assist = self.results.assist_model(env_id, parent_id=general.id) if self.settings.assist else None
+        if assist is not None and (qualified is None or (qualified.train_images is not None
+                                                         and assist.train_images > qualified.train_images)):
+            return assist
+        return qualified or general
+
+    def _assist(self, env_id: int, general: ModelRecord) -> list[Want]:
+        labelled = self.store.capture_count(env_id).labelled
+        due = assist_threshold(labelled, self.settings.assist_first, self.settings.assist_growth)
+        if due is None:
+            return []
+        made = self.results.assist_model(env_id, parent_id=general.id)
+        if made is not None and made.train_images >= due:
+            return []
+        key = f"assist:{env_id}"
+        latest = self.queue.latest(key)
+        if latest is not None and latest.state == "running" and latest.payload.get("labelled", 0) < due:
+            self.queue.cancel(latest.id)  # superseded: more labels arrived than it trains on
+        return [Want("assist", key, {"environment_id": env_id, "general_id": general.id, "labelled": due,
+                                     "fingerprint": f"{general.id}:{due}"})]
 
     def _prelabel(self, env_id: int, general: ModelRecord) -> list[Want]:
-        model = self.best_model(env_id, general)
+        model = self.suggestion_model(env_id, general)
         if not self.store.count_to_prelabel(env_id, model.label):
             return []
         newest = self.store.newest_capture_id(env_id)

@@ -1,0 +1,145 @@
+"""Assist models: suggestions that learn the building while the technician labels. A real store,
+drawn door images, the tiny `small` DETR; the worker runs what the labels call for."""
+from __future__ import annotations
+
+from datetime import datetime, timedelta, timezone
+
+import pytest
+import torch
+
+from app.report import build_report
+from app.ui.dashboard import qualification_rows
+from app.ui.suggestions import suggestion_source
+from app.worker.run import run_worker
+from app.worker.settings import WorkerSettings
+from app.worker.training_sets import assist_threshold
+from app.worker.triggers import Triggers
+from storage.queue import JobQueue
+from storage.results import Results
+from tests.worker_support import add_scenes, tiny_general, tiny_settings
+
+torch.set_num_threads(1)
+
+
+def label(store, captures, truth) -> None:
+    for capture in captures:
+        store.save_boxes(capture.id, truth[capture.id], author="ana", base_version=capture.version)
+
+
+def suggested_by(store, env_id: int) -> set[str]:
+    """The models whose detections are the unlabelled captures' suggestions now."""
+    return {s.model for c in store.captures(env_id, state="unlabelled") for s in store.suggestions(c.id)}
+
+
+def test_assist_models_are_due_as_the_labels_grow_geometrically():
+    due = [assist_threshold(n, 8, 1.5) for n in (0, 7, 8, 11, 12, 17, 18, 26, 27, 41)]
+    assert due == [None, None, 8, 8, 12, 12, 18, 18, 27, 41]
+    assert [assist_threshold(n, 2, 1.1) for n in (2, 3, 4)] == [2, 3, 4]  # each at least one more
+
+
+@pytest.mark.slow
+def test_the_worker_trains_assist_models_whose_detections_are_the_suggestions(store, env):
+    truth = add_scenes(store, env.id, 16, seed=11)
+    tiny_general(store)
+    tiny_settings(store, prelabel=True, prelabel_min_score=0.0, assist=True, assist_first=3, assist_growth=2.0,
+                  assist_epochs=1)
+    results = Results(store)
+    test_quarter = store.captures(env.id, quarter=4)
+    label(store, test_quarter[:2], truth)                  # two labels: not yet
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)
+    assert results.models(environment_id=env.id, kind="assist") == []
+    assert suggested_by(store, env.id) == set()            # the UI runs the general detector itself
+
+    label(store, test_quarter[2:], truth)                  # the whole test quarter: 4 labels
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)
+    general = results.models(kind="general")[0]
+    (first,) = results.models(environment_id=env.id, kind="assist")
+    assert first.train_images == 4 and first.parent_id == general.id
+    assert suggested_by(store, env.id) == {first.label}
+    # Never a row of the table, never scored on the test quarter it trained on.
+    assert [r["name"] for r in build_report(store, env)["rows"]] == ["GD"]
+    assert [r.name for r in qualification_rows(store, env.id)] == ["GD"]
+    assert results.evaluations(model_id=first.id) == []
+    assert suggestion_source(store, env.id, first.label).startswith("assist model, 4 labels, ")
+
+    label(store, store.captures(env.id, quarter=1)[:2], truth)  # 6 labels: 3 x 2 is due
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)
+    second = results.assist_model(env.id)
+    assert second.train_images == 6 and second.id != first.id
+    assert JobQueue(store).find(second.job_id).result["started_from"] == first.id  # from the newest
+    assert suggested_by(store, env.id) == {second.label}
+
+    # Turned off: no more assist models, and the suggestions come from the protocol's models again.
+    settings = WorkerSettings.load(store)
+    settings.with_(assist=False).save(store)
+    label(store, store.captures(env.id, quarter=1)[2:] + store.captures(env.id, quarter=2)[:4], truth)
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)
+    assert len(results.models(environment_id=env.id, kind="assist")) == 2
+    assert suggested_by(store, env.id) == {results.deployed_model(env.id).label}  # QD50 now
+    assert not [j for j in JobQueue(store).jobs(states=["queued", "running"]) if j.kind == "assist"]
+
+
+def test_a_running_assist_job_is_cancelled_when_more_labels_make_a_newer_one_due(store, env):
+    truth = add_scenes(store, env.id, 16, seed=12)
+    tiny_general(store)
+    queue = JobQueue(store)
+    triggers = Triggers(store, queue, WorkerSettings(debounce_s=0.0, prelabel=False, assist_first=3,
+                                                     assist_growth=2.0))
+    captures = store.captures(env.id)
+    label(store, captures[:3], truth)
+    triggers.sync()
+    (job,) = [j for j in queue.jobs(states=["queued"]) if j.kind == "assist"]
+    assert job.payload["labelled"] == 3
+    claimed = queue.claim("w1", kinds=["assist"])
+    assert claimed.id == job.id
+    label(store, captures[3:6], truth)
+    triggers.sync()
+    assert queue.get(job.id).state == "cancelled"
+    (newer,) = [j for j in queue.jobs(states=["queued"]) if j.kind == "assist"]
+    assert newer.payload["labelled"] == 6
+    # The queue runs a qualified row before an assist model.
+    assert triggers_priority("qualify") < triggers_priority("assist")
+
+
+def triggers_priority(kind: str) -> int:
+    from app.worker.triggers import PRIORITY
+
+    return PRIORITY[kind]
+
+
+def test_the_labelling_tab_names_an_assist_model_by_its_labels_and_age(store, env, tmp_path):
+    results = Results(store)
+    path = store.data_dir / "models" / "assist.pt"
+    path.parent.mkdir(exist_ok=True)
+    path.write_bytes(b"weights")
+    model = results.add_model("assist", path, environment_id=env.id, name="assist", train_images=24)
+    later = datetime.fromisoformat(model.created) + timedelta(minutes=3, seconds=10)
+    assert suggestion_source(store, env.id, model.label, now=later) == "assist model, 24 labels, 3 min ago"
+    assert suggestion_source(store, env.id, "QD25@abc", now=later) == "model `QD25@abc`"
+    assert suggestion_source(store, env.id, model.label, now=later + timedelta(hours=5)).endswith("5 h ago")
+    assert datetime.fromisoformat(model.created).tzinfo == timezone.utc
+
+
+def test_suggestions_come_from_the_model_that_trained_on_more_labels(store, env):
+    results = Results(store)
+    path = store.data_dir / "models" / "m.pt"
+    path.parent.mkdir(exist_ok=True)
+    path.write_bytes(b"weights")
+    tiny_general(store)
+    triggers = Triggers(store, JobQueue(store), WorkerSettings())
+    general = triggers.general()
+    assert triggers.suggestion_model(env.id, general).id == general.id
+    assist = results.add_model("assist", path, environment_id=env.id, parent_id=general.id, name="assist",
+                               train_images=12)
+    assert triggers.suggestion_model(env.id, general).id == assist.id
+    qd = results.add_model("qualified", path, environment_id=env.id, fraction=25, parent_id=general.id,
+                           train_images=10)
+    assert triggers.suggestion_model(env.id, general).id == assist.id      # 12 labels beat 10
+    qd50 = results.add_model("qualified", path, environment_id=env.id, fraction=50, parent_id=general.id,
+                             train_images=20)
+    assert triggers.suggestion_model(env.id, general).id == qd50.id
+    results.add_model("qualified", path, environment_id=env.id, fraction=75, parent_id=general.id)
+    assert triggers.suggestion_model(env.id, general).kind == "qualified"  # no count recorded: it wins
+    off = Triggers(store, JobQueue(store), WorkerSettings(assist=False))
+    results.mark_model_stale(qd50.id)
+    assert off.suggestion_model(env.id, off.general()).kind == "qualified" and qd.id
