@@ -287,9 +287,11 @@ def test_dashboard_table_and_deployed_model_download(ui, labelled_store):
     scores = {"mode": "paper", "tp": 7, "fp": 2, "bfd": 1, "gt": 10, "tp_pct": 70.0,
               "fp_pct": 20.0, "bfd_pct": 10.0, "iou": 0.5, "rho_c": 0.75}
     gd = results.add_model("general", ckpt)
-    results.add_evaluation(gd.id, env.id, "quarter4", {**scores, "ap": {"closed": 0.5, "open": 0.6}})
     qd = results.add_model("qualified", ckpt, environment_id=env.id, fraction=25, parent_id=gd.id)
-    results.add_evaluation(qd.id, env.id, "quarter4", {**scores, "ap": {"closed": 0.7, "open": 0.65}})
+    for model, closed, opened in ((gd, 0.5, 0.6), (qd, 0.7, 0.65)):  # both modes, as the worker stores them
+        for mode in ("paper", "standard"):
+            results.add_evaluation(model.id, env.id, "quarter4", {**scores, "mode": mode,
+                                                                  "ap": {"closed": closed, "open": opened}})
     with browser_page(ui.url) as tech:
         tech.sign_in("gus")
         tech.wait_text(r"Capture 1 / 8")
