@@ -125,3 +125,26 @@ def test_a_lite0_detector_takes_a_small_detectors_transformer_and_keeps_its_back
     wider = Detector.build(CONFIGS["small"].with_(hidden_dim=64, dim_feedforward=128), seed=0)
     with pytest.raises(ModelError, match="does not fit this lite0 model"):
         Detector.build("lite0").take_transformer(wider)
+
+
+def test_lite0_training_on_the_cpu_is_deterministic(tmp_path):
+    from models.recipes import general_recipe
+    from models.train import train
+    from tests.test_train import SAMPLES
+
+    recipe = general_recipe("lite0").with_(epochs=1, batch_size=3, warmup_steps=1, scales=(96,), max_size=128)
+    config = CONFIGS["lite0"].with_(input_short=96, input_max=128)
+
+    def trained(folder: str) -> list[torch.Tensor]:
+        detector = train(Detector.build(config, seed=0), SAMPLES, recipe, workdir=tmp_path / folder, threads=1)
+        return [p.detach().clone() for p in detector.model.parameters()]
+
+    first, again = trained("a"), trained("b")
+    assert all(torch.equal(a, b) for a, b in zip(first, again))
+    untrained = [p.detach() for p in Detector.build(config, seed=0).model.parameters()]
+    assert not all(torch.equal(a, b) for a, b in zip(first, untrained))
+    # Frozen BatchNorm and the layers up to stride 8 keep ImageNet's weights.
+    body = Detector.build(config, seed=0).model.backbone[0].body
+    names = [n for n, _ in Detector.build(config, seed=0).model.named_parameters()]
+    stem = names.index("backbone.0.body._conv_stem.weight")
+    assert torch.equal(first[stem], body._conv_stem.weight)
