@@ -322,7 +322,9 @@ def test_dashboard_shows_rows_by_lighting_and_the_technicians(ui, labelled_store
     gd = results.add_model("general", ckpt)
     truth = {0: [(10, 10, 40, 90, 0)], 1: [(10, 10, 40, 90, 0), (60, 10, 90, 90, 1)]}
     predictions = {0: [(10, 10, 40, 90, 0, 0.9)], 1: [(10, 10, 40, 90, 0, 0.9), (100, 10, 130, 90, 1, 0.9)]}
-    results.add_evaluation(gd.id, env.id, "quarter4", score(predictions, truth, tags=["day", "night"])["paper"])
+    split = score(predictions, truth, tags=["day", "night"])
+    for mode in ("paper", "standard"):  # both, as the worker stores an evaluation
+        results.add_evaluation(gd.id, env.id, "quarter4", split[mode])
     first = store.captures(env.id)[0]
     store.save_boxes(first.id, [Box(10, 10, 50, 90, DoorStatus.CLOSED)], author="ana", base_version=0)
     store.record_label_time(first.id, 1800.0, "ana")
