@@ -102,7 +102,7 @@ class Store:
             conn.execute("PRAGMA foreign_keys = ON")
             # WAL + NORMAL: a commit survives a killed process (the OS holds the WAL) and the
             # database is never corrupted; only a power cut can drop the last commits. FULL would
-            # fsync per commit and cap label saves near the disk's fsync rate (~200/s here).
+            # fsync per commit and cap label saves at the disk's fsync rate (bench/README.md, bench.storage).
             conn.execute("PRAGMA synchronous = NORMAL")
             migrate(conn)
         except sqlite3.DatabaseError as error:
