@@ -62,8 +62,10 @@ def test_not_on_the_fly_shows_stored_prelabels_and_runs_no_model(store, checkpoi
     assert stored_only._detector is None
     stored = [Suggestion(Box(30, 10, 80, 110, DoorStatus.OPEN, "prelabel"), 0.8, "qd25")]
     store.save_suggestions(cap.id, stored, model="qd25")
-    stored_only.forget(cap.id)
-    assert stored_only.compute(cap) == ("qd25", stored)
+    assert stored_only.compute(cap) == ("qd25", stored)  # read again: a job stored them since
+    newer = [Suggestion(Box(32, 12, 82, 112, DoorStatus.CLOSED, "prelabel"), 0.9, "assist@1")]
+    store.save_suggestions(cap.id, newer, model="assist@1")  # a newer model's pre-labels replace them
+    assert stored_only.compute(cap) == ("assist@1", newer)
 
 
 def test_one_rule_turns_detections_into_suggestions():

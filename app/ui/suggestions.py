@@ -88,16 +88,17 @@ class Suggester:
         return (stored[0].model if stored else None), stored
 
     def compute(self, capture: Capture) -> tuple[str | None, list[Suggestion]]:
-        """Stored pre-labels, else the model's detections on the image (slow: call off-thread)."""
+        """Stored pre-labels, else the model's detections on the image (slow: call off-thread).
+        Stored ones are read each time (a prelabel job may have replaced them since); only the
+        on-the-fly detections are cached."""
         if not self.enabled:
             return None, []
-        if capture.id in self._cache:
-            return self._cache[capture.id]
-        result = self.stored(capture)
-        if result is None:
-            result = self._predict(capture)
-        self._cache[capture.id] = result
-        return result
+        stored = self.stored(capture)
+        if stored is not None:
+            return stored
+        if capture.id not in self._cache:
+            self._cache[capture.id] = self._predict(capture)
+        return self._cache[capture.id]
 
     def submit(self, capture: Capture, done: Callable[[int, str | None, list[Suggestion]], None]) -> Future:
         """Compute in the background; `done(capture_id, model, suggestions)` is called after."""
@@ -109,9 +110,6 @@ class Suggester:
                 model, suggestions = None, []
             done(capture.id, model, suggestions)
         return self._pool.submit(run)
-
-    def forget(self, capture_id: int) -> None:
-        self._cache.pop(capture_id, None)
 
     def close(self) -> None:
         self._pool.shutdown(wait=False, cancel_futures=True)
