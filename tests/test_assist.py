@@ -6,8 +6,10 @@ from datetime import datetime, timedelta, timezone
 
 import pytest
 import torch
+from fastapi.testclient import TestClient
 
 from app.report import build_report
+from app.server import create_app
 from app.ui.dashboard import qualification_rows
 from app.ui.suggestions import suggestion_source
 from app.worker.run import run_worker
@@ -59,6 +61,9 @@ def test_the_worker_trains_assist_models_whose_detections_are_the_suggestions(st
     # Never a row of the table, never scored on the test quarter it trained on.
     assert [r["name"] for r in build_report(store, env)["rows"]] == ["GD"]
     assert [r.name for r in qualification_rows(store, env.id)] == ["GD"]
+    with TestClient(create_app(store.data_dir, local_mode=True), client=("127.0.0.1", 50000)) as api:
+        assert [r["name"] for r in api.get(f"/api/v1/environments/{env.name}/report").json()["rows"]] == ["GD"]
+        assert api.get(f"/api/v1/environments/{env.name}/model").status_code == 404  # never deployed
     assert results.evaluations(model_id=first.id) == []
     assert suggestion_source(store, env.id, first.label).startswith("assist model, 4 labels, ")
 
