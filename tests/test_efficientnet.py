@@ -141,10 +141,9 @@ def test_lite0_training_on_the_cpu_is_deterministic(tmp_path):
 
     first, again = trained("a"), trained("b")
     assert all(torch.equal(a, b) for a, b in zip(first, again))
-    untrained = [p.detach() for p in Detector.build(config, seed=0).model.parameters()]
-    assert not all(torch.equal(a, b) for a, b in zip(first, untrained))
+    untrained = Detector.build(config, seed=0).model
+    assert not all(torch.equal(a, b.detach()) for a, b in zip(first, untrained.parameters()))
     # Frozen BatchNorm and the layers up to stride 8 keep ImageNet's weights.
-    body = Detector.build(config, seed=0).model.backbone[0].body
-    names = [n for n, _ in Detector.build(config, seed=0).model.named_parameters()]
+    names = [n for n, _ in untrained.named_parameters()]
     stem = names.index("backbone.0.body._conv_stem.weight")
-    assert torch.equal(first[stem], body._conv_stem.weight)
+    assert torch.equal(first[stem], untrained.backbone[0].body._conv_stem.weight)

@@ -82,10 +82,11 @@ class Suggester:
 
     def stored(self, capture: Capture) -> tuple[str | None, list[Suggestion]] | None:
         """The pre-labels a job stored for this capture, or None when there are none."""
-        stored = [s for s in self.store.suggestions(capture.id) if s.score >= self.min_score]
-        if not stored and not self.store.suggestions(capture.id):
+        every = self.store.suggestions(capture.id)  # read once: this runs each time a capture opens
+        if not every:
             return None
-        return (stored[0].model if stored else None), stored
+        shown = [s for s in every if s.score >= self.min_score]
+        return (shown[0].model if shown else None), shown
 
     def compute(self, capture: Capture) -> tuple[str | None, list[Suggestion]]:
         """Stored pre-labels, else the model's detections on the image (slow: call off-thread).

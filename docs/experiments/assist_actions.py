@@ -75,7 +75,7 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
     truth = {c.id: doors[by_sha[c.sha256]] for c in captures}
     # What the tab shows when no job stored suggestions: the general detector, run on the fly.
     on_the_fly = Suggester(store, general, threads=threads)
-    live = {c.id: on_the_fly._predict(c) for c in captures}
+    live = {c.id: on_the_fly.compute(c) for c in captures}  # nothing is stored yet: the detector runs
     on_the_fly.close()
     stored_view = Suggester(store, general, on_the_fly=False)
 
