@@ -62,6 +62,11 @@ class ModelRecord:
         return f"{self.name or self.row_name}@{(self.sha256 or '')[:12]}"
 
 
+def is_assist_label(label: str | None) -> bool:
+    """Whether suggestions named `label` (ModelRecord.label) came from an assist model."""
+    return label is not None and label.split("@", 1)[0] == ASSIST_NAME
+
+
 @dataclass(frozen=True)
 class EvaluationRecord:
     id: int

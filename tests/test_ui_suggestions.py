@@ -68,6 +68,23 @@ def test_not_on_the_fly_shows_stored_prelabels_and_runs_no_model(store, checkpoi
     assert stored_only.compute(cap) == ("assist@1", newer)
 
 
+def test_an_assist_models_suggestions_show_from_a_lower_score(store, checkpoint):
+    """A quick assist model's doors score lower than a qualified detector's: the tab shows its
+    stored pre-labels from ASSIST_MIN_SCORE, every other model's from MIN_SCORE."""
+    from app.ui.suggestions import ASSIST_MIN_SCORE, MIN_SCORE
+
+    cap = store.captures(store.environments()[0].id)[0]
+    between = (ASSIST_MIN_SCORE + MIN_SCORE) / 2
+    faint = [Suggestion(Box(30, 10, 80, 110, DoorStatus.CLOSED, "prelabel"), between, "assist@0123456789ab"),
+             Suggestion(Box(90, 10, 120, 60, DoorStatus.OPEN, "prelabel"), ASSIST_MIN_SCORE / 2, "assist@0123456789ab")]
+    store.save_suggestions(cap.id, faint, model="assist@0123456789ab")
+    assert Suggester(store, checkpoint).compute(cap) == ("assist@0123456789ab", faint[:1])
+    as_qualified = [Suggestion(s.box, s.score, "QD25@0123456789ab") for s in faint]
+    store.save_suggestions(cap.id, as_qualified, model="QD25@0123456789ab")
+    assert Suggester(store, checkpoint, on_the_fly=False).compute(cap) == (None, [])  # the same scores, from QD25
+    assert Suggester(store, checkpoint, min_score=0.0).compute(cap) == ("QD25@0123456789ab", as_qualified)
+
+
 def test_one_rule_turns_detections_into_suggestions():
     """The worker's stored pre-labels and the UI's on-the-fly ones: score >= min_score, clipped
     to the image, at least 2 px each way, best first."""

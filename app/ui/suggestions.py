@@ -17,11 +17,21 @@ from typing import Callable, Iterable
 from labeling import Box
 from storage import Store
 from storage.records import Capture, Suggestion, box_problem
-from storage.results import Results
+from storage.results import Results, is_assist_label
 
 log = logging.getLogger(__name__)
 
 MIN_SCORE = 0.5  # detections below this are noise to a technician, not a suggestion
+# An assist model has trained for a minute or two on a few dozen captures: its doors score
+# lower than a general or qualified detector's, so it is shown from a lower score (chosen by
+# the scripted technician's actions: docs/worker.md, "Assist models").
+ASSIST_MIN_SCORE = 0.2
+
+
+def shown_from(model: str | None, min_score: float = MIN_SCORE) -> float:
+    """The score from which suggestions made by `model` (a ModelRecord.label) are shown:
+    `min_score`, or for an assist model ASSIST_MIN_SCORE when that is lower."""
+    return min(min_score, ASSIST_MIN_SCORE) if is_assist_label(model) else min_score
 
 
 def suggestions_from(detections: Iterable, width: int, height: int, model: str | None,
@@ -85,7 +95,7 @@ class Suggester:
         every = self.store.suggestions(capture.id)  # read once: this runs each time a capture opens
         if not every:
             return None
-        shown = [s for s in every if s.score >= self.min_score]
+        shown = [s for s in every if s.score >= shown_from(s.model, self.min_score)]
         return (shown[0].model if shown else None), shown
 
     def compute(self, capture: Capture) -> tuple[str | None, list[Suggestion]]:

@@ -342,6 +342,12 @@ def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
     return Recipe.from_dict({**qualified_recipe(detector.config).to_dict(), **settings.qualified_recipe})
 
 
+def assist_recipe(detector: Detector, settings: WorkerSettings) -> Recipe:
+    """An assist model's recipe: the qualified one for the settings' `assist_epochs`, without
+    pseudo-labels (a teacher and a student would double the minutes it must be quick in)."""
+    return recipe_for(detector, settings).with_(epochs=settings.assist_epochs, pseudo_share=0.0)
+
+
 # --- job kinds ----------------------------------------------------------------------------------
 
 def evaluate_job(ctx: JobContext) -> None:
@@ -430,7 +436,7 @@ def assist_job(ctx: JobContext) -> None:
     previous = results.assist_model(env.id, parent_id=general.id)
     start = previous if previous is not None and previous.train_images < len(training) else general
     parent = load_detector(results, start)
-    recipe = recipe_for(parent, ctx.settings).with_(epochs=ctx.settings.assist_epochs, pseudo_share=0.0)
+    recipe = assist_recipe(parent, ctx.settings)
     run = json.dumps([trained_on, start.id, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{hashlib.sha256(run.encode()).hexdigest()[:10]}"
     path = store.data_dir / "models" / f"env-{env.id}" / f"assist-job{ctx.job.id}.pt"

@@ -9,7 +9,8 @@ and the scripted technician of tests/technician.py, labelling the environment in
 order from its first capture: the test quarter, then quarter 1. For each capture it counts the
 technician's actions on the suggestions the labelling tab would show at that moment
 (`docs/experiments/suggestion_actions.py`'s count: stored pre-labels, else the general detector
-on the fly, at the tab's score threshold), then saves the ground truth as the labels.
+on the fly, from the tab's score thresholds, `app.ui.suggestions.shown_from`), then saves the
+ground truth as the labels.
 
 Time is the technician's: each action takes `--seconds-per-action`. The worker is one process
 running one job at a time; every job really runs here (the fine-tunes included) and takes the
