@@ -18,6 +18,7 @@ from app.worker.training_sets import assist_threshold
 from app.worker.triggers import Triggers
 from storage.queue import JobQueue
 from storage.results import Results
+from models.recipes import Recipe, qualified_recipe
 from tests.worker_support import add_scenes, tiny_general, tiny_settings
 
 torch.set_num_threads(1)
@@ -57,6 +58,11 @@ def test_the_worker_trains_assist_models_whose_detections_are_the_suggestions(st
     general = results.models(kind="general")[0]
     (first,) = results.models(environment_id=env.id, kind="assist")
     assert first.train_images == 4 and first.parent_id == general.id
+    qualified = Recipe.from_dict({**qualified_recipe("small").to_dict(),
+                                  **WorkerSettings.load(store).qualified_recipe})
+    # The qualified recipe for assist_epochs, its backbone at the rate of the rest.
+    assert Recipe.from_dict(first.recipe) == qualified.with_(epochs=1, pseudo_share=0.0, lr_backbone=qualified.lr)
+    assert qualified.lr_backbone < qualified.lr  # so the assist model's differs from the rows'
     assert suggested_by(store, env.id) == {first.label}
     # Never a row of the table, never scored on the test quarter it trained on.
     assert [r["name"] for r in build_report(store, env)["rows"]] == ["GD"]

@@ -344,8 +344,11 @@ def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
 
 def assist_recipe(detector: Detector, settings: WorkerSettings) -> Recipe:
     """An assist model's recipe: the qualified one for the settings' `assist_epochs`, without
-    pseudo-labels (a teacher and a student would double the minutes it must be quick in)."""
-    return recipe_for(detector, settings).with_(epochs=settings.assist_epochs, pseudo_share=0.0)
+    pseudo-labels (a teacher and a student would double the minutes it must be quick in), and
+    the backbone learning at the rate of the rest: a general detector that is weak in a building
+    is weak first in its features, and an assist model has a few minutes to mend them."""
+    recipe = recipe_for(detector, settings)
+    return recipe.with_(epochs=settings.assist_epochs, pseudo_share=0.0, lr_backbone=recipe.lr)
 
 
 # --- job kinds ----------------------------------------------------------------------------------
