@@ -12,13 +12,14 @@ from app.report import build_report
 from app.server import create_app
 from app.ui.dashboard import qualification_rows
 from app.ui.suggestions import suggestion_source
-from app.worker.run import run_worker
-from app.worker.settings import WorkerSettings
+from app.worker.run import recipe_for, run_worker
+from app.worker.settings import LOCAL_GENERAL, WorkerSettings
 from app.worker.training_sets import assist_threshold
 from app.worker.triggers import Triggers
 from storage.queue import JobQueue
 from storage.results import Results
-from models.recipes import Recipe, qualified_recipe
+from models import Detector
+from models.recipes import Recipe
 from tests.worker_support import add_scenes, tiny_general, tiny_settings
 
 torch.set_num_threads(1)
@@ -58,8 +59,7 @@ def test_the_worker_trains_assist_models_whose_detections_are_the_suggestions(st
     general = results.models(kind="general")[0]
     (first,) = results.models(environment_id=env.id, kind="assist")
     assert first.train_images == 4 and first.parent_id == general.id
-    qualified = Recipe.from_dict({**qualified_recipe("small").to_dict(),
-                                  **WorkerSettings.load(store).qualified_recipe})
+    qualified = recipe_for(Detector.load(store.data_dir / LOCAL_GENERAL), WorkerSettings.load(store))
     # The qualified recipe for assist_epochs, its backbone at the rate of the rest.
     assert Recipe.from_dict(first.recipe) == qualified.with_(epochs=1, pseudo_share=0.0, lr_backbone=qualified.lr)
     assert qualified.lr_backbone < qualified.lr  # so the assist model's differs from the rows'

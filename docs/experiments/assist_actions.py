@@ -41,39 +41,46 @@ ENVIRONMENT = "experiment"
 LABELLED_QUARTERS = (4, 1)  # what QD25 needs: the test quarter, then quarter 1
 
 
+def imported(coco_dir: Path):
+    """A fresh data directory holding the COCO folder's images as one environment, imported as a
+    robot's upload would be: (store, environment, the captures of LABELLED_QUARTERS in the
+    protocol's order, {capture id: its doors})."""
+    from app.ui.session import protocol_order
+    from labeling.importer import import_path
+    from storage import Store
+    from tests.technician import truth_by_image
+
+    coco = json.loads((coco_dir / "annotations.json").read_text())
+    doors = truth_by_image(coco)
+    by_sha = {hashlib.sha256((coco_dir / "images" / Path(i["file_name"]).name).read_bytes()).hexdigest(): i["id"]
+              for i in coco["images"]}
+    store = Store.open(Path(tempfile.mkdtemp(prefix="doorqual-assist-")))
+    env = store.create_environment(ENVIRONMENT, seed=0)
+    import_path(store, coco_dir / "images", ENVIRONMENT, fmt="images", robot="experiment")
+    captures = [c for c in protocol_order(store.captures(env.id)) if c.quarter in LABELLED_QUARTERS]
+    return store, env, captures, {c.id: doors[by_sha[c.sha256]] for c in captures}
+
+
 def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, threads: int) -> dict:
     import torch
 
     from app.ui.geometry import ImagePlane
-    from app.ui.session import protocol_order, shown_suggestions
+    from app.ui.session import shown_suggestions
     from app.ui.suggestions import Suggester
     from app.report import qualification_table
     from app.worker.run import Worker
     from app.worker.settings import WorkerSettings
     from app.worker.training_sets import assist_threshold
-    from labeling.importer import import_path
-    from storage import Store
     from storage.queue import JobQueue
     from storage.results import Results
     from suggestion_actions import actions_with
-    from tests.technician import truth_by_image
 
     torch.set_num_threads(threads)
-    coco = json.loads((coco_dir / "annotations.json").read_text())
-    doors = truth_by_image(coco)
-    by_sha = {hashlib.sha256((coco_dir / "images" / Path(i["file_name"]).name).read_bytes()).hexdigest(): i["id"]
-              for i in coco["images"]}
-
-    data_dir = Path(tempfile.mkdtemp(prefix="doorqual-assist-"))
-    store = Store.open(data_dir)
-    env = store.create_environment(ENVIRONMENT, seed=0)
-    import_path(store, coco_dir / "images", ENVIRONMENT, fmt="images", robot="experiment")
+    store, env, captures, truth = imported(coco_dir)
     settings = WorkerSettings(general=str(general), debounce_s=0.0, assist=assist, seed=0)
     settings.save(store)
     results = Results(store)
 
-    captures = [c for c in protocol_order(store.captures(env.id)) if c.quarter in LABELLED_QUARTERS]
-    truth = {c.id: doors[by_sha[c.sha256]] for c in captures}
     # What the tab shows when no job stored suggestions: the general detector, run on the fly.
     on_the_fly = Suggester(store, general, threads=threads)
     live = {c.id: on_the_fly.compute(c) for c in captures}  # nothing is stored yet: the detector runs
@@ -172,7 +179,7 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
         "worker_seconds": {k: round(sum(e["seconds"] for e in events if e["kind"] == k), 1)
                            for k in sorted({e["kind"] for e in events})},
         "rows": [{k: r.get(k) for k in ("name", "ap_paper", "ap_standard", "train_images")} for r in table["rows"]],
-        "events": events, "per_capture": per_capture, "data_dir": str(data_dir),
+        "events": events, "per_capture": per_capture, "data_dir": str(store.data_dir),
     }
 
 

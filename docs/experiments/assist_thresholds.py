@@ -20,7 +20,6 @@ the running mean over every capture counted so far, against labelling from scrat
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import os
 import sys
@@ -33,36 +32,25 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 SCORES = (0.5, 0.4, 0.3, 0.2, 0.15, 0.1)
-LABELLED_QUARTERS = (4, 1)  # what QD25 needs: the test quarter, then quarter 1
 
 
 def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, threads: int) -> dict:
     import torch
 
     from app.ui.geometry import ImagePlane
-    from app.ui.session import protocol_order, shown_suggestions
+    from app.ui.session import shown_suggestions
     from app.ui.suggestions import MIN_SCORE, suggestions_from
     from app.worker.run import assist_recipe
     from app.worker.settings import WorkerSettings
     from app.worker.training_sets import assist_samples, assist_threshold
-    from labeling.importer import import_path
+    from assist_actions import imported, mean
     from models import Detector
     from models.protocol import fine_tune
-    from storage import Store
     from suggestion_actions import actions_with
-    from tests.technician import truth_by_image
 
     torch.set_num_threads(threads)
     settings = WorkerSettings.from_dict(settings_json)
-    coco = json.loads((coco_dir / "annotations.json").read_text())
-    doors = truth_by_image(coco)
-    by_sha = {hashlib.sha256((coco_dir / "images" / Path(i["file_name"]).name).read_bytes()).hexdigest(): i["id"]
-              for i in coco["images"]}
-    store = Store.open(Path(tempfile.mkdtemp(prefix="doorqual-assist-scores-")))
-    env = store.create_environment("experiment", seed=0)
-    import_path(store, coco_dir / "images", "experiment", fmt="images", robot="experiment")
-    captures = [c for c in protocol_order(store.captures(env.id)) if c.quarter in LABELLED_QUARTERS]
-    truth = {c.id: doors[by_sha[c.sha256]] for c in captures}
+    store, env, captures, truth = imported(coco_dir)
 
     def actions(detector, chunk, scores) -> dict[float, int]:
         total = dict.fromkeys(scores, 0)
@@ -82,10 +70,8 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
     for i, count in enumerate(counts):
         if count > upto:
             break
-        for capture in captures[:count]:
-            now = store.capture(capture.id)
-            if not now.labelled:
-                store.save_boxes(capture.id, truth[capture.id], author="technician", base_version=now.version)
+        for capture in captures[counts[i - 1] if i else 0:count]:  # the labels since the last model
+            store.save_boxes(capture.id, truth[capture.id], author="technician", base_version=capture.version)
         began = time.perf_counter()
         previous = fine_tune(previous, assist_samples(store, env.id), assist_recipe(previous, settings),
                              tempfile.mkdtemp(prefix="doorqual-assist-"), threads=threads, seed=settings.seed)
@@ -103,10 +89,6 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
     return {"coco": str(coco_dir), "general": str(general_path), "settings": settings.to_dict(),
             "captures": counted, "from_scratch": mean([1 + 3 * len(truth[c.id]) for c in captures[:counted]]),
             "general_alone_first": round(before / counts[0], 3), "models": models}
-
-
-def mean(values) -> float:
-    return round(sum(values) / max(1, len(values)), 3)
 
 
 if __name__ == "__main__":
