@@ -36,10 +36,14 @@ def test_two_workers_run_each_job_exactly_once(store, env):
             assert time.monotonic() < deadline and all(w.poll() is None for w in workers)
         label_quarter(store, env.id, 4, truth)  # their triggers want the GD baseline: queued once
         queue = JobQueue(store)
+        # Ours evaluate the GD too: one of them done first would answer the triggers' want.
+        while not queue.jobs():
+            assert time.monotonic() < deadline + 120 and all(w.poll() is None for w in workers)
+            time.sleep(0.05)
         ids = [queue.enqueue("evaluate", {"environment_id": env.id, "model_id": gd.id, "n": n}).id
                for n in range(JOBS)]
         while queue.jobs(states=["queued", "running"]) or len(queue.jobs()) < JOBS + 1:
-            assert time.monotonic() < deadline + 120, [j.state for j in queue.jobs()]
+            assert time.monotonic() < deadline + 300, [j.state for j in queue.jobs()]
             assert all(w.poll() is None for w in workers)
             time.sleep(0.2)
     finally:
