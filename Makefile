@@ -31,7 +31,7 @@ serve: setup
 	$(BIN)/doorqual serve --demo
 
 test: setup
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q --durations=15
 
 bench: setup $(VENV)/.bench-installed
 	@for b in bench/[!_]*.py; do m=bench.$$(basename $$b .py); echo "== python -m $$m"; $(BIN)/python -m $$m || exit 1; done

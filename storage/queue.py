@@ -170,6 +170,15 @@ class JobQueue:
                 " WHERE id = ? AND state = 'running' AND worker = ?", [int(job_id), worker])
             return cursor.rowcount == 1
 
+    def waiting(self, kinds: Iterable[str], *, for_s: float) -> Job | None:
+        """The oldest queued job of `kinds` that has been due for `for_s` seconds and is still
+        unclaimed (so no worker is free to take it), or None."""
+        kinds = list(kinds)
+        rows = list(self.store.db["jobs"].rows_where(
+            f"state = 'queued' AND kind IN ({', '.join('?' * len(kinds))}) AND COALESCE(run_after, created) <= ?",
+            [*kinds, utc(-for_s)], order_by="priority, id", limit=1))
+        return _job(rows[0]) if rows else None
+
     # --- managing ---------------------------------------------------------------------------
 
     def cancel(self, job_id: int) -> Job:

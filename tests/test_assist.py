@@ -2,6 +2,8 @@
 drawn door images, the tiny `small` DETR; the worker runs what the labels call for."""
 from __future__ import annotations
 
+import threading
+import time
 from datetime import datetime, timedelta, timezone
 
 import pytest
@@ -20,7 +22,7 @@ from storage.queue import JobQueue
 from storage.results import Results
 from models import Detector
 from models.recipes import Recipe
-from tests.worker_support import add_scenes, tiny_general, tiny_settings
+from tests.worker_support import add_scenes, label_quarter, tiny_general, tiny_settings
 
 torch.set_num_threads(1)
 
@@ -110,6 +112,43 @@ def test_a_running_assist_job_is_cancelled_when_more_labels_make_a_newer_one_due
     assert newer.payload["labelled"] == 6
     # The queue runs a qualified row before an assist model.
     assert triggers_priority("qualify") < triggers_priority("assist")
+
+
+def test_a_running_assist_model_steps_aside_for_a_due_row_and_resumes_after_it(store, env):
+    truth = add_scenes(store, env.id, 16, seed=13)
+    tiny_general(store)
+    # One assist model, long enough to be running when the rows fall due; no newer one after it.
+    tiny_settings(store, assist=True, assist_first=3, assist_growth=100.0, assist_epochs=40)
+    label(store, store.captures(env.id, quarter=2)[:3], truth)   # no row's quarter
+    queue, stop = JobQueue(store), threading.Event()
+    worker = threading.Thread(target=run_worker, args=(store.data_dir,), kwargs={"threads": 1, "stop_event": stop})
+    worker.start()
+    try:
+        assist = wait_for(lambda: next((j for j in queue.jobs(states=["running"])
+                                        if j.kind == "assist" and j.progress > 0), None))
+        # Labelled while it trains: the running job's own look at the labels queues the rows.
+        label_quarter(store, env.id, 4, truth)
+        label_quarter(store, env.id, 1, truth)
+        wait_for(lambda: queue.get(assist.id).state == "done" or None)
+    finally:
+        stop.set()
+        worker.join(120)
+    done = queue.get(assist.id)
+    rows = {j.kind: j for j in queue.jobs() if j.kind in ("evaluate", "qualify")}
+    assert set(rows) == {"evaluate", "qualify"} and all(j.state == "done" for j in rows.values())
+    assert all(j.finished < done.finished for j in rows.values())  # neither waited for the assist model
+    assert done.result["resumed_from"] is not None                  # it went on from where it stepped aside
+    assert done.result["train_images"] == 3                         # on the captures it started with
+    assert done.attempts == 1                                       # stepping aside is not a failed try
+    assert Results(store).assist_model(env.id).train_images == 3
+
+
+def wait_for(found, timeout_s: float = 240.0):
+    deadline = time.monotonic() + timeout_s
+    while (value := found()) is None:
+        assert time.monotonic() < deadline, "the worker did not get there in time"
+        time.sleep(0.05)
+    return value
 
 
 def triggers_priority(kind: str) -> int:

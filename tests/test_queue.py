@@ -42,6 +42,20 @@ def test_claim_by_kind(store):
     assert queue.claim("w", kinds=["prelabel"]) is None
 
 
+def test_waiting_finds_a_due_job_no_worker_took(store):
+    queue = JobQueue(store)
+    queue.enqueue("qualify", run_after=utc(3600))                 # not due
+    queue.enqueue("prelabel", run_after=utc(-60))                 # another kind
+    assert queue.waiting(["qualify"], for_s=1.0) is None
+    fresh = queue.enqueue("qualify")
+    assert queue.waiting(["qualify"], for_s=30.0) is None         # due for less than 30 s
+    assert queue.waiting(["qualify", "deploy"], for_s=0.0).id == fresh.id
+    overdue = queue.enqueue("deploy", run_after=utc(-60))
+    assert queue.waiting(["qualify", "deploy"], for_s=30.0).id == overdue.id
+    queue.claim("w", kinds=["deploy"])                            # a worker took it
+    assert queue.waiting(["deploy"], for_s=0.0) is None
+
+
 def test_progress_and_finish_record_what_happened(store):
     queue = JobQueue(store)
     queue.enqueue("qualify")

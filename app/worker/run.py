@@ -69,6 +69,10 @@ log = logging.getLogger("doorqual.worker")
 
 WORK_DIR = Path("models") / "work"      # epoch checkpoints of running jobs, inside the data dir
 PREDICT_BATCH = 8
+# A running job of these kinds steps aside (saves where it is, goes back to the queue, resumes
+# later) when a job of the listed kinds is due and no worker is free for it: a row of the table
+# never waits for an assist model.
+YIELDS_TO = {"assist": ("evaluate", "qualify", "deploy")}
 
 
 class Compute(Protocol):
@@ -192,7 +196,8 @@ class Worker:
     def run(self, job: Job, queue: JobQueue, settings: WorkerSettings, stop: threading.Event) -> None:
         """Run one claimed job to done / failed / handed back."""
         log.info("job %s: %s %s (attempt %s)", job.id, job.kind, job.payload, job.attempts)
-        context = JobContext(self.store, queue, job, self.name, settings, self.threads, stop, self.compute)
+        context = JobContext(self.store, queue, job, self.name, settings, self.threads, stop, self.compute,
+                             look_around=lambda: self.triggers(queue, settings).sync())
         handler = HANDLERS.get(job.kind)
         try:
             with Heartbeat(queue, job.id, self.name, settings.heartbeat_s, context.lost):
@@ -203,7 +208,8 @@ class Worker:
             if context.lost.is_set():
                 log.info("job %s was cancelled or taken over; dropped it", job.id)
             elif queue.release(job.id, self.name):
-                log.info("job %s handed back to the queue (it resumes from its checkpoint)", job.id)
+                reason = f"job {context.yielded_to} is due" if context.yielded_to else "the worker is stopping"
+                log.info("job %s handed back to the queue: %s (it resumes from its checkpoint)", job.id, reason)
         except (UsageError, ModelError, StoreError) as error:  # another try would fail the same way
             self._fail(queue, job, _one_line(error), retry=False)
         except Exception as error:  # a bug or a passing problem (disk, memory): try again
@@ -243,6 +249,8 @@ class JobContext:
     stop: threading.Event
     compute: Compute = field(default_factory=LocalCompute)
     lost: threading.Event = field(default_factory=threading.Event)
+    look_around: Callable[[], Any] | None = None  # the worker's triggers: what the labels call for now
+    yielded_to: int | None = None  # the id of the due job this one stepped aside for
     _last_report: float = 0.0
 
     @property
@@ -266,6 +274,19 @@ class JobContext:
                                    loss=loss, eta_s=eta_s):
             self.lost.set()
             raise Interrupted()
+        if self.job.kind in YIELDS_TO:
+            # The labels may have moved on while it runs: the triggers queue the rows now due,
+            # and cancel this job when a newer one supersedes it (noticed at the next report).
+            if self.look_around is not None:
+                try:
+                    self.look_around()
+                except Exception:  # the job goes on; the worker looks again at its next poll
+                    log.exception("job %s: looking at the labels failed", self.job.id)
+            # Due for two polls and still queued: every worker is busy, this one steps aside.
+            due = self.queue.waiting(YIELDS_TO[self.job.kind], for_s=2 * self.settings.poll_s)
+            if due is not None:
+                self.yielded_to = due.id
+                raise Interrupted()
 
     def report_step(self, step: Step) -> None:
         """`report` of a compute's Step."""
@@ -335,6 +356,24 @@ def resume_point(workdir: Path) -> tuple[int, int] | None:
         return None
     run = checkpoint.load_file(max(saved, key=lambda p: p.stat().st_mtime_ns)).get("train", {})
     return int(run.get("epoch", 0)), int(run.get("step_in_epoch", 0))
+
+
+def pinned_captures(workdir: Path, due: int, training: list[Sample], trained_on: str) -> tuple[list[Sample], str]:
+    """The captures an assist job for `due` labels trains on, and their fingerprint: when it
+    resumes, those it started with (their labels as they are now; the ones labelled since wait
+    for the next assist model), so stepping aside for a row loses no training; else, or when one
+    of them is no longer labelled or the job now stands for a later count, those labelled now
+    (pinned in `workdir`, which starts afresh)."""
+    pin = workdir / "captures.json"
+    if pin.exists():
+        saved = json.loads(pin.read_text())
+        kept = [s for s in training if s.image_id in set(saved["captures"])]
+        if saved["due"] == due and len(kept) == len(saved["captures"]):
+            return kept, saved["fingerprint"]
+        shutil.rmtree(workdir, ignore_errors=True)
+    workdir.mkdir(parents=True, exist_ok=True)
+    pin.write_text(json.dumps({"due": due, "captures": [s.image_id for s in training], "fingerprint": trained_on}))
+    return training, trained_on
 
 
 def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
@@ -427,7 +466,8 @@ def qualify_job(ctx: JobContext) -> None:
 
 def assist_job(ctx: JobContext) -> None:
     """An assist model: the newest one (else the general detector) fine-tuned for the settings'
-    `assist_epochs` on every capture labelled now, for suggestions only: no evaluation, no row."""
+    `assist_epochs` on every capture labelled when it started, for suggestions only: no
+    evaluation, no row. It steps aside for a due row (YIELDS_TO) and resumes where it was."""
     payload, results, store = ctx.job.payload, ctx.results, ctx.store
     env = store.environment(int(payload["environment_id"]))
     general = results.model(int(payload["general_id"]))
@@ -440,8 +480,10 @@ def assist_job(ctx: JobContext) -> None:
     start = previous if previous is not None and previous.train_images < len(training) else general
     parent = load_detector(results, start)
     recipe = assist_recipe(parent, ctx.settings)
-    run = json.dumps([trained_on, start.id, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
+    run = json.dumps([start.id, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{hashlib.sha256(run.encode()).hexdigest()[:10]}"
+    training, trained_on = pinned_captures(workdir, int(payload.get("labelled", 0)), training, trained_on)
+    resumed = resume_point(workdir)
     path = store.data_dir / "models" / f"env-{env.id}" / f"assist-job{ctx.job.id}.pt"
     work = QualifyWork(parent, model_file(results, start), training, [], recipe, ctx.settings.seed, workdir, path,
                        {"row": ASSIST_NAME, "environment": env.name, "train_images": len(training),
@@ -452,7 +494,8 @@ def assist_job(ctx: JobContext) -> None:
                                   recipe=recipe.to_dict(), fingerprint=trained_on, job_id=ctx.job.id,
                                   train_images=len(training))
         ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "train_images": len(training),
-                                                   "started_from": start.id, "fingerprint": trained_on})
+                                                   "started_from": start.id, "fingerprint": trained_on,
+                                                   "resumed_from": resumed})
     shutil.rmtree(workdir, ignore_errors=True)
     log.info("job %s: assist model of %s on %s labelled captures", ctx.job.id, env.name, len(training))
 

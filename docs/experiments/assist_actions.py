@@ -20,6 +20,13 @@ fine-tune still running leaves the technician with the older suggestions. The fi
 per capture over the test quarter and quarter 1 (against labelling from scratch: 3 per door
 + 1), and the minutes from the first capture until the QD25 row exists. With debounce 0 (the
 row's wait after the last edit is the same with and without assist models).
+
+A job runs here from start to end, so what the worker does to a running assist job is put in
+after it: cancelled when a newer one falls due before its end, stepped aside when it is still
+running as QD25's last label is saved (the QD25 row then starts at once). An assist model
+running as the test quarter's last label is saved runs on here, and the GD baseline after it,
+where the worker would run the baseline first: its suggestions come here an evaluation's time
+(seconds) sooner than they would.
 """
 from __future__ import annotations
 
@@ -157,6 +164,16 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
         clock = finish
 
     labelled_at = clock
+    last = events[-1] if events else None
+    if last is not None and last["kind"] == "assist" and last["state"] == "done" and free_at > labelled_at:
+        # Running when QD25's last label was saved: the worker's assist job steps aside for the
+        # row (app.worker.run.YIELDS_TO) at its next report once the row has waited two polls,
+        # and resumes after it, so its model is not there for the row's jobs.
+        aside_at = labelled_at + 2 * settings.poll_s + settings.heartbeat_s
+        results.mark_model_stale(last["result"]["model_id"])
+        last.update(state="stepped aside", seconds=round(aside_at - last["start_s"], 1),
+                    left_s=round(free_at - aside_at, 1))
+        free_at = aside_at
     while not results.models(environment_id=env.id, fraction=25):
         before = len(events)
         work_until(float("inf"), labels_at=clock, index=len(captures))
@@ -176,6 +193,7 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
         "qd25_min": round((qd25["start_s"] + qd25["seconds"]) / 60, 2),
         "qd25_waited_min": round((qd25["start_s"] - labelled_at) / 60, 2),
         "assist_cancelled": sum(1 for e in events if e["kind"] == "assist" and e["state"] == "cancelled"),
+        "assist_stepped_aside": sum(1 for e in events if e["kind"] == "assist" and e["state"] == "stepped aside"),
         "worker_seconds": {k: round(sum(e["seconds"] for e in events if e["kind"] == k), 1)
                            for k in sorted({e["kind"] for e in events})},
         "rows": [{k: r.get(k) for k in ("name", "ap_paper", "ap_standard", "train_images")} for r in table["rows"]],
@@ -193,7 +211,8 @@ def summary(result: dict) -> str:
             f" actions per capture test quarter {a['4']:.2f}, quarter 1 {a['1']:.2f}, both {a['both']:.2f}"
             f" (from scratch {result['from_scratch_per_capture']:.2f}); labelled in {result['labelled_min']:.1f} min,"
             f" QD25 at {result['qd25_min']:.1f} min (waited {result['qd25_waited_min']:.1f});"
-            f" worker seconds {result['worker_seconds']}; assist models cancelled {result['assist_cancelled']};"
+            f" worker seconds {result['worker_seconds']}; assist models cancelled {result['assist_cancelled']},"
+            f" stepped aside {result['assist_stepped_aside']};"
             f" rows {json.dumps(result['rows'])}")
 
 
