@@ -1,7 +1,7 @@
 """Experiment: from which score an assist model's suggestions are worth showing.
 
     .venv/bin/python docs/experiments/assist_thresholds.py --coco DIR [--general CKPT]
-        [--upto N] [--settings JSON] [--threads 1] [--json OUT]
+        [--upto N] [--settings JSON] [--scores S ...] [--filters F ...] [--threads 1] [--json OUT]
 
 Offline, without the worker's clock (docs/experiments/assist_actions.py has it): the captures of
 the test quarter and quarter 1 of a COCO folder imported as one environment, in the protocol's
@@ -14,8 +14,10 @@ the general detector's suggestions at the tab's MIN_SCORE. `--settings` changes 
 (for instance '{"assist_epochs": 20, "qualified_recipe": {"lr": 2e-4}}'); `--upto` stops after
 the assist model of that many labels.
 
-Prints, per assist model, its count, training seconds and actions per capture at each score, and
-the running mean over every capture counted so far, against labelling from scratch.
+Prints, per assist model, its count, training seconds, actions per capture and suggestions
+shown that are no door, at each score (and with each of `--filters`, FILTERS: further ways to
+thin out or move the shown suggestions), and the running mean of the actions over every capture
+counted so far, against labelling from scratch.
 """
 from __future__ import annotations
 
@@ -34,7 +36,99 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 SCORES = (0.5, 0.4, 0.3, 0.2, 0.15, 0.1)
 
 
-def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, threads: int) -> dict:
+def _relative(share: float):
+    """Only those scoring at least `share` of the capture's best (one confident door hides the
+    faint fragments around it; a capture with no confident box keeps all of its faint ones)."""
+    def keep(shown):
+        return [s for s in shown if s.score >= share * shown[0].score] if shown else shown
+    return keep
+
+
+def _apart(iou: float):
+    """Of boxes overlapping by `iou` or more, only the most confident (the tab's rule is 0.7)."""
+    from app.ui.session import _covered
+
+    def keep(shown):
+        kept = []
+        for s in shown:
+            if not _covered(s.box, [k.box for k in kept], iou):
+                kept.append(s)
+        return kept
+    return keep
+
+
+def _fused(iou: float):
+    """Each shown box moved to the score-weighted mean of every detection (from a score of 0.05)
+    overlapping it by `iou` or more: DETR's queries often place several boxes on one door."""
+    from app.ui.session import _covered
+    from labeling import Box
+    from storage.records import Suggestion
+
+    def keep(shown, raw):
+        out = []
+        for s in shown:
+            near = [r for r in raw if _covered(r.box, [s.box], iou)] or [s]
+            weight = sum(r.score for r in near)
+            x1, y1, x2, y2 = (sum(r.score * getattr(r.box, side) for r in near) / weight
+                              for side in ("x1", "y1", "x2", "y2"))
+            out.append(Suggestion(Box(x1, y1, x2, y2, s.box.status, s.box.source), s.score, s.model))
+        return out
+    return keep
+
+
+def _with_mirror(iou: float):
+    """Each shown box averaged (score-weighted) with the best box the model finds at its place in
+    the mirrored image, when that one overlaps it by `iou` or more: a test-time flip."""
+    from models.metrics import box_iou
+    import numpy as np
+    from labeling import Box
+    from storage.records import Suggestion
+
+    def keep(shown, raw, mirrored):
+        out = []
+        for s in shown:
+            xy = np.array([s.box.x1, s.box.y1, s.box.x2, s.box.y2])
+            overlaps = [float(box_iou(np.array([m.box.x1, m.box.y1, m.box.x2, m.box.y2]), xy, paper=False))
+                        for m in mirrored]
+            best = int(np.argmax(overlaps)) if overlaps else -1
+            if best < 0 or overlaps[best] < iou:
+                out.append(s)
+                continue
+            m, w = mirrored[best], s.score + mirrored[best].score
+            x1, y1, x2, y2 = ((s.score * getattr(s.box, k) + m.score * getattr(m.box, k)) / w
+                              for k in ("x1", "y1", "x2", "y2"))
+            out.append(Suggestion(Box(x1, y1, x2, y2, s.box.status, s.box.source), s.score, s.model))
+        return out
+    return keep
+
+
+def _shown_only(thin):
+    return lambda shown, raw, mirrored: thin(shown)
+
+
+def _raw(fuse):
+    return lambda shown, raw, mirrored: fuse(shown, raw)
+
+
+# What else, beyond the tab's rules, could change an assist model's suggestions: each takes the
+# shown suggestions (most confident first), every detection from a score of 0.05, and those of the
+# mirrored image (for "mirror" filters), and gives the suggestions to show.
+FILTERS = {"shown": _shown_only(lambda shown: shown), "relative 0.3": _shown_only(_relative(0.3)),
+           "relative 0.5": _shown_only(_relative(0.5)), "apart 0.5": _shown_only(_apart(0.5)),
+           "apart 0.3": _shown_only(_apart(0.3)), "best 3": _shown_only(lambda shown: shown[:3]),
+           "fused 0.5": _raw(_fused(0.5)), "fused 0.7": _raw(_fused(0.7)),
+           "mirror 0.5": _with_mirror(0.5), "mirror 0.3": _with_mirror(0.3)}
+
+
+def key(score: float, name: str) -> str:
+    return str(score) if name == "shown" else f"{score} {name}"
+
+
+def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, threads: int,
+        scores=SCORES, filters=("shown",)) -> dict:
+    from dataclasses import replace
+
+    import numpy as np
     import torch
 
     from app.ui.geometry import ImagePlane
@@ -52,21 +146,36 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
     settings = WorkerSettings.from_dict(settings_json)
     store, env, captures, truth = imported(coco_dir)
 
-    def actions(detector, chunk, scores) -> dict[float, int]:
-        total = dict.fromkeys(scores, 0)
+    def actions(detector, chunk, scores, filters=("shown",)) -> tuple[dict[str, int], dict[str, int]]:
+        """Actions on `chunk` at each score (and with each filter, keyed "SCORE FILTER"), and the
+        suggestions shown there that are no door."""
+        total = {key(s, f): 0 for s in scores for f in filters}
+        junk = dict.fromkeys(total, 0)
         for capture in chunk:
-            found = detector.predict(store.image(capture.id))
+            rgb = store.image(capture.id)
+            found = detector.predict(rgb)
             plane = ImagePlane.for_image(capture.width, capture.height)
+            raw = suggestions_from(found, capture.width, capture.height, "m", 0.05)
+            mirrored = []
+            if any(name.startswith("mirror") for name in filters):
+                flipped = detector.predict(np.ascontiguousarray(rgb[:, ::-1]))
+                mirrored = [replace(d, x1=capture.width - d.x2, x2=capture.width - d.x1) for d in flipped]
+                mirrored = suggestions_from(mirrored, capture.width, capture.height, "m", 0.05)
             for score in scores:
                 shown = shown_suggestions(suggestions_from(found, capture.width, capture.height, "m", score), [])
-                total[score] += actions_with([s.box for s in shown], truth[capture.id], plane)[0]
-        return total
+                for name in filters:
+                    kept = FILTERS[name](shown, raw, mirrored)
+                    taken, sorts = actions_with([s.box for s in kept], truth[capture.id], plane)
+                    total[key(score, name)] += taken
+                    junk[key(score, name)] += sorts["not_a_door"]
+        return total, junk
 
     general = Detector.load(general_path)
     counts = sorted({assist_threshold(n, settings.assist_first, settings.assist_growth)
                      for n in range(settings.assist_first, len(captures) + 1)})
-    before = actions(general, captures[:counts[0]], (MIN_SCORE,))[MIN_SCORE]
-    totals, counted, previous, models = dict.fromkeys(SCORES, before), counts[0], general, []
+    before = actions(general, captures[:counts[0]], (MIN_SCORE,))[0][key(MIN_SCORE, "shown")]
+    keys = [key(s, f) for s in scores for f in filters]
+    totals, counted, previous, models = dict.fromkeys(keys, before), counts[0], general, []
     for i, count in enumerate(counts):
         if count > upto:
             break
@@ -77,14 +186,15 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
                              tempfile.mkdtemp(prefix="doorqual-assist-"), threads=threads, seed=settings.seed)
         seconds = time.perf_counter() - began
         chunk = captures[count:counts[i + 1] if i + 1 < len(counts) else len(captures)]
-        found = actions(previous, chunk, SCORES)
+        found, junk = actions(previous, chunk, scores, filters)
         counted += len(chunk)
-        for score in SCORES:
-            totals[score] += found[score]
+        for k in keys:
+            totals[k] += found[k]
         models.append({"labels": count, "train_s": round(seconds, 1), "captures": len(chunk),
                        "from_scratch": mean([1 + 3 * len(truth[c.id]) for c in chunk]),
-                       "actions_per_capture": {str(s): round(found[s] / max(1, len(chunk)), 3) for s in SCORES},
-                       "running_mean": {str(s): round(totals[s] / counted, 3) for s in SCORES}})
+                       "actions_per_capture": {k: round(found[k] / max(1, len(chunk)), 3) for k in keys},
+                       "not_a_door_per_capture": {k: round(junk[k] / max(1, len(chunk)), 2) for k in keys},
+                       "running_mean": {k: round(totals[k] / counted, 3) for k in keys}})
         print(json.dumps(models[-1]), flush=True)
     return {"coco": str(coco_dir), "general": str(general_path), "settings": settings.to_dict(),
             "captures": counted, "from_scratch": mean([1 + 3 * len(truth[c.id]) for c in captures[:counted]]),
@@ -100,10 +210,13 @@ if __name__ == "__main__":
     parser.add_argument("--upto", type=int, default=10**9, help="stop after the assist model of this many labels")
     parser.add_argument("--settings", default="{}", help="worker settings to change, as JSON")
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--scores", type=float, nargs="+", default=SCORES, help="the scores to show from")
+    parser.add_argument("--filters", nargs="+", default=["shown"], choices=sorted(FILTERS),
+                        help="filters of the shown suggestions to count too")
     parser.add_argument("--json", help="append the full result to this JSON-lines file")
     args = parser.parse_args()
     result = run(Path(args.coco).resolve(), Path(args.general or shipped_general_path()).resolve(), args.upto,
-                 json.loads(args.settings), args.threads)
+                 json.loads(args.settings), args.threads, tuple(args.scores), tuple(args.filters))
     last = result["models"][-1]["running_mean"] if result["models"] else {}
     print(f"{result['coco']}: {result['captures']} captures, from scratch {result['from_scratch']:.2f} per capture;"
           f" with assist models shown from each score: {last}", flush=True)
