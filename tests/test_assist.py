@@ -143,6 +143,28 @@ def test_a_running_assist_model_steps_aside_for_a_due_row_and_resumes_after_it(s
     assert Results(store).assist_model(env.id).train_images == 3
 
 
+def test_a_single_worker_cancels_its_running_assist_model_when_a_newer_one_falls_due(store, env):
+    truth = add_scenes(store, env.id, 16, seed=14)
+    tiny_general(store)
+    tiny_settings(store, assist=True, assist_first=3, assist_growth=2.0, assist_epochs=30)
+    pool = store.captures(env.id, quarter=2) + store.captures(env.id, quarter=3)
+    label(store, pool[:3], truth)
+    queue, stop = JobQueue(store), threading.Event()
+    worker = threading.Thread(target=run_worker, args=(store.data_dir,), kwargs={"threads": 1, "stop_event": stop})
+    worker.start()
+    try:
+        first = wait_for(lambda: next((j for j in queue.jobs(states=["running"])
+                                       if j.kind == "assist" and j.progress > 0), None))
+        label(store, pool[3:6], truth)  # 6 labels: 3 x 2 is due while the first trains
+        newer = wait_for(lambda: next((j for j in queue.jobs(kind="assist", states=["done"])), None))
+    finally:
+        stop.set()
+        worker.join(120)
+    assert queue.get(first.id).state == "cancelled"  # by the worker's own look at the labels
+    assert newer.id != first.id and newer.result["train_images"] == 6
+    assert [m.train_images for m in Results(store).models(environment_id=env.id, kind="assist")] == [6]
+
+
 def wait_for(found, timeout_s: float = 240.0):
     deadline = time.monotonic() + timeout_s
     while (value := found()) is None:
