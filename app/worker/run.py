@@ -24,7 +24,8 @@ Job kinds (payloads as the triggers write them):
   (app.worker.compute.qualify_samples);
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
 - `assist` {environment_id, general_id, labelled}: an assist model, the newest one (else the
-  general detector) fine-tuned on every capture labelled so far, for suggestions only;
+  general detector) fine-tuned on every capture labelled so far, for suggestions only; it
+  steps aside for a row that falls due (YIELDS_TO) and resumes after it;
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
 """
