@@ -2,7 +2,6 @@
 drawn door images, the tiny `small` DETR; the worker runs what the labels call for."""
 from __future__ import annotations
 
-import threading
 import time
 from datetime import datetime, timedelta, timezone
 
@@ -22,7 +21,7 @@ from storage.queue import JobQueue
 from storage.results import Results
 from models import Detector
 from models.recipes import Recipe
-from tests.worker_support import add_scenes, label_quarter, tiny_general, tiny_settings
+from tests.worker_support import WorkerThread, add_scenes, label_quarter, tiny_general, tiny_settings
 
 torch.set_num_threads(1)
 
@@ -120,19 +119,13 @@ def test_a_running_assist_model_steps_aside_for_a_due_row_and_resumes_after_it(s
     # One assist model, long enough to be running when the rows fall due; no newer one after it.
     tiny_settings(store, assist=True, assist_first=3, assist_growth=100.0, assist_epochs=40)
     label(store, store.captures(env.id, quarter=2)[:3], truth)   # no row's quarter
-    queue, stop = JobQueue(store), threading.Event()
-    worker = threading.Thread(target=run_worker, args=(store.data_dir,), kwargs={"threads": 1, "stop_event": stop})
-    worker.start()
-    try:
-        assist = wait_for(lambda: next((j for j in queue.jobs(states=["running"])
-                                        if j.kind == "assist" and j.progress > 0), None))
+    queue = JobQueue(store)
+    with WorkerThread(store):
+        assist = wait_for(lambda: training_assist_job(queue))
         # Labelled while it trains: the running job's own look at the labels queues the rows.
         label_quarter(store, env.id, 4, truth)
         label_quarter(store, env.id, 1, truth)
         wait_for(lambda: queue.get(assist.id).state == "done" or None)
-    finally:
-        stop.set()
-        worker.join(120)
     done = queue.get(assist.id)
     rows = {j.kind: j for j in queue.jobs() if j.kind in ("evaluate", "qualify")}
     assert set(rows) == {"evaluate", "qualify"} and all(j.state == "done" for j in rows.values())
@@ -149,20 +142,19 @@ def test_a_single_worker_cancels_its_running_assist_model_when_a_newer_one_falls
     tiny_settings(store, assist=True, assist_first=3, assist_growth=2.0, assist_epochs=30)
     pool = store.captures(env.id, quarter=2) + store.captures(env.id, quarter=3)
     label(store, pool[:3], truth)
-    queue, stop = JobQueue(store), threading.Event()
-    worker = threading.Thread(target=run_worker, args=(store.data_dir,), kwargs={"threads": 1, "stop_event": stop})
-    worker.start()
-    try:
-        first = wait_for(lambda: next((j for j in queue.jobs(states=["running"])
-                                       if j.kind == "assist" and j.progress > 0), None))
+    queue = JobQueue(store)
+    with WorkerThread(store):
+        first = wait_for(lambda: training_assist_job(queue))
         label(store, pool[3:6], truth)  # 6 labels: 3 x 2 is due while the first trains
         newer = wait_for(lambda: next((j for j in queue.jobs(kind="assist", states=["done"])), None))
-    finally:
-        stop.set()
-        worker.join(120)
     assert queue.get(first.id).state == "cancelled"  # by the worker's own look at the labels
     assert newer.id != first.id and newer.result["train_images"] == 6
     assert [m.train_images for m in Results(store).models(environment_id=env.id, kind="assist")] == [6]
+
+
+def training_assist_job(queue):
+    """The running assist job once it has reported progress (it is training), else None."""
+    return next((j for j in queue.jobs(states=["running"]) if j.kind == "assist" and j.progress > 0), None)
 
 
 def wait_for(found, timeout_s: float = 240.0):

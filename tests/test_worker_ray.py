@@ -10,7 +10,6 @@ from __future__ import annotations
 import logging
 import os
 import signal
-import threading
 import time
 from pathlib import Path
 
@@ -23,11 +22,11 @@ from app.worker.compute import evaluate_samples, qualify_samples
 from app.worker.settings import WorkerSettings
 from app.report import build_report
 from app.worker import run as local_worker
-from app.worker.run import WORK_DIR, run_worker
+from app.worker.run import WORK_DIR
 from models import Detector
 from storage.queue import JobQueue
 from storage.results import MODES, Results
-from tests.worker_support import add_scenes, label_quarter, tiny_general, tiny_settings
+from tests.worker_support import WorkerThread, add_scenes, label_quarter, tiny_general, tiny_settings
 
 torch.set_num_threads(1)
 pytestmark = [pytest.mark.slow,
@@ -53,26 +52,6 @@ def qualifying(store, env):
     tiny_general(store)
     tiny_settings(store, epochs=EPOCHS)
     return env
-
-
-class WorkerThread(threading.Thread):
-    """`run_worker(..., ray_address="auto")` in a thread; the error it raised, if any."""
-
-    def __init__(self, store, **options):
-        super().__init__(daemon=True)
-        self.data_dir, self.options, self.error = store.data_dir, options, None
-        self.stop = threading.Event()
-
-    def run(self) -> None:
-        try:
-            run_worker(self.data_dir, threads=1, ray_address="auto", stop_event=self.stop, **self.options)
-        except BaseException as error:  # handed to the test, which fails with it
-            self.error = error
-
-    def finish(self, timeout: float = 120.0) -> None:
-        self.join(timeout)
-        assert not self.is_alive(), "the worker did not finish"
-        assert self.error is None, self.error
 
 
 def task_processes(function: str) -> list[int]:
@@ -125,7 +104,7 @@ def kill_qualify_past(store, worker: WorkerThread, past_epoch: int, timeout: flo
 def test_jobs_run_as_ray_tasks_and_a_killed_task_resumes_from_its_epoch_checkpoint(store, qualifying, cluster,
                                                                                       caplog, tmp_path):
     caplog.set_level(logging.WARNING, logger="doorqual.worker")
-    worker = WorkerThread(store, exit_when_idle=True)
+    worker = WorkerThread(store, ray_address="auto", exit_when_idle=True)
     worker.start()
     running = kill_qualify_past(store, worker, past_epoch=2)
     [workdir] = (store.data_dir / WORK_DIR).iterdir()
@@ -183,7 +162,7 @@ def test_a_self_training_task_killed_in_its_student_resumes_there_and_equals_a_l
         store.save_boxes(capture.id, truth[capture.id], author="ana", base_version=capture.version)
     tiny_general(store)
     tiny_settings(store, epochs=EPOCHS, batch_size=2, recipe={"pseudo_share": 0.5, "pseudo_min_score": 0.0})
-    worker = WorkerThread(store, exit_when_idle=True)
+    worker = WorkerThread(store, ray_address="auto", exit_when_idle=True)
     worker.start()
     deadline, pid, student = time.monotonic() + 120, None, None
     while student is None or not student.is_file():  # the student's first epoch, streamed back
@@ -213,7 +192,7 @@ def test_a_self_training_task_killed_in_its_student_resumes_there_and_equals_a_l
 
 
 def test_a_stopped_worker_hands_its_job_back_and_the_next_resumes_it(store, qualifying, cluster):
-    worker = WorkerThread(store)
+    worker = WorkerThread(store, ray_address="auto")
     worker.start()
     running = running_qualify(store, worker, past_epoch=1)
     worker.stop.set()  # what SIGTERM does
@@ -222,7 +201,7 @@ def test_a_stopped_worker_hands_its_job_back_and_the_next_resumes_it(store, qual
     assert (back.state, back.attempts, back.worker) == ("queued", 0, None)
     wait_until_no_task("qualify_task")
 
-    again = WorkerThread(store, exit_when_idle=True)
+    again = WorkerThread(store, ray_address="auto", exit_when_idle=True)
     again.start()
     again.finish()
     done = JobQueue(store).get(running.id)
@@ -233,7 +212,7 @@ def test_a_stopped_worker_hands_its_job_back_and_the_next_resumes_it(store, qual
 
 def test_a_cancelled_job_cancels_its_task_and_leaves_no_model(store, qualifying, cluster):
     tiny_settings(store, epochs=50)  # long enough to be cancelled mid-way
-    worker = WorkerThread(store)
+    worker = WorkerThread(store, ray_address="auto")
     worker.start()
     running = running_qualify(store, worker, past_epoch=0)
     assert task_processes("qualify_task")
@@ -252,7 +231,7 @@ def test_an_error_the_task_raises_fails_the_job_once_with_its_message(store, env
     tiny_settings(store)
     (store.data_dir / "models").mkdir(parents=True, exist_ok=True)
     (store.data_dir / "models" / "general.pt").write_bytes(b"not a checkpoint")  # read on the node only
-    worker = WorkerThread(store, exit_when_idle=True)
+    worker = WorkerThread(store, ray_address="auto", exit_when_idle=True)
     worker.start()
     worker.finish()
     [job] = JobQueue(store).jobs()

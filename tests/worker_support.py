@@ -3,6 +3,7 @@ known exactly, stored and labelled through the storage API as a technician would
 from __future__ import annotations
 
 import io
+import threading
 
 import numpy as np
 from PIL import Image, ImageDraw
@@ -84,3 +85,34 @@ def tiny_settings(store, *, epochs: int = 1, batch_size: int = 2, recipe: dict |
     recipe = {"epochs": epochs, "batch_size": batch_size, "scales": [96], "max_size": 128, **(recipe or {})}
     WorkerSettings(**{"qualified_recipe": recipe, "debounce_s": 0.0, "poll_s": 0.1, "heartbeat_s": 0.3,
                       "prelabel": False, "assist": False, **changes}).save(store)
+
+
+class WorkerThread(threading.Thread):
+    """`run_worker(data_dir, threads=1, **options)` in a thread, stopped by its `stop` event; the
+    error it raised, if any. `with WorkerThread(store) as worker:` starts it and stops it after."""
+
+    def __init__(self, store, **options):
+        super().__init__(daemon=True)
+        self.data_dir, self.options, self.error = store.data_dir, options, None
+        self.stop = threading.Event()
+
+    def run(self) -> None:
+        from app.worker.run import run_worker
+
+        try:
+            run_worker(self.data_dir, threads=1, stop_event=self.stop, **self.options)
+        except BaseException as error:  # handed to the test, which fails with it
+            self.error = error
+
+    def finish(self, timeout: float = 120.0) -> None:
+        self.join(timeout)
+        assert not self.is_alive(), "the worker did not finish"
+        assert self.error is None, self.error
+
+    def __enter__(self) -> "WorkerThread":
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop.set()
+        self.join(120)

@@ -57,47 +57,37 @@ def _apart(iou: float):
     return keep
 
 
+def _moved(s, near):
+    """Suggestion `s` with its box at the score-weighted mean of the boxes of `near`."""
+    from labeling import Box
+    from storage.records import Suggestion
+
+    weight = sum(r.score for r in near)
+    x1, y1, x2, y2 = (sum(r.score * getattr(r.box, side) for r in near) / weight
+                      for side in ("x1", "y1", "x2", "y2"))
+    return Suggestion(Box(x1, y1, x2, y2, s.box.status, s.box.source), s.score, s.model)
+
+
 def _fused(iou: float):
     """Each shown box moved to the score-weighted mean of every detection (from a score of 0.05)
     overlapping it by `iou` or more: DETR's queries often place several boxes on one door."""
     from app.ui.session import _covered
-    from labeling import Box
-    from storage.records import Suggestion
 
     def keep(shown, raw):
-        out = []
-        for s in shown:
-            near = [r for r in raw if _covered(r.box, [s.box], iou)] or [s]
-            weight = sum(r.score for r in near)
-            x1, y1, x2, y2 = (sum(r.score * getattr(r.box, side) for r in near) / weight
-                              for side in ("x1", "y1", "x2", "y2"))
-            out.append(Suggestion(Box(x1, y1, x2, y2, s.box.status, s.box.source), s.score, s.model))
-        return out
+        return [_moved(s, [r for r in raw if _covered(r.box, [s.box], iou)] or [s]) for s in shown]
     return keep
 
 
 def _with_mirror(iou: float):
     """Each shown box averaged (score-weighted) with the best box the model finds at its place in
     the mirrored image, when that one overlaps it by `iou` or more: a test-time flip."""
-    from models.metrics import box_iou
-    import numpy as np
-    from labeling import Box
-    from storage.records import Suggestion
+    from tests.technician import iou as overlap
 
     def keep(shown, raw, mirrored):
         out = []
         for s in shown:
-            xy = np.array([s.box.x1, s.box.y1, s.box.x2, s.box.y2])
-            overlaps = [float(box_iou(np.array([m.box.x1, m.box.y1, m.box.x2, m.box.y2]), xy, paper=False))
-                        for m in mirrored]
-            best = int(np.argmax(overlaps)) if overlaps else -1
-            if best < 0 or overlaps[best] < iou:
-                out.append(s)
-                continue
-            m, w = mirrored[best], s.score + mirrored[best].score
-            x1, y1, x2, y2 = ((s.score * getattr(s.box, k) + m.score * getattr(m.box, k)) / w
-                              for k in ("x1", "y1", "x2", "y2"))
-            out.append(Suggestion(Box(x1, y1, x2, y2, s.box.status, s.box.source), s.score, s.model))
+            m = max(mirrored, key=lambda m: overlap(m.box, s.box), default=None)
+            out.append(s if m is None or overlap(m.box, s.box) < iou else _moved(s, [s, m]))
         return out
     return keep
 
