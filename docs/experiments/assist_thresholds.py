@@ -1,7 +1,8 @@
 """Experiment: from which score an assist model's suggestions are worth showing.
 
     .venv/bin/python docs/experiments/assist_thresholds.py --coco DIR [--general CKPT]
-        [--upto N] [--settings JSON] [--scores S ...] [--filters F ...] [--threads 1] [--json OUT]
+        [--upto N] [--settings JSON] [--scores S ...] [--filters F ...] [--input SHORTxLONGEST]
+        [--threads 1] [--json OUT]
 
 Offline, without the worker's clock (docs/experiments/assist_actions.py has it): the captures of
 the test quarter and quarter 1 of a COCO folder imported as one environment, in the protocol's
@@ -12,7 +13,9 @@ technician's actions are counted on the captures labelled until the next one, wi
 detections shown from each of several scores. The first captures, before any assist model, get
 the general detector's suggestions at the tab's MIN_SCORE. `--settings` changes worker settings
 (for instance '{"assist_epochs": 20, "qualified_recipe": {"lr": 2e-4}}'); `--upto` stops after
-the assist model of that many labels.
+the assist model of that many labels; `--input` trains and runs the assist models at another
+input size (the recipe's training scales scaled with it), the general detector's suggestions
+staying at its own.
 
 Prints, per assist model, its count, training seconds, actions per capture and suggestions
 shown that are no door, at each score (and with each of `--filters`, FILTERS: further ways to
@@ -114,8 +117,22 @@ def key(score: float, name: str) -> str:
     return str(score) if name == "shown" else f"{score} {name}"
 
 
+def at_input(detector, recipe, short: int, longest: int):
+    """A copy of `detector` taking inputs of `short` x `longest`, and `recipe` with its training
+    scales scaled as much."""
+    import copy
+
+    from models import Detector
+
+    resized = Detector(copy.deepcopy(detector.model), dict(detector.meta))
+    factor = short / detector.config.input_short
+    resized.model.config = detector.config.with_(input_short=short, input_max=longest)
+    scales = tuple(int(round(s * factor / 16)) * 16 for s in recipe.scales)
+    return resized, recipe.with_(scales=scales, max_size=int(round(recipe.max_size * factor / 16)) * 16)
+
+
 def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, threads: int,
-        scores=SCORES, filters=("shown",)) -> dict:
+        scores=SCORES, filters=("shown",), size: "tuple[int, int] | None" = None) -> dict:
     from dataclasses import replace
 
     import numpy as np
@@ -167,12 +184,17 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
     keys = [key(s, f) for s in scores for f in filters]
     totals, counted, previous, models = dict.fromkeys(keys, before), counts[0], general, []
     for i, count in enumerate(counts):
-        if count > upto:
+        if count > upto or count >= len(captures):  # the last one would have no capture left to suggest for
             break
         for capture in captures[counts[i - 1] if i else 0:count]:  # the labels since the last model
             store.save_boxes(capture.id, truth[capture.id], author="technician", base_version=capture.version)
         began = time.perf_counter()
-        previous = fine_tune(previous, assist_samples(store, env.id), assist_recipe(previous, settings),
+        start, recipe = previous, assist_recipe(previous, settings)
+        if size and (previous.config.input_short, previous.config.input_max) != size:
+            start, recipe = at_input(previous, recipe, *size)
+        elif size:  # already at `size`: the scales were scaled when it was
+            recipe = at_input(general, recipe, *size)[1]
+        previous = fine_tune(start, assist_samples(store, env.id), recipe,
                              tempfile.mkdtemp(prefix="doorqual-assist-"), threads=threads, seed=settings.seed)
         seconds = time.perf_counter() - began
         chunk = captures[count:counts[i + 1] if i + 1 < len(counts) else len(captures)]
@@ -187,6 +209,7 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
                        "running_mean": {k: round(totals[k] / counted, 3) for k in keys}})
         print(json.dumps(models[-1]), flush=True)
     return {"coco": str(coco_dir), "general": str(general_path), "settings": settings.to_dict(),
+            "input": list(size) if size else None,
             "captures": counted, "from_scratch": mean([1 + 3 * len(truth[c.id]) for c in captures[:counted]]),
             "general_alone_first": round(before / counts[0], 3), "models": models}
 
@@ -203,10 +226,12 @@ if __name__ == "__main__":
     parser.add_argument("--scores", type=float, nargs="+", default=SCORES, help="the scores to show from")
     parser.add_argument("--filters", nargs="+", default=["shown"], choices=sorted(FILTERS),
                         help="filters of the shown suggestions to count too")
+    parser.add_argument("--input", help="the assist models' input, SHORTxLONGEST (default: the general detector's)")
     parser.add_argument("--json", help="append the full result to this JSON-lines file")
     args = parser.parse_args()
     result = run(Path(args.coco).resolve(), Path(args.general or shipped_general_path()).resolve(), args.upto,
-                 json.loads(args.settings), args.threads, tuple(args.scores), tuple(args.filters))
+                 json.loads(args.settings), args.threads, tuple(args.scores), tuple(args.filters),
+                 tuple(map(int, args.input.split("x"))) if args.input else None)
     last = result["models"][-1]["running_mean"] if result["models"] else {}
     print(f"{result['coco']}: {result['captures']} captures, from scratch {result['from_scratch']:.2f} per capture;"
           f" with assist models shown from each score: {last}", flush=True)
