@@ -117,18 +117,23 @@ def key(score: float, name: str) -> str:
     return str(score) if name == "shown" else f"{score} {name}"
 
 
-def at_input(detector, recipe, short: int, longest: int):
-    """A copy of `detector` taking inputs of `short` x `longest`, and `recipe` with its training
-    scales scaled as much."""
+def scaled(recipe, factor: float):
+    """`recipe` with its training scales and their longest side times `factor`, to 16 px."""
+    def to_16(px: int) -> int:
+        return int(round(px * factor / 16)) * 16
+    return recipe.with_(scales=tuple(map(to_16, recipe.scales)), max_size=to_16(recipe.max_size))
+
+
+def at_input(detector, short: int, longest: int):
+    """A copy of `detector` taking inputs of `short` x `longest` (pre-processing only: any
+    weights take it)."""
     import copy
 
     from models import Detector
 
     resized = Detector(copy.deepcopy(detector.model), dict(detector.meta))
-    factor = short / detector.config.input_short
     resized.model.config = detector.config.with_(input_short=short, input_max=longest)
-    scales = tuple(int(round(s * factor / 16)) * 16 for s in recipe.scales)
-    return resized, recipe.with_(scales=scales, max_size=int(round(recipe.max_size * factor / 16)) * 16)
+    return resized
 
 
 def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, threads: int,
@@ -190,10 +195,10 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
             store.save_boxes(capture.id, truth[capture.id], author="technician", base_version=capture.version)
         began = time.perf_counter()
         start, recipe = previous, assist_recipe(previous, settings)
-        if size and (previous.config.input_short, previous.config.input_max) != size:
-            start, recipe = at_input(previous, recipe, *size)
-        elif size:  # already at `size`: the scales were scaled when it was
-            recipe = at_input(general, recipe, *size)[1]
+        if size:
+            recipe = scaled(recipe, size[0] / general.config.input_short)
+            if (previous.config.input_short, previous.config.input_max) != size:
+                start = at_input(previous, *size)
         previous = fine_tune(start, assist_samples(store, env.id), recipe,
                              tempfile.mkdtemp(prefix="doorqual-assist-"), threads=threads, seed=settings.seed)
         seconds = time.perf_counter() - began
