@@ -220,6 +220,7 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
 
 
 if __name__ == "__main__":
+    from app.commands.models import input_size
     from models.weights import shipped_general_path
 
     parser = argparse.ArgumentParser()
@@ -236,7 +237,7 @@ if __name__ == "__main__":
     args = parser.parse_args()
     result = run(Path(args.coco).resolve(), Path(args.general or shipped_general_path()).resolve(), args.upto,
                  json.loads(args.settings), args.threads, tuple(args.scores), tuple(args.filters),
-                 tuple(map(int, args.input.split("x"))) if args.input else None)
+                 input_size(args.input) if args.input else None)
     last = result["models"][-1]["running_mean"] if result["models"] else {}
     print(f"{result['coco']}: {result['captures']} captures, from scratch {result['from_scratch']:.2f} per capture;"
           f" with assist models shown from each score: {last}", flush=True)

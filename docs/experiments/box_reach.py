@@ -29,6 +29,17 @@ REACH = (0.3, 0.5, 0.75)
 SIDES = ("left", "top", "right", "bottom")
 
 
+def side_errors(box: np.ndarray, door: np.ndarray) -> np.ndarray:
+    """Each side of `box` minus the door's (x1, y1, x2, y2), over the door's width for left and
+    right, its height for top and bottom."""
+    w, h = door[2] - door[0], door[3] - door[1]
+    return (np.asarray(box, float) - door) / np.array([w, h, w, h])
+
+
+def quartiles(values) -> list[float]:
+    return [round(float(q), 3) for q in np.percentile(values, (25, 50, 75))]
+
+
 def reach(detector: Detector, folder: str) -> dict:
     best, errors = [], []
     for sample in load_coco_folder(folder):
@@ -38,12 +49,11 @@ def reach(detector: Detector, folder: str) -> dict:
             i = int(np.argmax(ious)) if ious else None
             best.append(ious[i] if ious else 0.0)
             if ious and ious[i] >= REACH[0]:
-                w, h = door[2] - door[0], door[3] - door[1]
-                errors.append((found[i] - door) / np.array([w, h, w, h]))
+                errors.append(side_errors(found[i], door))
     best, errors = np.array(best), np.array(errors).reshape(-1, 4)
     return {"doors": len(best), "reach": {str(t): round(float(np.mean(best >= t)), 3) for t in REACH},
-            "side_error_quartiles": {side: [round(float(q), 3) for q in np.percentile(errors[:, j], (25, 50, 75))]
-                                     for j, side in enumerate(SIDES)} if len(errors) else {}}
+            "side_error_quartiles": {side: quartiles(errors[:, j]) for j, side in enumerate(SIDES)}
+            if len(errors) else {}}
 
 
 def main() -> None:

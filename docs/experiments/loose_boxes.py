@@ -22,6 +22,8 @@ import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 os.environ.setdefault("MUJOCO_GL", "osmesa")
@@ -29,15 +31,18 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 COLUMNS = ("left", "top", "right", "bottom", "door width", "door height")
 
 
-def side_errors(box, door, width: int, height: int) -> list[float]:
-    """Each side's error relative to the door, then the door's size relative to the image."""
-    w, h = door.x2 - door.x1, door.y2 - door.y1
-    return [(box.x1 - door.x1) / w, (box.y1 - door.y1) / h, (box.x2 - door.x2) / w, (box.y2 - door.y2) / h,
-            w / width, h / height]
+def xyxy(box) -> np.ndarray:
+    return np.array([box.x1, box.y1, box.x2, box.y2], float)
+
+
+def errors_and_size(box, door, width: int, height: int) -> list[float]:
+    """box_reach.side_errors of `box` against `door`, then the door's size relative to the image."""
+    from box_reach import side_errors
+
+    return [*side_errors(xyxy(box), xyxy(door)), (door.x2 - door.x1) / width, (door.y2 - door.y1) / height]
 
 
 def run(coco_dir: Path, general_path: Path, labels: int, score: float, threads: int) -> dict:
-    import numpy as np
     import torch
 
     from app.ui.geometry import ImagePlane
@@ -47,6 +52,7 @@ def run(coco_dir: Path, general_path: Path, labels: int, score: float, threads: 
     from app.worker.settings import WorkerSettings
     from app.worker.training_sets import assist_samples
     from assist_actions import imported
+    from box_reach import quartiles
     from models import Detector
     from models.protocol import fine_tune
     from tests.technician import sort_suggestions
@@ -66,13 +72,13 @@ def run(coco_dir: Path, general_path: Path, labels: int, score: float, threads: 
         plane = ImagePlane.for_image(capture.width, capture.height)
         kept, wrong, loose, _, _ = sort_suggestions(shown, truth[capture.id], plane)
         for name, matched in (("kept", kept), ("status", wrong), ("loose", {i: d for i, (d, _) in loose.items()})):
-            rows[name] += [side_errors(shown[i], door, capture.width, capture.height) for i, door in matched.items()]
+            rows[name] += [errors_and_size(shown[i], door, capture.width, capture.height) for i, door in matched.items()]
     summary = {}
     for name, found in rows.items():
         found = np.array(found).reshape(-1, len(COLUMNS))
         summary[name] = {"boxes": len(found), **{
             column: {"mean": round(float(found[:, j].mean()), 3), "std": round(float(found[:, j].std()), 3),
-                     "quartiles": [round(float(q), 3) for q in np.percentile(found[:, j], (25, 50, 75))]}
+                     "quartiles": quartiles(found[:, j])}
             for j, column in enumerate(COLUMNS)}} if len(found) else {"boxes": 0}
     return {"coco": str(coco_dir), "general": str(general_path), "labels": labels, "score": score,
             "captures": len(captures) - labels, "sorts": summary}
