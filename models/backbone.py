@@ -120,7 +120,27 @@ def build_body(config: DetrConfig) -> nn.Module:
         from models.efficientnet import EfficientNetLite0
 
         return EfficientNetLite0(config)
-    raise ModelError(f"unknown backbone {config.backbone!r}; use resnet or efficientnet-lite0")
+    if config.backbone == "mobilenet-v2":
+        from models.mobilenet_v2 import MobileNetV2
+
+        return MobileNetV2(config)
+    raise ModelError(f"unknown backbone {config.backbone!r}; use resnet, efficientnet-lite0 or mobilenet-v2")
+
+
+def load_pretrained(body: nn.Module, backbone: str) -> str:
+    """Copy the packaged pretrained weights into a fresh `body`; returns where they came from."""
+    if backbone == "efficientnet-lite0":
+        from models.efficientnet import WEIGHTS_PACKAGE, load_imagenet_weights
+
+        load_imagenet_weights(body)
+        return f"backbone: ImageNet-1k weights of PyPI {WEIGHTS_PACKAGE}"
+    if backbone == "mobilenet-v2":
+        from models.objectron import PACKAGE, VERSION, load_open_images_weights
+
+        load_open_images_weights(body)
+        return f"backbone: Open Images V4 SSD-MobileNetV2 weights of npm {PACKAGE}@{VERSION}"
+    raise ModelError(f"no packaged weights for a {backbone} backbone; set pretrained_backbone False "
+                     "or use backbone efficientnet-lite0 or mobilenet-v2")
 
 
 def freeze_up_to_stride(backbone: Backbone, stride: int) -> None:

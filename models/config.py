@@ -43,6 +43,8 @@ LEGACY_POSITION_OFFSET = -0.5
 PIXEL_NORMS: dict[str, tuple[tuple[float, float, float], tuple[float, float, float]]] = {
     "imagenet": ((0.485, 0.456, 0.406), (0.229, 0.224, 0.225)),
     "tensorflow": ((127 / 255,) * 3, (128 / 255,) * 3),
+    # (pixel - 127.5) / 127.5: TensorFlow's object-detection models (the Open Images MobileNetV2).
+    "minus_one_to_one": ((0.5,) * 3, (0.5,) * 3),
 }
 
 
@@ -50,10 +52,12 @@ PIXEL_NORMS: dict[str, tuple[tuple[float, float, float], tuple[float, float, flo
 class DetrConfig(PlainData):
     KIND = "model config"
     name: str = "r50"
-    # Backbone: "resnet" (the fields below) or "efficientnet-lite0" (fixed widths; models/efficientnet.py).
+    # Backbone: "resnet" (the fields below), "efficientnet-lite0" (fixed widths; models/efficientnet.py)
+    # or "mobilenet-v2" (fixed widths; models/mobilenet_v2.py).
     backbone: str = "resnet"
-    # Detector.build loads the backbone's ImageNet weights from their package (a fresh model only:
-    # a checkpoint holds every weight). False: random weights, for the ablation.
+    # Detector.build loads the backbone's pretrained weights from their package (a fresh model only:
+    # a checkpoint holds every weight): ImageNet for the EfficientNet, Open Images detection for the
+    # MobileNetV2. False: random weights, for the ablation.
     pretrained_backbone: bool = False
     # The backbone's output stride the transformer reads: 32, or 16 for an EfficientNet.
     feature_stride: int = 32
@@ -102,6 +106,10 @@ class DetrConfig(PlainData):
             from models.efficientnet import FEATURE_CHANNELS
 
             return FEATURE_CHANNELS[self.feature_stride]
+        if self.backbone == "mobilenet-v2":
+            from models.mobilenet_v2 import FEATURE_CHANNELS
+
+            return FEATURE_CHANNELS[self.feature_stride]
         return self.widths[-1] * (4 if self.block == "bottleneck" else 1)
 
     @property
@@ -131,6 +139,9 @@ CONFIGS["lite0"] = CONFIGS["small"].with_(
     name="lite0", backbone="efficientnet-lite0", pretrained_backbone=True, norm="frozen_bn",
     pixel_norm="tensorflow", feature_stride=32, block="", depths=(), widths=(),
 )
+# The same on the feature extractor of an SSD trained on Open Images V4 (models/objectron.py):
+# BatchNorm folded into its convolutions, inputs to -1..1, the 1280-channel head at stride 32.
+CONFIGS["mnv2-oid"] = CONFIGS["lite0"].with_(name="mnv2-oid", backbone="mobilenet-v2", pixel_norm="minus_one_to_one")
 
 
 def get_config(config: "str | DetrConfig") -> DetrConfig:

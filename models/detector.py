@@ -13,6 +13,7 @@ import numpy as np
 import torch
 
 from models import checkpoint
+from models.backbone import load_pretrained
 from models.config import DetrConfig, ModelError, get_config
 from models.data import collate, normalise, resize_to
 from models.detr import DETR, build, postprocess, reset_heads
@@ -60,20 +61,14 @@ class Detector:
     @classmethod
     def build(cls, config: "str | DetrConfig" = "small", seed: int | None = 0) -> "Detector":
         """A fresh model: random weights (seeded, so two builds with one seed are equal), and the
-        backbone's ImageNet weights from their package where the config asks for them."""
+        backbone's pretrained weights from their package where the config asks for them."""
         if seed is not None:
             torch.manual_seed(seed)
         config = get_config(config)
         model = build(config)
         meta = {}
         if config.pretrained_backbone:
-            if config.backbone != "efficientnet-lite0":
-                raise ModelError(f"no packaged ImageNet weights for a {config.backbone} backbone; set "
-                                 "pretrained_backbone False or use backbone efficientnet-lite0")
-            from models.efficientnet import WEIGHTS_PACKAGE, load_imagenet_weights
-
-            load_imagenet_weights(model.backbone[0].body)
-            meta["init"] = f"backbone: ImageNet-1k weights of PyPI {WEIGHTS_PACKAGE}"
+            meta["init"] = load_pretrained(model.backbone[0].body, config.backbone)
         return cls(model, meta)
 
     @classmethod

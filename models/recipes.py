@@ -139,6 +139,10 @@ LITE0_GENERAL = SMALL_GENERAL_REAL_FINETUNE.with_(
 # Fine-tuning `lite0` on one building: `small-qd`'s shape with the backbone frozen up to stride 8.
 LITE0_QUALIFIED = SMALL_QUALIFIED.with_(name="lite0-qd", frozen_stride=8)
 
+# `mnv2-oid` (the Open Images MobileNetV2) is trained as `lite0` is: the same stages and rates.
+MNV2_OID_GENERAL = LITE0_GENERAL.with_(name="mnv2-oid-gd")
+MNV2_OID_QUALIFIED = LITE0_QUALIFIED.with_(name="mnv2-oid-qd")
+
 PAPER_GENERAL = Recipe()
 PAPER_QUALIFIED = Recipe(name="paper-qd", epochs=40)
 
@@ -148,6 +152,7 @@ RECIPES: dict[str, tuple[Recipe, Recipe]] = {
     "r50": (PAPER_GENERAL, PAPER_QUALIFIED),
     "small": (SMALL_GENERAL, SMALL_QUALIFIED),
     "lite0": (LITE0_GENERAL, LITE0_QUALIFIED),
+    "mnv2-oid": (MNV2_OID_GENERAL, MNV2_OID_QUALIFIED),
 }
 
 

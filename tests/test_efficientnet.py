@@ -99,8 +99,8 @@ def test_frozen_stride_freezes_the_layers_up_to_it():
     assert trained == {f"_blocks.{i}" for i in range(5, 16)} | {"_conv_head"}
 
 
-def test_pretrained_weights_are_only_for_the_efficientnet():
-    with pytest.raises(ModelError, match="no packaged ImageNet weights for a resnet"):
+def test_pretrained_weights_are_only_for_the_packaged_backbones():
+    with pytest.raises(ModelError, match="no packaged weights for a resnet"):
         Detector.build(CONFIGS["small"].with_(pretrained_backbone=True))
 
 

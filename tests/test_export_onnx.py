@@ -127,15 +127,19 @@ def test_api_model_download_as_onnx(exported, tmp_path):
 
 
 @pytest.mark.slow
-def test_a_lite0_detector_exports_with_its_own_normalisation_inside(tmp_path):
-    # The EfficientNet pads as TensorFlow does, by each input's size: odd and even sides alike.
-    detector = Detector.build(Detector.build("lite0").config.with_(input_short=96, input_max=128), seed=3)
-    info = export_onnx(detector, tmp_path / "lite0.onnx", check_images=scenes(), source="lite0.pt")
+@pytest.mark.parametrize("config, norm, mean, std", [
+    ("lite0", "tensorflow", 127 / 255, 128 / 255),
+    ("mnv2-oid", "minus_one_to_one", 0.5, 0.5),
+])
+def test_a_pretrained_backbone_exports_with_its_own_normalisation_inside(tmp_path, config, norm, mean, std):
+    # Both backbones pad as TensorFlow does, by each input's size: odd and even sides alike.
+    detector = Detector.build(Detector.build(config).config.with_(input_short=96, input_max=128), seed=3)
+    info = export_onnx(detector, tmp_path / f"{config}.onnx", check_images=scenes(), source=f"{config}.pt")
     assert info["max_abs_logits"] <= TOLERANCE and info["max_abs_boxes"] <= TOLERANCE
     normalisation = json.loads(info["metadata"]["doorqual.normalisation"])
-    assert normalisation["name"] == "tensorflow" and normalisation["inside_graph"]
-    assert normalisation["mean"] == pytest.approx([127 / 255] * 3) and normalisation["std"] == pytest.approx([128 / 255] * 3)
-    runtime = OnnxDetector(tmp_path / "lite0.onnx")
+    assert normalisation["name"] == norm and normalisation["inside_graph"]
+    assert normalisation["mean"] == pytest.approx([mean] * 3) and normalisation["std"] == pytest.approx([std] * 3)
+    runtime = OnnxDetector(tmp_path / f"{config}.onnx")
     for rgb in scenes()[:2]:
         want, got = detector.predict(rgb), runtime.predict(rgb)
         assert [d.status for d in want] == [d.status for d in got]
