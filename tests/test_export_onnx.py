@@ -130,7 +130,7 @@ def test_api_model_download_as_onnx(exported, tmp_path):
 @pytest.mark.parametrize("config, norm, mean, std", [
     ("lite0", "tensorflow", 127 / 255, 128 / 255),
     ("mnv2-oid", "minus_one_to_one", 0.5, 0.5),
-])
+], ids=["lite0", "mnv2-oid"])
 def test_a_pretrained_backbone_exports_with_its_own_normalisation_inside(tmp_path, config, norm, mean, std):
     # Both backbones pad as TensorFlow does, by each input's size: odd and even sides alike.
     detector = Detector.build(Detector.build(config).config.with_(input_short=96, input_max=128), seed=3)
