@@ -4,7 +4,8 @@
 `small` is the CPU configuration: the same code with smaller numbers, plus the convergence
 accelerators it needs to train from random weights on a CPU switched on (each one a field, so an
 ablation turns it off). `lite0` is `small`'s transformer on an EfficientNet-Lite0 backbone whose
-ImageNet weights come from a PyPI package (models/efficientnet.py).
+ImageNet weights come from a PyPI package (models/efficientnet.py); `mnv2-oid` the same transformer
+on the MobileNetV2 of an Open Images detector that an npm package carries (models/objectron.py).
 """
 from __future__ import annotations
 
@@ -59,7 +60,7 @@ class DetrConfig(PlainData):
     # a checkpoint holds every weight): ImageNet for the EfficientNet, Open Images detection for the
     # MobileNetV2. False: random weights, for the ablation.
     pretrained_backbone: bool = False
-    # The backbone's output stride the transformer reads: 32, or 16 for an EfficientNet.
+    # The backbone's output stride the transformer reads: 32, or 16 for the EfficientNet and the MobileNetV2.
     feature_stride: int = 32
     # Input normalisation, a key of PIXEL_NORMS: what the backbone's weights were trained with.
     pixel_norm: str = "imagenet"
