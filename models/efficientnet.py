@@ -78,6 +78,23 @@ class MBConvBlock(nn.Module):
         return out + x if self.residual else out
 
 
+def stack_stages(stages, cin: int, feature_stride: int) -> tuple[nn.ModuleList, list[int], int]:
+    """The blocks of inverted-residual stages up to `feature_stride`, after a stride-2 stem of
+    `cin` channels. stages: (repeats, first stride, output channels, block(cin, cout, stride)).
+    Returns the blocks, each one's output stride, and the last block's channels; the stages past
+    the feature stride are not built."""
+    blocks, strides, stride = [], [], 2
+    for repeats, first_stride, cout, block in stages:
+        if stride * first_stride > feature_stride:
+            break
+        for r in range(repeats):
+            s = first_stride if r == 0 else 1
+            blocks.append(block(cin, cout, s))
+            cin, stride = cout, stride * s
+            strides.append(stride)
+    return nn.ModuleList(blocks), strides, cin
+
+
 class EfficientNetLite0(nn.Module):
     """Stem, 16 blocks and the head up to `feature_stride` (16 or 32); no classifier.
 
@@ -91,16 +108,10 @@ class EfficientNetLite0(nn.Module):
         self.feature_stride = config.feature_stride
         self._conv_stem = SameConv2d(3, STEM_CHANNELS, 3, 2)
         self._bn0 = make_norm(config.norm, STEM_CHANNELS, BN_EPS)
-        blocks, cin, stride, self.block_strides = [], STEM_CHANNELS, 2, []
-        for repeats, kernel, first_stride, expansion, cout in LITE0_STAGES:
-            if stride * first_stride > config.feature_stride:
-                break  # the stages past the feature stride are not built
-            for r in range(repeats):
-                s = first_stride if r == 0 else 1
-                blocks.append(MBConvBlock(cin, cout, kernel, s, expansion, config.norm))
-                cin, stride = cout, stride * s
-                self.block_strides.append(stride)
-        self._blocks = nn.ModuleList(blocks)
+        stages = [(repeats, first_stride, cout,
+                   lambda cin, cout, s, k=kernel, e=expansion: MBConvBlock(cin, cout, k, s, e, config.norm))
+                  for repeats, kernel, first_stride, expansion, cout in LITE0_STAGES]
+        self._blocks, self.block_strides, cin = stack_stages(stages, STEM_CHANNELS, config.feature_stride)
         if config.feature_stride == 32:
             self._conv_head = nn.Conv2d(cin, HEAD_CHANNELS, 1, bias=False)
             self._bn1 = make_norm(config.norm, HEAD_CHANNELS, BN_EPS)

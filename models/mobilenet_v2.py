@@ -13,7 +13,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from models.config import DetrConfig, ModelError
-from models.efficientnet import SameConv2d
+from models.efficientnet import SameConv2d, stack_stages
 
 # (expansion, output channels, repeats, first stride) per stage, as in the MobileNetV2 paper;
 # the stem has 32 channels, the head 1280. Block indices: 0 | 1-2 | 3-5 | 6-9 | 10-12 | 13-15 | 16.
@@ -29,6 +29,8 @@ def conv(cin: int, cout: int, kernel: int = 1, stride: int = 1, groups: int = 1)
     if kernel == 1:
         return nn.Conv2d(cin, cout, 1, bias=True)
     layer = SameConv2d(cin, cout, kernel, stride, groups=groups)
+    # The bias is added after construction (zeros; the weights file or the init below sets it):
+    # nn.Conv2d would draw one from the seeded stream and change every later layer's weights.
     layer.bias = nn.Parameter(layer.weight.new_zeros(cout))
     return layer
 
@@ -62,16 +64,9 @@ class MobileNetV2(nn.Module):
         if config.feature_stride not in FEATURE_CHANNELS:
             raise ModelError(f"feature_stride {config.feature_stride} for a MobileNetV2; use 16 or 32")
         self.stem = conv(3, STEM_CHANNELS, 3, 2)
-        blocks, cin, stride, self.block_strides = [], STEM_CHANNELS, 2, []
-        for expansion, cout, repeats, first_stride in STAGES:
-            if stride * first_stride > config.feature_stride:
-                break  # the stages past the feature stride are not built
-            for r in range(repeats):
-                s = first_stride if r == 0 else 1
-                blocks.append(InvertedResidual(cin, cout, s, expansion))
-                cin, stride = cout, stride * s
-                self.block_strides.append(stride)
-        self.blocks = nn.ModuleList(blocks)
+        stages = [(repeats, first_stride, cout, lambda cin, cout, s, e=expansion: InvertedResidual(cin, cout, s, e))
+                  for expansion, cout, repeats, first_stride in STAGES]
+        self.blocks, self.block_strides, cin = stack_stages(stages, STEM_CHANNELS, config.feature_stride)
         self.head = conv(cin, HEAD_CHANNELS) if config.feature_stride == 32 else None
         for m in self.modules():
             if isinstance(m, nn.Conv2d):

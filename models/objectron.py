@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from models.config import ModelError
+from models.mobilenet_v2 import HEAD_CHANNELS
 
 PACKAGE = "@mediapipe/objectron"
 VERSION = "0.4.1675468480"
@@ -24,7 +25,6 @@ ASSETS = "objectron_solution_packed_assets.data"
 # Where the SSD's tflite file lies inside ASSETS (the loader script's offsets for that file).
 TFLITE_START, TFLITE_END = 184, 9_987_912
 PACKAGE_DIR = Path(__file__).resolve().parent / "pretrained" / "node_modules" / PACKAGE
-HEAD_CHANNELS = 1280
 
 
 def tflite_file(package_dir: "str | Path | None" = None) -> bytes:
@@ -85,6 +85,9 @@ def load_open_images_weights(body, package_dir: "str | Path | None" = None) -> N
     layers past its feature stride are not there to take theirs)."""
     convolutions = feature_extractor_convolutions(tflite_file(package_dir))
     own = body.convs_in_graph_order()
+    if len(convolutions) < len(own):
+        raise ModelError(f"the packaged file has {len(convolutions)} MobileNetV2 convolutions, ours "
+                         f"{len(own)}; reinstall {PACKAGE}@{VERSION}")
     for layer, source in zip(own, convolutions):
         if layer.weight.shape != source["weight"].shape or layer.stride[0] != source["stride"]:
             raise ModelError(f"the packaged MobileNetV2 has a {tuple(source['weight'].shape)} convolution "
@@ -92,6 +95,3 @@ def load_open_images_weights(body, package_dir: "str | Path | None" = None) -> N
         with torch.no_grad():
             layer.weight.copy_(source["weight"])
             layer.bias.copy_(source["bias"])
-    if len(convolutions) < len(own):
-        raise ModelError(f"the packaged file has {len(convolutions)} MobileNetV2 convolutions, ours "
-                         f"{len(own)}; reinstall {PACKAGE}@{VERSION}")
