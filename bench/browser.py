@@ -1,8 +1,9 @@
 """A real headless Chromium driving the viser UI (Debian chromium + Python playwright).
 
 Never `playwright install`: the Debian browser is used through `executable_path`. Software
-WebGL renders a few frames a second, so every pointer action moves first, waits, then
-presses (a press right after a move can land before viser has seen the pointer arrive).
+WebGL renders a few frames a second (fewer on a busy machine), so every pointer action moves
+first, waits until the page has drawn two frames since, then presses: a press before the page
+has drawn a frame with the pointer in place can land on nothing.
 """
 from __future__ import annotations
 
@@ -19,6 +20,13 @@ FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 VIEWPORT = {"width": 1280, "height": 800}
 SETTLE_S = 0.3
+FRAMES_TIMEOUT_MS = 10_000
+# Resolves once the page has drawn two frames (or after the timeout, so a page that stopped
+# drawing fails on what it shows, not here).
+TWO_FRAMES = f"""() => new Promise(done => {{
+    setTimeout(done, {FRAMES_TIMEOUT_MS});
+    requestAnimationFrame(() => requestAnimationFrame(() => done()));
+}})"""
 ARTIFACTS = Path(__file__).resolve().parents[1] / "test-artifacts"
 
 
@@ -98,6 +106,11 @@ class Technician:
         self.page.screenshot(path=str(path))
         return path
 
+    def settle(self) -> None:
+        """Let the page catch up with the pointer: a pause, then two drawn frames."""
+        time.sleep(SETTLE_S)
+        self.page.evaluate(TWO_FRAMES)
+
     # -------------------------------------------------------------- the canvas
     def canvas_box(self) -> dict:
         return self.page.locator("canvas").first.bounding_box()
@@ -131,7 +144,7 @@ class Technician:
         x, y = self.screen_of_pixel(u, v, width, height)
         x, y = round(x), round(y)  # the mouse lands on whole CSS pixels
         self.page.mouse.move(x, y)
-        time.sleep(SETTLE_S)
+        self.settle()
         held = [k for k, on in (("Shift", shift), ("Alt", alt)) if on]
         for key in held:
             self.page.keyboard.down(key)
@@ -145,12 +158,12 @@ class Technician:
     def drag_pixels(self, a: tuple[float, float], b: tuple[float, float], width: int, height: int) -> None:
         (x1, y1), (x2, y2) = self.screen_of_pixel(*a, width, height), self.screen_of_pixel(*b, width, height)
         self.page.mouse.move(x1, y1)
-        time.sleep(SETTLE_S)
+        self.settle()
         self.page.mouse.down()
         for k in range(1, 9):
             self.page.mouse.move(x1 + (x2 - x1) * k / 8, y1 + (y2 - y1) * k / 8)
             time.sleep(0.06)
-        time.sleep(SETTLE_S)
+        self.settle()
         self.page.mouse.up()
         self.clicks += 1
 

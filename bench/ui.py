@@ -89,7 +89,7 @@ def bench_ours(n_next: int, n_boxes: int, gap_s: float = GAP_S) -> dict:
                     tech.wait_text("click the opposite corner")
                     x2, y2 = tech.screen_of_pixel(x + 40, 300, W, H)
                     tech.page.mouse.move(round(x2), round(y2))
-                    time.sleep(0.3)
+                    tech.settle()
 
                     def press_release():
                         tech.page.mouse.down()
