@@ -1,11 +1,14 @@
 """Learning curves of a training run, for the model card: loss and held-out AP per epoch.
 
-    .venv/bin/python docs/experiments/plot_history.py RUN.work/history.jsonl OUT.png [--title T]
+    .venv/bin/python docs/experiments/plot_history.py RUN.work/history.jsonl [MORE.jsonl ...] OUT.png
+        [--title T]
 
 Reads the `history.jsonl` that `models.train.train` appends to at each epoch's end (training
 loss, and with --val the held-out loss and AP@0.5 per status in both modes, for each --val
 folder) and writes one PNG: losses on the left, then one AP panel per held-out folder. It also
-prints the epoch table of each held-out folder in the card's Markdown layout.
+prints the epoch table of each held-out folder in the card's Markdown layout. Several histories
+are a chain of runs, each started from the one before's weights (`train-general --init`): their
+epochs and minutes continue from the one before.
 """
 from __future__ import annotations
 
@@ -21,6 +24,17 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 def read(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+
+
+def chained(histories: list[list[dict]]) -> list[dict]:
+    """Runs one after another as one history: epochs numbered on, seconds counted on."""
+    out, epochs, seconds = [], 0, 0.0
+    for history in histories:
+        for r, spent in zip(history, minutes(history)):
+            out.append({**r, "epoch": epochs + r["epoch"], "seconds": seconds + 60 * spent})
+        if history:
+            epochs, seconds = out[-1]["epoch"], out[-1]["seconds"]
+    return out
 
 
 def minutes(history: list[dict]) -> list[float]:
@@ -92,11 +106,11 @@ def plot(history: list[dict], out: Path, title: str) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("history", type=Path)
+    parser.add_argument("history", type=Path, nargs="+", help="one run's history, or a chain of runs'")
     parser.add_argument("out", type=Path)
     parser.add_argument("--title", default="general detector (small), from scratch")
     args = parser.parse_args()
-    history = read(args.history)
+    history = chained([read(path) for path in args.history])
     plot(history, args.out, args.title)
     for name in held_out_sets(history):
         print(f"\n{name or 'held-out'}:\n{markdown(history, name)}")
