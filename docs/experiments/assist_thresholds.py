@@ -20,7 +20,8 @@ staying at its own.
 Prints, per assist model, its count, training seconds, actions per capture and suggestions
 shown that are no door, at each score (and with each of `--filters`, FILTERS: further ways to
 thin out or move the shown suggestions), and the running mean of the actions over every capture
-counted so far, against labelling from scratch.
+counted so far, against labelling from scratch. `--json` also keeps every capture's actions, so
+that schedules with different counts compare over the same captures.
 """
 from __future__ import annotations
 
@@ -163,6 +164,7 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
         suggestions shown there that are no door."""
         total = {key(s, f): 0 for s in scores for f in filters}
         junk = dict.fromkeys(total, 0)
+        each = {k: [] for k in total}
         for capture in chunk:
             rgb = store.image(capture.id)
             found = detector.predict(rgb)
@@ -180,12 +182,14 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
                     taken, sorts = actions_with([s.box for s in kept], truth[capture.id], plane)
                     total[key(score, name)] += taken
                     junk[key(score, name)] += sorts["not_a_door"]
-        return total, junk
+                    each[key(score, name)].append(taken)
+        return total, junk, each
 
     general = Detector.load(general_path)
     counts = sorted({assist_threshold(n, settings.assist_first, settings.assist_growth)
                      for n in range(settings.assist_first, len(captures) + 1)})
-    before = actions(general, captures[:counts[0]], (MIN_SCORE,))[0][key(MIN_SCORE, "shown")]
+    _, _, first = actions(general, captures[:counts[0]], (MIN_SCORE,))
+    before = sum(first[key(MIN_SCORE, "shown")])
     keys = [key(s, f) for s in scores for f in filters]
     totals, counted, previous, models = dict.fromkeys(keys, before), counts[0], general, []
     for i, count in enumerate(counts):
@@ -203,7 +207,7 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
                              tempfile.mkdtemp(prefix="doorqual-assist-"), threads=threads, seed=settings.seed)
         seconds = time.perf_counter() - began
         chunk = captures[count:counts[i + 1] if i + 1 < len(counts) else len(captures)]
-        found, junk = actions(previous, chunk, scores, filters)
+        found, junk, each = actions(previous, chunk, scores, filters)
         counted += len(chunk)
         for k in keys:
             totals[k] += found[k]
@@ -213,10 +217,12 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
                        "not_a_door_per_capture": {k: round(junk[k] / max(1, len(chunk)), 2) for k in keys},
                        "running_mean": {k: round(totals[k] / counted, 3) for k in keys}})
         print(json.dumps(models[-1]), flush=True)
+        models[-1]["actions"] = each  # per capture, so that schedules compare over the same captures
     return {"coco": str(coco_dir), "general": str(general_path), "settings": settings.to_dict(),
             "input": list(size) if size else None,
             "captures": counted, "from_scratch": mean([1 + 3 * len(truth[c.id]) for c in captures[:counted]]),
-            "general_alone_first": round(before / counts[0], 3), "models": models}
+            "general_alone_first": round(before / counts[0], 3),
+            "general_alone_actions": first[key(MIN_SCORE, "shown")], "models": models}
 
 
 if __name__ == "__main__":

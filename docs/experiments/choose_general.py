@@ -1,0 +1,107 @@
+"""Choose a candidate general detector, then decide whether it ships: the card's rule, in one place.
+
+    .venv/bin/python docs/experiments/choose_general.py choose SCORES.jsonl... [--exclude MODEL ...]
+    .venv/bin/python docs/experiments/choose_general.py ship SCORES.jsonl... --model CKPT [--fresh PREFIX]
+
+Reads the records `score_general.py` writes (one JSON line per model and set).
+
+`choose` (on the selection sets: `real`, the real validation photos, and the simulated
+buildings `b08` and `b09`): of the candidates that find real doors better than the shipped
+detector — its real AP exceeded in both modes and for both statuses — the one with the highest
+mean of the six standard APs (closed and open on real, b08 and b09). Prints its path; exit 1
+when none qualifies.
+
+`ship` (on the fresh buildings, sets named `fresh...` or `--fresh PREFIX...`, rendered after the choice): the mean
+standard AP per status of the chosen model and of the shipped detector over the fresh sets both
+were scored on. The candidate ships when, for each status, it reaches the floor or, where the
+shipped detector itself is under the floor, at least the shipped detector's AP. Prints the
+verdict; exit 0 when it ships, 1 when it does not.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections import defaultdict
+
+SHIPPED = "models/weights/general-small.pt"
+STATUSES = ("closed", "open")
+SELECTION_SETS = ("real", "b08", "b09")
+# The renders-only detector of 2026-12-12 on a fresh building: what a new detector must keep.
+FRESH_FLOOR = {"closed": 0.70, "open": 0.66}
+# The shipped detector's real validation AP (models/weights/README.md), which a candidate must beat.
+SHIPPED_REAL = {"standard": {"closed": 0.205, "open": 0.022}, "paper": {"closed": 0.163, "open": 0.000}}
+
+
+def read(paths: list[str]) -> list[dict]:
+    return [json.loads(line) for path in paths for line in open(path) if line.strip()]
+
+
+def beats_shipped_on_real(record: dict) -> bool:
+    return all(record[mode][status] > SHIPPED_REAL[mode][status] for mode in SHIPPED_REAL for status in STATUSES)
+
+
+def choose(records: list[dict], exclude: set[str]) -> tuple[str | None, dict[str, float]]:
+    """The chosen model (or None) and every candidate's mean of the six standard APs."""
+    aps, real_ok = defaultdict(list), {}
+    for r in records:
+        if r["model"] in exclude or r["model"] == SHIPPED or r["set"] not in SELECTION_SETS:
+            continue
+        aps[r["model"]] += [r["standard"][s] for s in STATUSES]
+        if r["set"] == "real":
+            real_ok[r["model"]] = beats_shipped_on_real(r)
+    means = {m: sum(v) / len(v) for m, v in aps.items() if len(v) == 2 * len(SELECTION_SETS)}
+    qualified = [m for m in means if real_ok.get(m)]
+    return (max(qualified, key=means.get) if qualified else None), means
+
+
+def fresh_means(records: list[dict], model: str, sets: set[str]) -> dict[str, float]:
+    rows = [r for r in records if r["model"] == model and r["set"] in sets]
+    return {s: sum(r["standard"][s] for r in rows) / len(rows) for s in STATUSES}
+
+
+def ship(records: list[dict], model: str, prefix: str = "fresh") -> tuple[bool, dict, dict, list[str]]:
+    by_model = defaultdict(set)
+    for r in records:
+        if r["set"].startswith(prefix):
+            by_model[r["model"]].add(r["set"])
+    sets = by_model[model] & by_model[SHIPPED]
+    if not sets:
+        raise SystemExit(f"no set named {prefix}... scored for both {model} and {SHIPPED}: score both "
+                         "with score_general.py --set freshNN=DIR ...")
+    candidate, shipped = fresh_means(records, model, sets), fresh_means(records, SHIPPED, sets)
+    ok = all(candidate[s] >= FRESH_FLOOR[s] or (shipped[s] < FRESH_FLOOR[s] and candidate[s] >= shipped[s])
+             for s in STATUSES)
+    return ok, candidate, shipped, sorted(sets)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("step", choices=("choose", "ship"))
+    parser.add_argument("scores", nargs="+", help="score_general.py records (.jsonl)")
+    parser.add_argument("--exclude", nargs="*", default=[], help="models not to choose among")
+    parser.add_argument("--model", help="the chosen model (ship)")
+    parser.add_argument("--fresh", default="fresh", help="ship: the fresh sets' name prefix (fresh-g: one decision's)")
+    args = parser.parse_args(argv)
+    records = read(args.scores)
+    if args.step == "choose":
+        chosen, means = choose(records, set(args.exclude))
+        for model, mean in sorted(means.items(), key=lambda kv: -kv[1]):
+            print(f"# {model}: mean of six standard APs {mean:.3f}", file=sys.stderr)
+        if chosen is None:
+            print("# no candidate beats the shipped detector on the real photos", file=sys.stderr)
+            return 1
+        print(chosen)
+        return 0
+    if not args.model:
+        parser.error("ship needs --model CKPT (what `choose` printed)")
+    ok, candidate, shipped, sets = ship(records, args.model, args.fresh)
+    pair = lambda ap: " / ".join(f"{ap[s]:.3f}" for s in STATUSES)  # noqa: E731
+    print(f"{'ships' if ok else 'does not ship'}: {args.model} {pair(candidate)} against {SHIPPED} "
+          f"{pair(shipped)} (standard, closed / open, mean of {', '.join(sets)}; floor "
+          f"{pair(FRESH_FLOOR)})")
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
