@@ -159,12 +159,11 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
     settings = WorkerSettings.from_dict(settings_json)
     store, env, captures, truth = imported(coco_dir)
 
-    def actions(detector, chunk, scores, filters=("shown",)) -> tuple[dict[str, int], dict[str, int]]:
-        """Actions on `chunk` at each score (and with each filter, keyed "SCORE FILTER"), and the
-        suggestions shown there that are no door."""
-        total = {key(s, f): 0 for s in scores for f in filters}
-        junk = dict.fromkeys(total, 0)
-        each = {k: [] for k in total}
+    def actions(detector, chunk, scores, filters=("shown",)) -> tuple[dict[str, int], dict[str, int], dict[str, list[int]]]:
+        """Actions on `chunk` at each score (and with each filter, keyed "SCORE FILTER"), in all and per
+        capture, and the suggestions shown there that are no door."""
+        each = {key(s, f): [] for s in scores for f in filters}  # actions per capture
+        junk = dict.fromkeys(each, 0)
         for capture in chunk:
             rgb = store.image(capture.id)
             found = detector.predict(rgb)
@@ -180,10 +179,9 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
                 for name in filters:
                     kept = FILTERS[name](shown, raw, mirrored)
                     taken, sorts = actions_with([s.box for s in kept], truth[capture.id], plane)
-                    total[key(score, name)] += taken
-                    junk[key(score, name)] += sorts["not_a_door"]
                     each[key(score, name)].append(taken)
-        return total, junk, each
+                    junk[key(score, name)] += sorts["not_a_door"]
+        return {k: sum(v) for k, v in each.items()}, junk, each
 
     general = Detector.load(general_path)
     counts = sorted({assist_threshold(n, settings.assist_first, settings.assist_growth)
