@@ -159,7 +159,8 @@ def run(coco_dir: Path, general_path: Path, upto: int, settings_json: dict, thre
     settings = WorkerSettings.from_dict(settings_json)
     store, env, captures, truth = imported(coco_dir)
 
-    def actions(detector, chunk, scores, filters=("shown",)) -> tuple[dict[str, int], dict[str, int], dict[str, list[int]]]:
+    def actions(detector, chunk, scores, filters=("shown",)) -> tuple[dict[str, int], dict[str, int],
+                                                                       dict[str, list[int]]]:
         """Actions on `chunk` at each score (and with each filter, keyed "SCORE FILTER"), in all and per
         capture, and the suggestions shown there that are no door."""
         each = {key(s, f): [] for s in scores for f in filters}  # actions per capture
