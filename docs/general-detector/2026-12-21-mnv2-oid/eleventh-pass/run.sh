@@ -17,22 +17,9 @@ wait
 $P docs/experiments/score_general.py runs/mnv2/T11.pt runs/mnv2/T11-renders.pt --set real=datasets/real/val \
     b08=datasets/sim-base/building_08 b09=datasets/sim-base/building_09 --threads 2 \
     --out runs/mnv2/scores-T11.jsonl > runs/mnv2/scores-T11.log 2>&1
-best=$($P - runs/mnv2/scores-T10.jsonl runs/mnv2/scores-T11.jsonl <<'PY'
-import json, collections, sys
-mean, real = collections.defaultdict(list), {}
-for path in sys.argv[1:]:
-    for line in open(path):
-        r = json.loads(line)
-        if r["model"] == "runs/mnv2/T10-r25.pt":
-            continue
-        mean[r["model"]] += [r["standard"]["closed"], r["standard"]["open"]]
-        if r["set"] == "real":
-            real[r["model"]] = (r["standard"]["closed"] > 0.205 and r["standard"]["open"] > 0.022
-                                and r["paper"]["closed"] > 0.163 and r["paper"]["open"] > 0.000)
-ok = [m for m in mean if real.get(m)]
-print(max(ok, key=lambda m: sum(mean[m]) / len(mean[m])))
-PY
-)
+# the rule as in tenth-pass/run.sh (docs/experiments/choose_general.py), T10-r25 left out
+best=$($P docs/experiments/choose_general.py choose runs/mnv2/scores-T10.jsonl runs/mnv2/scores-T11.jsonl \
+    --exclude runs/mnv2/T10-r25.pt)
 echo "to fresh-g: $best" > runs/mnv2/chosen-s19b.txt
 FRESH="fresh-g00=datasets/fresh-g/building_00 fresh-g01=datasets/fresh-g/building_01 fresh-g02=datasets/fresh-g/building_02"
 $P docs/experiments/score_general.py $best models/weights/general-small.pt --set $FRESH --threads 2 \

@@ -7,24 +7,10 @@
 cd /work/main
 P=.venv/bin/python
 while pgrep -f "runs/mnv2/T9.sh" >/dev/null; do sleep 20; done
-# The rule: among those ahead of small on the real photos in both modes and both statuses (small:
-# standard 0.205 / 0.022, paper 0.163 / 0.000), the highest mean of the six standard APs
-# (real, 08, 09; closed and open).
-choose() {
-$P - "$@" <<'PY'
-import json, collections, sys
-mean, real = collections.defaultdict(list), {}
-for path in sys.argv[1:]:
-    for line in open(path):
-        r = json.loads(line)
-        mean[r["model"]] += [r["standard"]["closed"], r["standard"]["open"]]
-        if r["set"] == "real":
-            real[r["model"]] = (r["standard"]["closed"] > 0.205 and r["standard"]["open"] > 0.022
-                                and r["paper"]["closed"] > 0.163 and r["paper"]["open"] > 0.000)
-ok = [m for m in mean if real.get(m)]
-print(max(ok, key=lambda m: sum(mean[m]) / len(mean[m])))
-PY
-}
+# The rule (docs/experiments/choose_general.py choose, which now owns it; on these scores it
+# chooses as the inline copy that ran did): among those ahead of small on the real photos in both
+# modes and both statuses, the highest mean of the six standard APs (real, 08, 09).
+choose() { $P docs/experiments/choose_general.py choose "$@"; }
 base=$(choose runs/mnv2/scores-T9.jsonl)
 echo "pass nine chosen: $base" > runs/mnv2/chosen-s19.txt
 B=$(echo datasets/sim-base/building_0{0,1,2,3,4,5,6,7})
