@@ -21,7 +21,8 @@ from app.worker.settings import WorkerSettings
 from app.worker.training_sets import share_captures, share_progress, training_fingerprint
 from app.worker.triggers import Triggers
 from app.ui import dashboard
-from app.ui.session import LabelSession, protocol_order
+from app.label_order import protocol_order
+from app.ui.session import LabelSession
 from app.ui.view import share_panel
 from models.rows import share_size
 from models.table import format_table, table

@@ -5,8 +5,9 @@ import cv2
 import numpy as np
 import pytest
 
+from app.label_order import protocol_order
 from app.ui.saving import SaveQueue
-from app.ui.session import LabelSession, protocol_order, shown_suggestions
+from app.ui.session import LabelSession, shown_suggestions
 from app.ui.timer import ActiveTimer
 from labeling import Box, DoorStatus
 from storage import Store, Suggestion

@@ -121,3 +121,17 @@ def test_write_report_of_an_unlabelled_environment_says_what_to_do(store, env, t
     report = build_report(store, env)
     assert "label the test quarter" in format_report(report)
     assert [p.name for p in write_report(store, env, report, tmp_path / "r")] == ["report.json"]
+
+
+def test_captures_are_prelabelled_in_the_order_the_technician_opens_them(store, env):
+    from app.label_order import protocol_order
+
+    truth = add_scenes(store, env.id, 4 * PER_QUARTER, seed=7)
+    tiny_general(store)
+    tiny_settings(store, prelabel=True)
+    label_quarter(store, env.id, 4, truth)  # the GD's baseline, then its pre-labels of the rest
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)
+    written = [row[0] for row in store.db.execute("SELECT capture_id FROM prelabelled ORDER BY rowid")]
+    offered = [c.id for c in protocol_order(store.captures(env.id, state="unlabelled"))]
+    assert written == offered  # quarter 1 first, then 2 and 3, each by capture id
+    assert written != sorted(written)  # (arrival order would interleave the quarters)

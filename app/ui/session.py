@@ -6,9 +6,9 @@ real Store and no browser. Every change is saved at once, through a `SaveQueue` 
 the capture's version (optimistic concurrency); a refused save reloads the other technician's
 boxes and keeps ours one undo step away, so nothing is lost silently.
 
-The order captures are offered in is the environment's setting: the protocol's (the test quarter,
-then quarters 1, 2, 3) or the active order (the test quarter, then the training captures ranked
-by app.active_order, ranked again on every move to the next capture).
+The order captures are offered in is the environment's setting (app.label_order): the
+protocol's (the test quarter, then quarters 1, 2, 3) or the active order (the test quarter, then
+the training captures ranked by app.active_order, ranked again on every move to the next capture).
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from app.active_order import active_order
+from app.label_order import capture_order
 from labeling import Box, DoorStatus
 from labeling.edits import BoxEdits
 from labeling.quarters import LABEL_ORDER
@@ -38,24 +38,6 @@ from vocabulary import ACTIVE
 QUARTER_ORDER = tuple(LABEL_ORDER)
 
 SuggestFn = Callable[[Capture], "tuple[str | None, list[Suggestion]]"]
-# The active order picks only its next few places one by one (each counted as labelled before the
-# next is valued): it is ranked again on every "next", so places further on would be redone.
-ACTIVE_LOOKAHEAD = 32
-
-
-def protocol_order(captures: Sequence[Capture]) -> list[Capture]:
-    """Captures in the order the technician labels them: quarter 4, 1, 2, 3, then capture id."""
-    rank = {q: i for i, q in enumerate(QUARTER_ORDER)}
-    return sorted(captures, key=lambda c: (rank.get(c.quarter, len(rank)), c.id))
-
-
-def capture_order(store: Store, env_id: int, label_order: str, *, labelled_too: Sequence[int] = ()) -> list[int]:
-    """Capture ids in the order the technician is offered them under `label_order`: the
-    protocol's (`protocol_order`) or the active one (`app.active_order.active_order`, which
-    counts `labelled_too` as labelled)."""
-    if label_order == ACTIVE:
-        return [c.id for c in active_order(store, env_id, labelled_too=labelled_too, greedy=ACTIVE_LOOKAHEAD)]
-    return [c.id for c in protocol_order(store.captures(env_id))]
 
 
 @dataclass

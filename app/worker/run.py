@@ -49,6 +49,7 @@ import torch
 
 from app.datasets import environment_lighting, environment_samples, lighting_tags
 from app.errors import UsageError
+from app.label_order import capture_order
 from app.worker.compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.worker.settings import WorkerSettings, general_checkpoint
 from app.worker.training_sets import (FRACTION_QUARTERS, assist_samples, picks_captures, training_fingerprint,
@@ -506,7 +507,10 @@ def prelabel_job(ctx: JobContext) -> None:
     env = store.environment(int(payload["environment_id"]))
     model = results.model(int(payload["model_id"]))
     detector = load_detector(results, model).to(ctx.compute.device)
-    pending = store.captures_to_prelabel(env.id, model.label)
+    # In the order the technician is offered them: the next captures to label get the newest
+    # model's suggestions first, not after the rest of the building.
+    place = {capture_id: i for i, capture_id in enumerate(capture_order(store, env.id, env.label_order))}
+    pending = sorted(store.captures_to_prelabel(env.id, model.label), key=lambda c: place.get(c.id, len(place)))
     for start in range(0, len(pending), PREDICT_BATCH):
         ctx.report(start / max(1, len(pending)))
         chunk = pending[start:start + PREDICT_BATCH]

@@ -15,8 +15,9 @@ ground truth as the labels.
 Time is the technician's: each action takes `--seconds-per-action`. The worker is one process
 running one job at a time; every job really runs here (the fine-tunes included) and takes the
 wall-clock seconds it took, starting when the worker is free and the labels it reads are
-there. What a job writes (new suggestions) is shown only from the moment it finished, so a
-fine-tune still running leaves the technician with the older suggestions. The figures: actions
+there. A `prelabel` job stores each capture's suggestions as it goes (in the order the
+technician opens them), and each is shown from the moment it was stored; a fine-tune still
+running leaves the technician with the older suggestions. The figures: actions
 per capture over the test quarter and quarter 1 (against labelling from scratch: 3 per door
 + 1), and the minutes from the first capture until the QD25 row exists. With debounce 0 (the
 row's wait after the last edit is the same with and without assist models).
@@ -38,6 +39,7 @@ import sys
 import tempfile
 import threading
 import time
+from datetime import datetime
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
@@ -52,7 +54,7 @@ def imported(coco_dir: Path):
     """A fresh data directory holding the COCO folder's images as one environment, imported as a
     robot's upload would be: (store, environment, the captures of LABELLED_QUARTERS in the
     protocol's order, {capture id: its doors})."""
-    from app.ui.session import protocol_order
+    from app.label_order import protocol_order
     from labeling.importer import import_path
     from storage import Store
     from tests.technician import truth_by_image
@@ -97,7 +99,9 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
     def stored_now() -> dict:
         return {c.id: stored_view.stored(c) for c in store.captures(env.id, state="unlabelled")}
 
-    shown_from = [(0.0, {})]  # (from when, {capture id: stored suggestions}), one per prelabel job
+    # {capture id: [(from when, its stored suggestions), ...]}, one entry per prelabel job that
+    # reached it, from the moment that job stored them (it stores each capture's as it goes).
+    shown_from: dict[int, list] = {}
     worker = Worker(store, "experiment", threads=threads)
     stop = threading.Event()
     free_at, events = 0.0, []
@@ -105,7 +109,7 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
     def cost(capture, at: float) -> tuple[int, dict, str | None]:
         """The technician's actions on `capture` opened at time `at`, how its suggestions sorted,
         and the model they came from."""
-        stored = [view for since, view in shown_from if since <= at][-1].get(capture.id)
+        stored = next((view for since, view in reversed(shown_from.get(capture.id, [])) if since <= at), None)
         model, suggestions = stored if stored is not None else live[capture.id]
         shown = shown_suggestions(suggestions, [])
         plane = ImagePlane.for_image(capture.width, capture.height)
@@ -138,7 +142,7 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
                 return
             start = max(free_at, labels_at)
             cancel_at = next_assist_due(index, until, start) if job.kind == "assist" else float("inf")
-            began = time.perf_counter()
+            began, began_wall = time.perf_counter(), time.time()
             worker.run(job, queue, settings, stop)
             free_at = start + time.perf_counter() - began
             done = queue.find(job.id)
@@ -150,7 +154,13 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
                 event.update(state="cancelled", seconds=round(cancel_at - start, 1), would_take_s=event["seconds"])
             events.append(event)
             if job.kind == "prelabel":
-                shown_from.append((free_at, stored_now()))
+                stored_at = {capture_id: datetime.fromisoformat(created).timestamp() for capture_id, created in
+                             store.db.execute("SELECT capture_id, created FROM prelabelled WHERE model = ?",
+                                              [results.model(job.payload["model_id"]).label])}
+                for capture_id, view in stored_now().items():
+                    if capture_id in stored_at:
+                        since = min(free_at, start + max(0.0, stored_at[capture_id] - began_wall))
+                        shown_from.setdefault(capture_id, []).append((since, view))
 
     clock, per_capture = 0.0, []
     for index, capture in enumerate(captures):

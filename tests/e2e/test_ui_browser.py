@@ -20,7 +20,7 @@ PX_TOL = 2.0
 
 
 def in_order(store):
-    from app.ui.session import protocol_order
+    from app.label_order import protocol_order
 
     env = store.environments()[0]
     return protocol_order(store.captures(env.id))

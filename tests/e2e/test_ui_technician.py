@@ -105,7 +105,7 @@ SORTED: list[dict] = []  # per capture: how its suggestions sorted, and the acti
 
 def test_scripted_technician_from_scratch(demo):
     from app.ui import start_ui
-    from app.ui.session import protocol_order
+    from app.label_order import protocol_order
 
     stores, env, truth = demo
     store = stores["scratch"]
@@ -146,7 +146,7 @@ def test_scripted_technician_from_scratch(demo):
 
 def test_scripted_technician_with_suggestions(demo):
     from app.ui import start_ui
-    from app.ui.session import protocol_order
+    from app.label_order import protocol_order
     from app.ui.suggestions import shipped_model_path
 
     stores, env, truth = demo
