@@ -70,9 +70,15 @@ def sort_suggestions(proposals: list[Box], truth: list[Box], plane: geometry.Ima
     return good, wrong, loose, junk, unmatched
 
 
+# Where a dragged corner may land from the door's corner, in image pixels (the mouse's rounding).
+DROP_SLACK = 0.5
+
+
 def corners_to_drag(box: Box, door: Box, plane: geometry.ImagePlane) -> tuple[str, ...]:
-    """One corner dragged onto the door's when that makes the box good enough, else two."""
+    """One corner dragged onto the door's when that makes the box good enough wherever within
+    DROP_SLACK of it the corner lands, else two."""
+    slack = [(du, dv) for du in (-DROP_SLACK, 0.0, DROP_SLACK) for dv in (-DROP_SLACK, 0.0, DROP_SLACK)]
     for name, (u, v) in zip(geometry.CORNERS, geometry.corners(door)):
-        if iou(geometry.resize_box(box, name, u, v, plane), door) >= KEEP_IOU:
+        if all(iou(geometry.resize_box(box, name, u + du, v + dv, plane), door) >= KEEP_IOU for du, dv in slack):
             return (name,)
     return ("top_left", "bottom_right")

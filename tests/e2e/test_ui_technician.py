@@ -153,7 +153,7 @@ def test_scripted_technician_with_suggestions(demo):
     store = stores["suggested"]
     model = shipped_model_path()
     if model is None:
-        pytest.skip("no shipped general detector (models/weights/general-small.pt) to suggest boxes")
+        pytest.skip("no shipped general detector (models/weights/general-mnv2-oid.pt) to suggest boxes")
     order = protocol_order(store.captures(env.id))
     ui = start_ui(store.data_dir, model_path=model)
     try:
@@ -188,7 +188,7 @@ def test_scripted_technician_with_suggestions(demo):
         saved = store.boxes(cap.id)
         assert len(saved) == len(truth[cap.id]), (cap.id, saved, truth[cap.id])
         for want in truth[cap.id]:
-            assert any(iou(want, got) >= KEEP_IOU and got.status == want.status for got in saved)
+            assert any(iou(want, got) >= KEEP_IOU and got.status == want.status for got in saved), (cap.id, want, saved, SORTED)
 
 
 def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolerance: float) -> list[Box]:
