@@ -24,15 +24,22 @@ def write(tmp_path, records) -> str:
     return str(path)
 
 
-def selection(model, real, paper, renders):
-    return [record(model, "real", *real, paper=paper), record(model, "b08", *renders), record(model, "b09", *renders)]
+def selection(model, ahead, renders, paper_open_ahead=None):
+    """Records of `model` on the selection sets: on real photos `ahead` over the shipped
+    detector's every AP (its paper-mode open doors `paper_open_ahead` over, if given)."""
+    real = {mode: {s: ap + ahead for s, ap in aps.items()} for mode, aps in choose_general.SHIPPED_REAL.items()}
+    if paper_open_ahead is not None:
+        real["paper"]["open"] = choose_general.SHIPPED_REAL["paper"]["open"] + paper_open_ahead
+    return [record(model, "real", real["standard"]["closed"], real["standard"]["open"],
+                   paper=(real["paper"]["closed"], real["paper"]["open"])),
+            record(model, "b08", *renders), record(model, "b09", *renders)]
 
 
 def test_choose_takes_the_best_mean_among_those_ahead_on_real_photos(tmp_path, capsys):
-    records = (selection("A.pt", (0.30, 0.10), (0.25, 0.05), (0.70, 0.50))
-               + selection("B.pt", (0.31, 0.12), (0.26, 0.06), (0.75, 0.55))
+    records = (selection("A.pt", 0.01, (0.70, 0.50))
+               + selection("B.pt", 0.02, (0.75, 0.55))
                # the best mean, but its real open doors in paper mode are not ahead: not a candidate
-               + selection("C.pt", (0.40, 0.20), (0.30, 0.00), (0.90, 0.90)))
+               + selection("C.pt", 0.10, (0.90, 0.90), paper_open_ahead=0.0))
     assert choose_general.main(["choose", write(tmp_path, records)]) == 0
     assert capsys.readouterr().out.strip() == "B.pt"
     assert choose_general.main(["choose", write(tmp_path, records), "--exclude", "B.pt"]) == 0
@@ -40,7 +47,7 @@ def test_choose_takes_the_best_mean_among_those_ahead_on_real_photos(tmp_path, c
 
 
 def test_choose_fails_when_no_candidate_beats_the_shipped_detector(tmp_path, capsys):
-    records = selection("A.pt", (0.10, 0.30), (0.10, 0.10), (0.9, 0.9))
+    records = selection("A.pt", -0.01, (0.9, 0.9))
     assert choose_general.main(["choose", write(tmp_path, records)]) == 1
     assert capsys.readouterr().out == ""
 

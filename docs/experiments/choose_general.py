@@ -23,14 +23,21 @@ import argparse
 import json
 import sys
 from collections import defaultdict
+from pathlib import Path
 
-SHIPPED = "models/weights/general-small.pt"
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
+from models.weights import GENERAL_DETECTOR  # noqa: E402
+
+# The shipped detector, as score_general.py names it when run from the repository's root. (The
+# decisions recorded before 2026-12-21 were made against models/weights/general-small.pt and
+# its real AP, 0.205 / 0.022 standard, 0.163 / 0.000 paper.)
+SHIPPED = f"models/weights/{GENERAL_DETECTOR}"
 STATUSES = ("closed", "open")
 SELECTION_SETS = ("real", "b08", "b09")
 # The renders-only detector of 2026-12-12 on a fresh building: what a new detector must keep.
 FRESH_FLOOR = {"closed": 0.70, "open": 0.66}
 # The shipped detector's real validation AP (models/weights/README.md), which a candidate must beat.
-SHIPPED_REAL = {"standard": {"closed": 0.205, "open": 0.022}, "paper": {"closed": 0.163, "open": 0.000}}
+SHIPPED_REAL = {"standard": {"closed": 0.373, "open": 0.219}, "paper": {"closed": 0.308, "open": 0.102}}
 
 
 def read(paths: list[str]) -> list[dict]:
