@@ -246,6 +246,9 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, mixe
     if not recipe.mixed_statuses:
         mixed_samples = [Sample(s.image, s.boxes, np.full(len(s.labels), UNKNOWN_STATUS), s.image_id)
                          for s in mixed_samples]
+    if mixed_samples and recipe.mixed_share == 0:
+        raise ModelError(f"recipe {recipe.name} trains on its samples alone (mixed_share 0), but mixed-in samples "
+                         "were given; drop them (--real) or pick a recipe with a mixed_share")
     if mixed_samples and not 0 < round(recipe.batch_size * recipe.mixed_share) < recipe.batch_size:
         raise ModelError(f"recipe {recipe.name} gives mixed-in samples {recipe.mixed_share:.2f} of a batch of "
                          f"{recipe.batch_size}, which is no image or every image; set mixed_share so that "

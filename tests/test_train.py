@@ -168,6 +168,22 @@ def test_the_real_camera_stage_is_the_scratch_recipe_with_real_photos_for_three_
         named_recipe("fast")
 
 
+def test_the_shipped_general_detectors_stages_are_named_recipes_equal_to_what_trained_it():
+    """The card's three commands name these stages; the shipped checkpoint records the last one's
+    fields (under the name its run had, a JSON override of mnv2-oid-gd)."""
+    from models.recipes import named_recipe
+    from models.weights import shipped_general_path
+
+    gd = general_recipe("mnv2-oid")
+    renders, real, quarter = (named_recipe(n) for n in ("mnv2-oid-gd-renders", "mnv2-oid-gd-real",
+                                                        "mnv2-oid-gd-real-quarter"))
+    assert (renders.epochs, renders.mixed_share) == (5, 0.0)
+    assert real == gd.with_(name="mnv2-oid-gd-real", epochs=2, lr_backbone=2e-4)
+    assert quarter == real.with_(name="mnv2-oid-gd-real-quarter", epochs=1, mixed_share=0.25)
+    trained = torch.load(shipped_general_path(), map_location="cpu", weights_only=False)["meta"]["recipe"]
+    assert Recipe.from_dict(trained).with_(name=quarter.name) == quarter
+
+
 def test_a_new_model_config_must_name_its_recipes():
     from models.config import get_config
 
