@@ -143,14 +143,22 @@ LITE0_QUALIFIED = SMALL_QUALIFIED.with_(name="lite0-qd", frozen_stride=8)
 MNV2_OID_GENERAL = LITE0_GENERAL.with_(name="mnv2-oid-gd")
 MNV2_OID_QUALIFIED = LITE0_QUALIFIED.with_(name="mnv2-oid-qd")
 
-# The three stages that made the shipped general detector (models/weights/README.md), each a
+# The five stages that made the shipped general detector (models/weights/README.md), each a
 # `train-general --recipe NAME`: renders alone first (the transformer from `small`, the backbone
 # from the package), as `small` had many epochs of renders before its real passes; then two
 # passes with real photos in half of every batch, the backbone at the rate of the rest; then
-# one with real photos in a quarter, which raised the open doors of renders and photos alike.
+# one with real photos in a quarter, which raised the open doors of renders and photos alike;
+# then one with half of the real door photos showing an open door (they are one in six of the
+# real doors); then the same at a quarter of the rates, a polish.
 MNV2_OID_RENDERS = MNV2_OID_GENERAL.with_(name="mnv2-oid-gd-renders", epochs=5, mixed_share=0.0)
 MNV2_OID_REAL = MNV2_OID_GENERAL.with_(name="mnv2-oid-gd-real", epochs=2, lr_backbone=2e-4)
 MNV2_OID_REAL_QUARTER = MNV2_OID_REAL.with_(name="mnv2-oid-gd-real-quarter", epochs=1, mixed_share=0.25)
+MNV2_OID_REAL_OPEN = MNV2_OID_REAL_QUARTER.with_(name="mnv2-oid-gd-real-open", mixed_open_share=0.5)
+MNV2_OID_REAL_OPEN_POLISH = MNV2_OID_REAL_OPEN.with_(name="mnv2-oid-gd-real-open-polish", lr=5e-5,
+                                                     lr_backbone=5e-5)
+# The stages in the order they run.
+MNV2_OID_STAGES = (MNV2_OID_RENDERS, MNV2_OID_REAL, MNV2_OID_REAL_QUARTER, MNV2_OID_REAL_OPEN,
+                   MNV2_OID_REAL_OPEN_POLISH)
 
 PAPER_GENERAL = Recipe()
 PAPER_QUALIFIED = Recipe(name="paper-qd", epochs=40)
@@ -168,8 +176,7 @@ RECIPES: dict[str, tuple[Recipe, Recipe]] = {
 # Every recipe by its name, for `--recipe NAME`: each configuration's pair, and the stages
 # that no configuration uses by default.
 NAMED: dict[str, Recipe] = {r.name: r for r in (*(r for pair in RECIPES.values() for r in pair),
-                                                SMALL_GENERAL_REAL_FINETUNE, MNV2_OID_RENDERS,
-                                                MNV2_OID_REAL, MNV2_OID_REAL_QUARTER)}
+                                                SMALL_GENERAL_REAL_FINETUNE, *MNV2_OID_STAGES)}
 
 
 def named_recipe(name: str) -> Recipe:

@@ -169,19 +169,22 @@ def test_the_real_camera_stage_is_the_scratch_recipe_with_real_photos_for_three_
 
 
 def test_the_shipped_general_detectors_stages_are_named_recipes_equal_to_what_trained_it():
-    """The card's three commands name these stages; the shipped checkpoint records the last one's
+    """The card's five commands name these stages; the shipped checkpoint records the last one's
     fields (under the name its run had, a JSON override of mnv2-oid-gd)."""
-    from models.recipes import named_recipe
+    from models.recipes import MNV2_OID_STAGES
     from models.weights import shipped_general_path
 
     gd = general_recipe("mnv2-oid")
-    renders, real, quarter = (named_recipe(n) for n in ("mnv2-oid-gd-renders", "mnv2-oid-gd-real",
-                                                        "mnv2-oid-gd-real-quarter"))
+    renders, real, quarter, real_open, polish = MNV2_OID_STAGES
+    assert [r.name for r in MNV2_OID_STAGES] == ["mnv2-oid-gd-renders", "mnv2-oid-gd-real", "mnv2-oid-gd-real-quarter",
+                                                 "mnv2-oid-gd-real-open", "mnv2-oid-gd-real-open-polish"]
     assert (renders.epochs, renders.mixed_share) == (5, 0.0)
-    assert real == gd.with_(name="mnv2-oid-gd-real", epochs=2, lr_backbone=2e-4)
-    assert quarter == real.with_(name="mnv2-oid-gd-real-quarter", epochs=1, mixed_share=0.25)
+    assert real == gd.with_(name=real.name, epochs=2, lr_backbone=2e-4)
+    assert quarter == real.with_(name=quarter.name, epochs=1, mixed_share=0.25)
+    assert real_open == quarter.with_(name=real_open.name, mixed_open_share=0.5)
+    assert polish == real_open.with_(name=polish.name, lr=5e-5, lr_backbone=5e-5)
     trained = torch.load(shipped_general_path(), map_location="cpu", weights_only=False)["meta"]["recipe"]
-    assert Recipe.from_dict(trained).with_(name=quarter.name) == quarter
+    assert Recipe.from_dict(trained).with_(name=polish.name) == polish
 
 
 def test_a_new_model_config_must_name_its_recipes():

@@ -30,14 +30,15 @@ from models.weights import GENERAL_DETECTOR  # noqa: E402
 
 # The shipped detector, as score_general.py names it when run from the repository's root. (The
 # decisions recorded before 2026-12-21 were made against models/weights/general-small.pt and
-# its real AP, 0.205 / 0.022 standard, 0.163 / 0.000 paper.)
+# its real AP, 0.205 / 0.022 standard, 0.163 / 0.000 paper; the later ones of that day against
+# mnv2-oid's P4-r, the file's weights until P6-ol replaced them: 0.373 / 0.219, 0.308 / 0.102.)
 SHIPPED = f"models/weights/{GENERAL_DETECTOR}"
 STATUSES = ("closed", "open")
 SELECTION_SETS = ("real", "b08", "b09")
 # The renders-only detector of 2026-12-12 on a fresh building: what a new detector must keep.
 FRESH_FLOOR = {"closed": 0.70, "open": 0.66}
 # The shipped detector's real validation AP (models/weights/README.md), which a candidate must beat.
-SHIPPED_REAL = {"standard": {"closed": 0.373, "open": 0.219}, "paper": {"closed": 0.308, "open": 0.102}}
+SHIPPED_REAL = {"standard": {"closed": 0.384, "open": 0.221}, "paper": {"closed": 0.314, "open": 0.165}}
 
 
 def read(paths: list[str]) -> list[dict]:
