@@ -237,6 +237,9 @@ if __name__ == "__main__":
     parser.add_argument("--threads", type=int, default=1, help="the worker's torch threads (its default here)")
     parser.add_argument("--json", help="append the full result to this JSON-lines file")
     args = parser.parse_args()
+    if not (Path(args.coco) / "annotations.json").is_file():
+        parser.error(f"--coco {args.coco} is not a COCO folder (no annotations.json); render one with "
+                     "`doorqual simulate` or give another")
     result = run(Path(args.coco).resolve(), Path(args.general or shipped_general_path()).resolve(), args.assist == "on",
                  args.seconds_per_action, args.threads)
     print(summary(result), flush=True)
