@@ -148,12 +148,13 @@ def test_scripted_technician_with_suggestions(demo):
     from app.ui import start_ui
     from app.label_order import protocol_order
     from app.ui.suggestions import shipped_model_path
+    from models.weights import GENERAL_DETECTOR
 
     stores, env, truth = demo
     store = stores["suggested"]
     model = shipped_model_path()
     if model is None:
-        pytest.skip("no shipped general detector (models/weights/general-mnv2-oid.pt) to suggest boxes")
+        pytest.skip(f"no shipped general detector (models/weights/{GENERAL_DETECTOR}) to suggest boxes")
     order = protocol_order(store.captures(env.id))
     ui = start_ui(store.data_dir, model_path=model)
     try:
@@ -188,7 +189,8 @@ def test_scripted_technician_with_suggestions(demo):
         saved = store.boxes(cap.id)
         assert len(saved) == len(truth[cap.id]), (cap.id, saved, truth[cap.id])
         for want in truth[cap.id]:
-            assert any(iou(want, got) >= KEEP_IOU and got.status == want.status for got in saved), (cap.id, want, saved, SORTED)
+            assert any(iou(want, got) >= KEEP_IOU and got.status == want.status for got in saved), \
+                (cap.id, want, saved, [c for c in SORTED if c.get("capture") == cap.id])
 
 
 def correct(tech, proposals: list[Box], truth: list[Box], w: int, h: int, tolerance: float) -> list[Box]:
