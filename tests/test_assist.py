@@ -13,14 +13,17 @@ from app.report import build_report
 from app.server import create_app
 from app.ui.dashboard import qualification_rows
 from app.ui.suggestions import suggestion_source
-from app.worker.run import recipe_for, run_worker
+from app.datasets import environment_samples
+from app.worker.run import assist_offered, check_map, recipe_for, run_worker
 from app.worker.settings import LOCAL_GENERAL, WorkerSettings
-from app.worker.training_sets import assist_threshold
+from app.worker.training_sets import ASSIST_CHECK_MIN, ASSIST_CHECK_SHARE, assist_check_split, assist_threshold
 from app.worker.triggers import Triggers
 from storage.queue import JobQueue
 from storage.results import Results
 from models import Detector
+from models.evaluation import evaluate_detector, score
 from models.recipes import Recipe
+from vocabulary import QUARTERS
 from tests.worker_support import WorkerThread, add_scenes, label_quarter, tiny_general, tiny_settings
 
 torch.set_num_threads(1)
@@ -89,6 +92,56 @@ def test_the_worker_trains_assist_models_whose_detections_are_the_suggestions(st
     assert len(results.models(environment_id=env.id, kind="assist")) == 2
     assert suggested_by(store, env.id) == {results.deployed_model(env.id).label}  # QD50 now
     assert not [j for j in JobQueue(store).jobs(states=["queued", "running"]) if j.kind == "assist"]
+
+
+def test_an_assist_model_is_checked_on_the_newest_labels_it_did_not_train_on(store, env):
+    truth = add_scenes(store, env.id, 20, seed=15)
+    captures = store.captures(env.id)
+    order = captures[::-1]  # labelled newest-arrived first, so "newest" is by label time, not by id
+    label(store, order[:14], truth)
+    fitted, check = assist_check_split(store, env.id, environment_samples(store, env.id, QUARTERS))
+    assert len(fitted) == 14 and check == []  # a fifth of 14 is under ASSIST_CHECK_MIN: all train
+    label(store, order[14:20], truth)
+    fitted, check = assist_check_split(store, env.id, environment_samples(store, env.id, QUARTERS))
+    assert len(check) == int(20 * ASSIST_CHECK_SHARE) >= ASSIST_CHECK_MIN
+    assert {s.image_id for s in check} == {c.id for c in order[16:20]}  # the last four labelled
+    assert {s.image_id for s in fitted} == {c.id for c in order[:16]}
+    store.save_boxes(order[0].id, truth[order[0].id][:0], author="ana", base_version=store.capture(order[0].id).version)
+    assert {s.image_id for s in assist_check_split(store, env.id, environment_samples(store, env.id, QUARTERS))[1]} \
+        == {c.id for c in order[16:20]}  # an edit later keeps when a capture was first labelled
+
+
+def test_an_assist_model_is_offered_only_when_it_does_at_least_as_well_as_its_start(store, env):
+    truth = {0: [(10.0, 10.0, 50.0, 90.0, 0)], 1: [(60.0, 20.0, 90.0, 100.0, 1)]}  # a closed door, an open one
+    found = score({i: [(*door, 0.9) for door in doors] for i, doors in truth.items()}, truth)
+    missed = score({0: [], 1: []}, truth)
+    assert check_map(found) == 1.0 and check_map(missed) == 0.0
+    assert assist_offered(found, missed) and assist_offered(found, found)  # a tie keeps the newer
+    assert not assist_offered(missed, found)
+    assert assist_offered(None, None)  # no check captures: nothing to judge by
+
+
+@pytest.mark.slow
+def test_the_worker_keeps_an_assist_model_only_by_its_check_and_records_it(store, env):
+    truth = add_scenes(store, env.id, 20, seed=16)
+    tiny_general(store)
+    tiny_settings(store, assist=True, assist_first=15, assist_growth=100.0, assist_epochs=1)
+    label(store, store.captures(env.id)[:15], truth)
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)
+    (job,) = JobQueue(store).jobs(kind="assist", states=["done"])
+    outcome = job.result
+    assert outcome["check"]["captures"] == 3 and outcome["train_images"] == 12
+    # The start's figure is its real score on the three held-out labels.
+    _, check = assist_check_split(store, env.id, environment_samples(store, env.id, QUARTERS))
+    general = Detector.load(store.data_dir / LOCAL_GENERAL)
+    assert outcome["check"]["start_map"] == pytest.approx(check_map(evaluate_detector(general, check, threads=1)))
+    offered = outcome["check"]["map"] >= outcome["check"]["start_map"]
+    assert outcome["offered"] is offered
+    kept = Results(store).models(environment_id=env.id, kind="assist")
+    assert [m.id for m in kept] == ([outcome["model_id"]] if offered else [])
+    assert (store.data_dir / "models" / f"env-{env.id}" / f"assist-job{job.id}.pt").exists() is offered
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)  # the same labels: not trained again
+    assert len(JobQueue(store).jobs(kind="assist")) == 1
 
 
 def test_a_running_assist_job_is_cancelled_when_more_labels_make_a_newer_one_due(store, env):

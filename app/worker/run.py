@@ -24,8 +24,10 @@ Job kinds (payloads as the triggers write them):
   (app.worker.compute.qualify_samples);
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
 - `assist` {environment_id, general_id, labelled}: an assist model, the newest one (else the
-  general detector) fine-tuned on every capture labelled so far, for suggestions only; it
-  steps aside for a row that falls due (YIELDS_TO) and resumes after it;
+  general detector) fine-tuned on every capture labelled so far, for suggestions only, kept
+  only where it does at least as well as its start on the newest labels held out of its
+  training (`assist_offered`); it steps aside for a row that falls due (YIELDS_TO) and resumes
+  after it;
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
 """
@@ -52,8 +54,9 @@ from app.errors import UsageError
 from app.label_order import capture_order
 from app.worker.compute import EvaluateWork, LocalCompute, QualifyWork, Step, StepReport
 from app.worker.settings import WorkerSettings, general_checkpoint
-from app.worker.training_sets import (FRACTION_QUARTERS, assist_samples, picks_captures, training_fingerprint,
-                                      training_label_hours, training_samples, unlabelled_samples)
+from app.worker.training_sets import (FRACTION_QUARTERS, assist_check_split, assist_samples, picks_captures,
+                                      training_fingerprint, training_label_hours, training_samples,
+                                      unlabelled_samples)
 from app.worker.triggers import Triggers
 from app.ui.suggestions import suggestions_from
 from models import Detector, ModelError, Sample
@@ -392,6 +395,19 @@ def assist_recipe(detector: Detector, settings: WorkerSettings) -> Recipe:
     return recipe.with_(epochs=settings.assist_epochs, pseudo_share=0.0, lr_backbone=recipe.lr)
 
 
+def check_map(evaluation: dict[str, Any] | None) -> float | None:
+    """The standard mAP (over the statuses present) of an evaluation on the check captures."""
+    return None if evaluation is None else evaluation["standard"]["map"]
+
+
+def assist_offered(assist: dict[str, Any] | None, start: dict[str, Any] | None) -> bool:
+    """Whether an assist model replaces the model it started from as the suggestions' source:
+    its standard mAP on the check captures (labels neither trained on) at least the start's.
+    With no check captures, or no door among them, there is nothing to judge by: it does."""
+    ours, theirs = check_map(assist), check_map(start)
+    return ours is None or theirs is None or ours >= theirs
+
+
 # --- job kinds ----------------------------------------------------------------------------------
 
 def evaluate_job(ctx: JobContext) -> None:
@@ -485,21 +501,33 @@ def assist_job(ctx: JobContext) -> None:
     run = json.dumps([start.id, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{hashlib.sha256(run.encode()).hexdigest()[:10]}"
     training, trained_on = pinned_captures(workdir, int(payload.get("labelled", 0)), training, trained_on)
+    fitted, check = assist_check_split(store, env.id, training)
+    # The start's score on the check captures first (seconds), then the fine-tune, scored on them too.
+    start_score = (ctx.compute.evaluate(EvaluateWork(model_file(results, start), check), ctx.report_step, ctx.check)
+                   if check else None)
     resumed = resume_point(workdir)
     path = store.data_dir / "models" / f"env-{env.id}" / f"assist-job{ctx.job.id}.pt"
-    work = QualifyWork(parent, model_file(results, start), training, [], recipe, ctx.settings.seed, workdir, path,
-                       {"row": ASSIST_NAME, "environment": env.name, "train_images": len(training),
+    work = QualifyWork(parent, model_file(results, start), fitted, check, recipe, ctx.settings.seed, workdir, path,
+                       {"row": ASSIST_NAME, "environment": env.name, "train_images": len(fitted),
                         "fingerprint": trained_on})
-    ctx.compute.qualify(work, ctx.report_step, ctx.check)
+    assist_score = ctx.compute.qualify(work, ctx.report_step, ctx.check)
+    offered = assist_offered(assist_score, start_score)
+    outcome = {"train_images": len(fitted), "started_from": start.id, "fingerprint": trained_on,
+               "resumed_from": resumed, "offered": offered,
+               "check": {"captures": len(check), "map": check_map(assist_score), "start_map": check_map(start_score)}}
     with store.transaction():
-        model = results.add_model("assist", path, environment_id=env.id, parent_id=general.id, name=ASSIST_NAME,
-                                  recipe=recipe.to_dict(), fingerprint=trained_on, job_id=ctx.job.id,
-                                  train_images=len(training))
-        ctx.queue.finish(ctx.job.id, ctx.worker, {"model_id": model.id, "train_images": len(training),
-                                                   "started_from": start.id, "fingerprint": trained_on,
-                                                   "resumed_from": resumed})
+        if offered:
+            model = results.add_model("assist", path, environment_id=env.id, parent_id=general.id,
+                                      name=ASSIST_NAME, recipe=recipe.to_dict(), fingerprint=trained_on,
+                                      job_id=ctx.job.id, train_images=len(fitted))
+            outcome["model_id"] = model.id
+        ctx.queue.finish(ctx.job.id, ctx.worker, outcome)
+    if not offered:  # the suggestions stay with the model it started from
+        path.unlink(missing_ok=True)
     shutil.rmtree(workdir, ignore_errors=True)
-    log.info("job %s: assist model of %s on %s labelled captures", ctx.job.id, env.name, len(training))
+    log.info("job %s: assist model of %s on %s labelled captures, checked on %s: mAP %s against %s (%s)",
+             ctx.job.id, env.name, len(fitted), len(check), outcome["check"]["map"], outcome["check"]["start_map"],
+             "offered" if offered else "not offered")
 
 
 def prelabel_job(ctx: JobContext) -> None:

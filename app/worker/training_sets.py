@@ -119,3 +119,24 @@ def assist_samples(store, env_id: int) -> list:
     """What an assist model trains on: every labelled capture of the environment, the test
     quarter's included (it is never scored there)."""
     return environment_samples(store, env_id, QUARTERS)
+
+
+# An assist model replaces the suggestions' model only where it does at least as well on
+# labels it did not train on: the newest fifth of the labelled captures, held out of its
+# training, once that is at least three (below 15 labels every label trains it). A general
+# detector that is already good in a building can lose to a few minutes of fine-tuning.
+ASSIST_CHECK_SHARE = 0.2
+ASSIST_CHECK_MIN = 3
+
+
+def assist_check_split(store, env_id: int, samples: list) -> tuple[list, list]:
+    """(the samples an assist model trains on, the newest ASSIST_CHECK_SHARE of them it is
+    checked on), newest by when each capture was first labelled (`Capture.first_done_at`);
+    no check captures while that share is under ASSIST_CHECK_MIN."""
+    count = int(len(samples) * ASSIST_CHECK_SHARE)
+    if count < ASSIST_CHECK_MIN:
+        return samples, []
+    first_done = {c.id: c.first_done_at or "" for c in store.captures(env_id)}
+    newest = sorted(samples, key=lambda s: (first_done[s.image_id], s.image_id))[-count:]
+    held = {s.image_id for s in newest}
+    return [s for s in samples if s.image_id not in held], [s for s in samples if s.image_id in held]

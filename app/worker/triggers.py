@@ -7,8 +7,9 @@
   settings ask for it); a model whose test labels changed is `evaluate`d again;
 - in an environment labelled in the active order, a share complete instead of a quarter ->
   `qualify` that share (QD15, QD25, QD50, QD75; see `app.worker.training_sets.share_captures` for when one is);
-- enough captures labelled (any quarter) -> `assist`: a quick fine-tune on all of them, again as
-  the labels grow (`assist_threshold`), an older one still running cancelled;
+- enough captures labelled (any quarter) -> `assist`: a quick fine-tune on all of them (the
+  newest fifth held out to check it, `assist_check_split`), again as the labels grow
+  (`assist_threshold`), an older one still running cancelled;
 - unlabelled captures a model has not seen yet -> `prelabel` them with the suggestion model:
   the fresh assist model when it trained on more labels than the best qualified one, else that
   qualified model, else the general detector.

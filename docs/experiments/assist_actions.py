@@ -149,7 +149,8 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
             event = {"kind": job.kind, "start_s": round(start, 1), "seconds": round(free_at - start, 1),
                      "state": done.state, "result": done.result}
             if free_at > cancel_at:  # superseded before it finished: the worker cancelled it then
-                results.mark_model_stale(done.result["model_id"])
+                if "model_id" in done.result:  # kept (one its check turned down was never recorded)
+                    results.mark_model_stale(done.result["model_id"])
                 free_at = cancel_at
                 event.update(state="cancelled", seconds=round(cancel_at - start, 1), would_take_s=event["seconds"])
             events.append(event)
@@ -180,7 +181,8 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
         # row (app.worker.run.YIELDS_TO) at its next report once the row has waited two polls,
         # and resumes after it, so its model is not there for the row's jobs.
         aside_at = labelled_at + 2 * settings.poll_s + settings.heartbeat_s
-        results.mark_model_stale(last["result"]["model_id"])
+        if "model_id" in last["result"]:
+            results.mark_model_stale(last["result"]["model_id"])
         last.update(state="stepped aside", seconds=round(aside_at - last["start_s"], 1),
                     left_s=round(free_at - aside_at, 1))
         free_at = aside_at
@@ -204,6 +206,8 @@ def run(coco_dir: Path, general: Path, assist: bool, seconds_per_action: float, 
         "qd25_waited_min": round((qd25["start_s"] - labelled_at) / 60, 2),
         "assist_cancelled": sum(1 for e in events if e["kind"] == "assist" and e["state"] == "cancelled"),
         "assist_stepped_aside": sum(1 for e in events if e["kind"] == "assist" and e["state"] == "stepped aside"),
+        "assist_not_offered": sum(1 for e in events if e["kind"] == "assist" and e["state"] == "done"
+                                  and e["result"].get("offered") is False),
         "worker_seconds": {k: round(sum(e["seconds"] for e in events if e["kind"] == k), 1)
                            for k in sorted({e["kind"] for e in events})},
         "rows": [{k: r.get(k) for k in ("name", "ap_paper", "ap_standard", "train_images")} for r in table["rows"]],
@@ -222,7 +226,7 @@ def summary(result: dict) -> str:
             f" (from scratch {result['from_scratch_per_capture']:.2f}); labelled in {result['labelled_min']:.1f} min,"
             f" QD25 at {result['qd25_min']:.1f} min (waited {result['qd25_waited_min']:.1f});"
             f" worker seconds {result['worker_seconds']}; assist models cancelled {result['assist_cancelled']},"
-            f" stepped aside {result['assist_stepped_aside']};"
+            f" stepped aside {result['assist_stepped_aside']}, turned down by their check {result['assist_not_offered']};"
             f" rows {json.dumps(result['rows'])}")
 
 
