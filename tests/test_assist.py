@@ -111,13 +111,15 @@ def test_an_assist_model_is_checked_on_the_newest_labels_it_did_not_train_on(sto
         == {c.id for c in order[16:20]}  # an edit later keeps when a capture was first labelled
 
 
-def test_an_assist_model_is_offered_only_when_it_does_at_least_as_well_as_its_start(store, env):
+def test_an_assist_model_is_offered_only_when_it_does_at_least_as_well_as_its_rivals():
     truth = {0: [(10.0, 10.0, 50.0, 90.0, 0)], 1: [(60.0, 20.0, 90.0, 100.0, 1)]}  # a closed door, an open one
     found = score({i: [(*door, 0.9) for door in doors] for i, doors in truth.items()}, truth)
     missed = score({0: [], 1: []}, truth)
-    assert check_map(found) == 1.0 and check_map(missed) == 0.0
+    half = score({0: [(*truth[0][0], 0.9)], 1: []}, truth)
+    assert check_map(found) == 1.0 and check_map(half) == 0.5 and check_map(missed) == 0.0
     assert assist_offered(found, missed) and assist_offered(found, found)  # a tie keeps the newer
     assert not assist_offered(missed, found)
+    assert assist_offered(half, missed, half) and not assist_offered(half, missed, found)  # each rival
     assert assist_offered(None, None)  # no check captures: nothing to judge by
 
 
@@ -125,23 +127,40 @@ def test_an_assist_model_is_offered_only_when_it_does_at_least_as_well_as_its_st
 def test_the_worker_keeps_an_assist_model_only_by_its_check_and_records_it(store, env):
     truth = add_scenes(store, env.id, 20, seed=16)
     tiny_general(store)
-    tiny_settings(store, assist=True, assist_first=15, assist_growth=100.0, assist_epochs=1)
+    tiny_settings(store, assist=True, assist_first=15, assist_growth=1.3, assist_epochs=1)
     label(store, store.captures(env.id)[:15], truth)
     run_worker(store.data_dir, threads=1, exit_when_idle=True)
     (job,) = JobQueue(store).jobs(kind="assist", states=["done"])
     outcome = job.result
     assert outcome["check"]["captures"] == 3 and outcome["train_images"] == 12
-    # The start's figure is its real score on the three held-out labels.
+    # The first starts from the general detector: its figure is its real score on the three held-out labels.
     _, check = assist_check_split(store, env.id, environment_samples(store, env.id, QUARTERS))
     general = Detector.load(store.data_dir / LOCAL_GENERAL)
+    assert set(outcome["check"]) == {"captures", "map", "start_map"}
     assert outcome["check"]["start_map"] == pytest.approx(check_map(evaluate_detector(general, check, threads=1)))
-    offered = outcome["check"]["map"] >= outcome["check"]["start_map"]
-    assert outcome["offered"] is offered
-    kept = Results(store).models(environment_id=env.id, kind="assist")
-    assert [m.id for m in kept] == ([outcome["model_id"]] if offered else [])
-    assert (store.data_dir / "models" / f"env-{env.id}" / f"assist-job{job.id}.pt").exists() is offered
+    assert_kept_by_its_check(store, env, job)
     run_worker(store.data_dir, threads=1, exit_when_idle=True)  # the same labels: not trained again
     assert len(JobQueue(store).jobs(kind="assist")) == 1
+
+    label(store, store.captures(env.id)[15:20], truth)  # 20 labels: the next is due (15 x 1.3)
+    run_worker(store.data_dir, threads=1, exit_when_idle=True)
+    second = next(j for j in JobQueue(store).jobs(kind="assist", states=["done"]) if j.id != job.id)
+    assert second.result["check"]["captures"] == 4 and second.result["train_images"] == 16
+    from_first = job.result["offered"]  # then the second starts from it, and must match the GD too
+    assert (second.result["started_from"] == job.result.get("model_id")) is from_first
+    assert ("general_map" in second.result["check"]) is from_first
+    assert_kept_by_its_check(store, env, second)
+
+
+def assert_kept_by_its_check(store, env, job) -> None:
+    """The assist job's model is recorded (and its file kept) exactly when its check's mAP is at
+    least each rival's."""
+    check = job.result["check"]
+    offered = all(check["map"] >= value for key, value in check.items() if key.endswith("_map"))
+    assert job.result["offered"] is offered
+    kept = [m.job_id for m in Results(store).models(environment_id=env.id, kind="assist")]
+    assert (job.id in kept) is offered and (job.result.get("model_id") is not None) is offered
+    assert (store.data_dir / "models" / f"env-{env.id}" / f"assist-job{job.id}.pt").exists() is offered
 
 
 def test_a_running_assist_job_is_cancelled_when_more_labels_make_a_newer_one_due(store, env):

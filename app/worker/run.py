@@ -25,8 +25,8 @@ Job kinds (payloads as the triggers write them):
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
 - `assist` {environment_id, general_id, labelled}: an assist model, the newest one (else the
   general detector) fine-tuned on every capture labelled so far, for suggestions only, kept
-  only where it does at least as well as its start on the newest labels held out of its
-  training (`assist_offered`); it steps aside for a row that falls due (YIELDS_TO) and resumes
+  only where it does at least as well as its start and the general detector on the newest
+  labels held out of its training (`assist_offered`); it steps aside for a row that falls due (YIELDS_TO) and resumes
   after it;
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
@@ -400,12 +400,13 @@ def check_map(evaluation: dict[str, Any] | None) -> float | None:
     return None if evaluation is None else evaluation["standard"]["map"]
 
 
-def assist_offered(assist: dict[str, Any] | None, start: dict[str, Any] | None) -> bool:
-    """Whether an assist model replaces the model it started from as the suggestions' source:
-    its standard mAP on the check captures (labels neither trained on) at least the start's.
-    With no check captures, or no door among them, there is nothing to judge by: it does."""
-    ours, theirs = check_map(assist), check_map(start)
-    return ours is None or theirs is None or ours >= theirs
+def assist_offered(assist: dict[str, Any] | None, *others: dict[str, Any] | None) -> bool:
+    """Whether an assist model becomes the suggestions' source: its standard mAP on the check
+    captures (labels none of them trained on) at least each of the others' (the model it started
+    from, and the general detector). With no check captures, or no door among them, there is
+    nothing to judge by: it does."""
+    ours = check_map(assist)
+    return ours is None or all(check_map(other) is None or ours >= check_map(other) for other in others)
 
 
 # --- job kinds ----------------------------------------------------------------------------------
@@ -502,19 +503,22 @@ def assist_job(ctx: JobContext) -> None:
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{hashlib.sha256(run.encode()).hexdigest()[:10]}"
     training, trained_on = pinned_captures(workdir, int(payload.get("labelled", 0)), training, trained_on)
     fitted, check = assist_check_split(store, env.id, training)
-    # The start's score on the check captures first (seconds), then the fine-tune, scored on them too.
-    start_score = (ctx.compute.evaluate(EvaluateWork(model_file(results, start), check), ctx.report_step, ctx.check)
-                   if check else None)
+    # What it must match on the check captures, scored first (seconds): the model it starts from
+    # and the general detector (the same model for the first); then the fine-tune, scored there too.
+    rivals = {"start": start, "general": general} if check else {}
+    scores = {name: ctx.compute.evaluate(EvaluateWork(model_file(results, model), check), ctx.report_step, ctx.check)
+              for name, model in rivals.items() if name == "start" or model.id != start.id}
     resumed = resume_point(workdir)
     path = store.data_dir / "models" / f"env-{env.id}" / f"assist-job{ctx.job.id}.pt"
     work = QualifyWork(parent, model_file(results, start), fitted, check, recipe, ctx.settings.seed, workdir, path,
                        {"row": ASSIST_NAME, "environment": env.name, "train_images": len(fitted),
                         "fingerprint": trained_on})
     assist_score = ctx.compute.qualify(work, ctx.report_step, ctx.check)
-    offered = assist_offered(assist_score, start_score)
+    offered = assist_offered(assist_score, *scores.values())
     outcome = {"train_images": len(fitted), "started_from": start.id, "fingerprint": trained_on,
                "resumed_from": resumed, "offered": offered,
-               "check": {"captures": len(check), "map": check_map(assist_score), "start_map": check_map(start_score)}}
+               "check": {"captures": len(check), "map": check_map(assist_score),
+                         **{f"{name}_map": check_map(score) for name, score in scores.items()}}}
     with store.transaction():
         if offered:
             model = results.add_model("assist", path, environment_id=env.id, parent_id=general.id,
@@ -525,9 +529,8 @@ def assist_job(ctx: JobContext) -> None:
     if not offered:  # the suggestions stay with the model it started from
         path.unlink(missing_ok=True)
     shutil.rmtree(workdir, ignore_errors=True)
-    log.info("job %s: assist model of %s on %s labelled captures, checked on %s: mAP %s against %s (%s)",
-             ctx.job.id, env.name, len(fitted), len(check), outcome["check"]["map"], outcome["check"]["start_map"],
-             "offered" if offered else "not offered")
+    log.info("job %s: assist model of %s on %s labelled captures, checked on %s: %s (%s)", ctx.job.id, env.name,
+             len(fitted), len(check), outcome["check"], "offered" if offered else "not offered")
 
 
 def prelabel_job(ctx: JobContext) -> None:
