@@ -12,16 +12,15 @@ from fastapi.testclient import TestClient
 from app.report import build_report
 from app.server import create_app
 from app.ui.dashboard import qualification_rows
-from app.ui.suggestions import shown_from, suggestion_source
+from app.ui.suggestions import suggestion_source
 from app.datasets import environment_samples
-from app.worker.run import assist_offered, check_fixes, recipe_for, run_worker
+from app.worker.run import assist_offered, check_actions, recipe_for, run_worker
 from app.worker.settings import LOCAL_GENERAL, WorkerSettings
 from app.worker.training_sets import ASSIST_CHECK_MIN, ASSIST_CHECK_SHARE, assist_check_split, assist_threshold
 from app.worker.triggers import Triggers
 from storage.queue import JobQueue
 from storage.results import Results
 from models import Detector
-from models.evaluation import evaluate_detector, score
 from models.recipes import Recipe
 from vocabulary import QUARTERS
 from tests.worker_support import WorkerThread, add_scenes, label_quarter, tiny_general, tiny_settings
@@ -111,16 +110,7 @@ def test_an_assist_model_is_checked_on_the_newest_labels_it_did_not_train_on(sto
         == {c.id for c in order[16:20]}  # an edit later keeps when a capture was first labelled
 
 
-def test_an_assist_model_is_offered_only_when_its_suggestions_leave_no_more_to_fix():
-    truth = {0: [(10.0, 10.0, 50.0, 90.0, 0)], 1: [(60.0, 20.0, 90.0, 100.0, 1)]}  # a closed door, an open one
-    found = score({i: [(*door, 0.9) for door in doors] for i, doors in truth.items()}, truth)
-    # The closed door twice, the open one called closed at 0.3, a box on the wall at 0.6.
-    muddled = score({0: [(*truth[0][0], 0.9), (*truth[0][0], 0.8)],
-                     1: [(*truth[1][0][:4], 0, 0.3), (0.0, 0.0, 5.0, 5.0, 1, 0.6)]}, truth)
-    assert check_fixes(found, 0.5) == 0 and check_fixes(score({0: [], 1: []}, truth), 0.5) == 6  # draw both
-    assert check_fixes(muddled, 0.2) == 3   # flip one status, delete the copy and the wall's box
-    assert check_fixes(muddled, 0.5) == 5   # the open door unshown: draw it; delete two
-    assert check_fixes(muddled, 0.21) == 3  # the sweep's nearest cut
+def test_an_assist_model_is_offered_only_when_its_suggestions_cost_no_more_actions():
     assert assist_offered(3, 5) and assist_offered(3, 3) and not assist_offered(3, 5, 2)  # each rival
     assert assist_offered(None) and assist_offered(2, None)  # no check captures: nothing to judge by
 
@@ -138,11 +128,12 @@ def test_the_worker_keeps_an_assist_model_only_by_its_check_and_records_it(store
     # The first starts from the general detector: its figure is its real score on the three held-out labels.
     _, check = assist_check_split(store, env.id, environment_samples(store, env.id, QUARTERS))
     general = Detector.load(store.data_dir / LOCAL_GENERAL)
-    assert set(outcome["check"]) == {"captures", "doors", "fixes", "start_fixes"}
+    assert set(outcome["check"]) == {"captures", "doors", "actions", "start_actions"}
     assert outcome["check"]["doors"] == sum(len(s.boxes) for s in check)
-    gd_label = Results(store).models(kind="general")[0].label
-    assert outcome["check"]["start_fixes"] == check_fixes(evaluate_detector(general, check, threads=1),
-                                                          shown_from(gd_label))
+    assert outcome["check"]["start_actions"] == check_actions(general, Results(store).models(kind="general")[0].label,
+                                                              check)
+    # At least a save per capture and a drawing per door its suggestions miss.
+    assert outcome["check"]["actions"] >= len(check)
     assert_kept_by_its_check(store, env, job)
     run_worker(store.data_dir, threads=1, exit_when_idle=True)  # the same labels: not trained again
     assert len(JobQueue(store).jobs(kind="assist")) == 1
@@ -153,15 +144,15 @@ def test_the_worker_keeps_an_assist_model_only_by_its_check_and_records_it(store
     assert second.result["check"]["captures"] == 4 and second.result["train_images"] == 16
     from_first = job.result["offered"]  # then the second starts from it, and must match the GD too
     assert (second.result["started_from"] == job.result.get("model_id")) is from_first
-    assert ("general_fixes" in second.result["check"]) is from_first
+    assert ("general_actions" in second.result["check"]) is from_first
     assert_kept_by_its_check(store, env, second)
 
 
 def assert_kept_by_its_check(store, env, job) -> None:
-    """The assist job's model is recorded (and its file kept) exactly when its suggestions left
-    no more to fix on the check captures than each rival's."""
+    """The assist job's model is recorded (and its file kept) exactly when its suggestions would
+    cost no more actions on the check captures than each rival's."""
     check = job.result["check"]
-    offered = all(check["fixes"] <= value for key, value in check.items() if key.endswith("_fixes"))
+    offered = all(check["actions"] <= value for key, value in check.items() if key.endswith("_actions"))
     assert job.result["offered"] is offered
     kept = [m.job_id for m in Results(store).models(environment_id=env.id, kind="assist")]
     assert (job.id in kept) is offered and (job.result.get("model_id") is not None) is offered

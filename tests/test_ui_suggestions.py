@@ -100,3 +100,22 @@ def test_one_rule_turns_detections_into_suggestions():
     assert [(s.box.x1, s.box.y1, s.box.x2, s.box.y2, s.box.status, s.score) for s in found] == [
         (0.0, 20.0, 30.0, 120.0, DoorStatus.CLOSED, 0.9), (10.0, 10.0, 40.0, 60.0, DoorStatus.OPEN, 0.6)]
     assert all(s.box.source == "prelabel" and s.model == "qd50@abc" for s in found)
+
+
+def test_the_technicians_actions_on_a_captures_suggestions():
+    from app.ui.geometry import ImagePlane
+    from app.ui.suggestion_costs import suggestion_actions
+    from labeling import Box, DoorStatus
+
+    plane = ImagePlane.for_image(320, 240)
+    door, other = Box(40, 40, 120, 220, DoorStatus.CLOSED), Box(200, 30, 280, 220, DoorStatus.OPEN)
+    assert suggestion_actions([], [door], plane) == (4, dict(kept=0, status=0, loose=0, missed=1, not_a_door=0))
+    assert suggestion_actions([door, other], [door, other], plane)[0] == 1  # Shift+Enter: nothing to delete
+    flipped = Box(200, 30, 280, 220, DoorStatus.CLOSED)
+    wall = Box(150, 10, 170, 30, DoorStatus.CLOSED)
+    actions, sorts = suggestion_actions([door, flipped, wall], [door, other], plane)
+    assert sorts == dict(kept=1, status=1, loose=0, missed=0, not_a_door=1)
+    assert actions == 1 + 1 + 1  # a key for the status, one click to keep the good box, the save
+    loose = Box(40, 40, 120, 150, DoorStatus.CLOSED)  # the bottom third short: IoU 0.61
+    actions, sorts = suggestion_actions([loose], [door], plane)
+    assert sorts["loose"] == 1 and actions == 1 + 1  # one corner dragged onto the door's, the save

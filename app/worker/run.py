@@ -25,8 +25,8 @@ Job kinds (payloads as the triggers write them):
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
 - `assist` {environment_id, general_id, labelled}: an assist model, the newest one (else the
   general detector) fine-tuned on every capture labelled so far, for suggestions only, kept
-  only where its suggestions leave no more to fix than its start's and the general detector's
-  on the newest labels, held out of its training (`assist_offered`); it steps aside for a row that falls due (YIELDS_TO) and resumes
+  only where its suggestions would cost the technician no more actions than its start's and
+  the general detector's on the newest labels, held out of its training (`assist_offered`); it steps aside for a row that falls due (YIELDS_TO) and resumes
   after it;
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
@@ -58,7 +58,11 @@ from app.worker.training_sets import (FRACTION_QUARTERS, assist_check_split, ass
                                       training_fingerprint, training_label_hours, training_samples,
                                       unlabelled_samples)
 from app.worker.triggers import Triggers
+from app.ui.geometry import ImagePlane
+from app.ui.session import shown_suggestions
+from app.ui.suggestion_costs import suggestion_actions
 from app.ui.suggestions import shown_from, suggestions_from
+from labeling import Box
 from models import Detector, ModelError, Sample
 from models import checkpoint
 from models.recipes import Recipe, qualified_recipe
@@ -395,25 +399,27 @@ def assist_recipe(detector: Detector, settings: WorkerSettings) -> Recipe:
     return recipe.with_(epochs=settings.assist_epochs, pseudo_share=0.0, lr_backbone=recipe.lr)
 
 
-def check_fixes(evaluation: dict[str, Any] | None, shown_from_score: float) -> int | None:
-    """What the technician would fix on the check captures if a model's suggestions from
-    `shown_from_score` (the labelling tab's cut for it) were shown there, at the scripted
-    technician's costs: three actions to draw each door no box found, one to flip each wrong
-    status, one to delete each box on no door or on a door already boxed. From the evaluation's
-    confidence sweep, at its cut nearest `shown_from_score` (the tab's cuts are on it)."""
-    if evaluation is None:
-        return None
-    at = min(evaluation["sweep"], key=lambda cut: abs(cut["rho_c"] - shown_from_score))
-    missed = at["gt"] - at["tp"] - at["fp"]
-    return 3 * missed + at["fp"] + at["bfd"] + at["duplicates"]
+def check_actions(detector: Detector, label: str, check: list[Sample]) -> int:
+    """The technician's actions (app.ui.suggestion_costs) over the check captures had they been
+    labelled with `detector`'s suggestions, shown as the labelling tab shows a model named
+    `label`: from its cut (`shown_from`), near-duplicates left out."""
+    total = 0
+    for sample in check:
+        rgb = sample.rgb()
+        height, width = rgb.shape[:2]
+        found = suggestions_from(detector.predict(rgb), width, height, label, shown_from(label))
+        doors = [Box(*box, int(status)) for box, status in zip(sample.boxes, sample.labels)]
+        total += suggestion_actions([s.box for s in shown_suggestions(found, [])], doors,
+                                    ImagePlane.for_image(width, height))[0]
+    return total
 
 
-def assist_offered(fixes: int | None, *rivals: int | None) -> bool:
-    """Whether an assist model whose suggestions leave `fixes` on the check captures (labels none
-    of them trained on) becomes the suggestions' source: no more than each rival's (the model it
-    started from, and the general detector). With no check captures there is nothing to judge
-    by: it does."""
-    return fixes is None or all(rival is None or fixes <= rival for rival in rivals)
+def assist_offered(actions: int | None, *rivals: int | None) -> bool:
+    """Whether an assist model whose suggestions cost `actions` on the check captures (labels
+    none of them trained on) becomes the suggestions' source: no more than each rival's (the
+    model it started from, and the general detector). With no check captures there is nothing
+    to judge by: it does."""
+    return actions is None or all(rival is None or actions <= rival for rival in rivals)
 
 
 # --- job kinds ----------------------------------------------------------------------------------
@@ -510,24 +516,24 @@ def assist_job(ctx: JobContext) -> None:
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{hashlib.sha256(run.encode()).hexdigest()[:10]}"
     training, trained_on = pinned_captures(workdir, int(payload.get("labelled", 0)), training, trained_on)
     fitted, check = assist_check_split(store, env.id, training)
-    # What it must match on the check captures, scored first (seconds): the model it starts from
-    # and the general detector (the same model for the first); then the fine-tune, scored there too.
+    # What it must match on the check captures, counted first (seconds): the model it starts
+    # from and the general detector (the same model for the first).
     rivals = {name: model for name, model in (("start", start), ("general", general))
               if check and (name == "start" or model.id != start.id)}
-    rival_fixes = {name: check_fixes(ctx.compute.evaluate(EvaluateWork(model_file(results, model), check),
-                                                          ctx.report_step, ctx.check), shown_from(model.label))
-                   for name, model in rivals.items()}
+    rival_actions = {name: check_actions(parent if model.id == start.id else load_detector(results, model),
+                                         model.label, check) for name, model in rivals.items()}
     resumed = resume_point(workdir)
     path = store.data_dir / "models" / f"env-{env.id}" / f"assist-job{ctx.job.id}.pt"
-    work = QualifyWork(parent, model_file(results, start), fitted, check, recipe, ctx.settings.seed, workdir, path,
+    work = QualifyWork(parent, model_file(results, start), fitted, [], recipe, ctx.settings.seed, workdir, path,
                        {"row": ASSIST_NAME, "environment": env.name, "train_images": len(fitted),
                         "fingerprint": trained_on})
-    fixes = check_fixes(ctx.compute.qualify(work, ctx.report_step, ctx.check), shown_from(ASSIST_NAME))
-    offered = assist_offered(fixes, *rival_fixes.values())
+    ctx.compute.qualify(work, ctx.report_step, ctx.check)
+    actions = check_actions(Detector.load(path), ASSIST_NAME, check) if check else None
+    offered = assist_offered(actions, *rival_actions.values())
     outcome = {"train_images": len(fitted), "started_from": start.id, "fingerprint": trained_on,
                "resumed_from": resumed, "offered": offered,
-               "check": {"captures": len(check), "doors": sum(len(s.boxes) for s in check), "fixes": fixes,
-                         **{f"{name}_fixes": value for name, value in rival_fixes.items()}}}
+               "check": {"captures": len(check), "doors": sum(len(s.boxes) for s in check), "actions": actions,
+                         **{f"{name}_actions": value for name, value in rival_actions.items()}}}
     with store.transaction():
         if offered:
             model = results.add_model("assist", path, environment_id=env.id, parent_id=general.id,

@@ -28,16 +28,11 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 
 
 def actions_with(proposals, truth, plane) -> tuple[int, dict]:
-    """The scripted technician's clicks + keys on one capture, and how its suggestions sorted."""
-    from tests.technician import all_at_once_is_cheaper, sort_suggestions
+    """The scripted technician's clicks + keys on one capture, and how its suggestions sorted
+    (app.ui.suggestion_costs.suggestion_actions)."""
+    from app.ui.suggestion_costs import suggestion_actions
 
-    good, wrong, loose, junk, missing = sort_suggestions(proposals, truth, plane)
-    fixes = len(wrong) + sum(len(corners) + (door.status != proposals[i].status)
-                             for i, (door, corners) in loose.items())
-    all_at_once = all_at_once_is_cheaper(len(junk), len(good))
-    taken = fixes + 3 * len(missing) + (2 * len(junk) if all_at_once else len(good)) + 1
-    return taken, dict(kept=len(good), status=len(wrong), loose=len(loose), missed=len(missing),
-                       not_a_door=len(junk))
+    return suggestion_actions(proposals, truth, plane)
 
 
 def main(model=None, sim_dir="/tmp/doorqual-demo-sim", coco_dir=None):
