@@ -498,8 +498,11 @@ def qualify_job(ctx: JobContext) -> None:
 
 def assist_job(ctx: JobContext) -> None:
     """An assist model: the newest one (else the general detector) fine-tuned for the settings'
-    `assist_epochs` on every capture labelled when it started, for suggestions only: no
-    evaluation, no row. It steps aside for a due row (YIELDS_TO) and resumes where it was."""
+    `assist_epochs` on every capture labelled when it started but the newest fifth, for
+    suggestions only: no evaluation, no row. On that fifth its suggestions are charged the
+    technician's actions against those of its start and the general detector, and it is
+    recorded only when it costs no more (`assist_offered`). It steps aside for a due row
+    (YIELDS_TO) and resumes where it was."""
     payload, results, store = ctx.job.payload, ctx.results, ctx.store
     env = store.environment(int(payload["environment_id"]))
     general = results.model(int(payload["general_id"]))
