@@ -14,7 +14,7 @@ from app.server import create_app
 from app.ui.dashboard import qualification_rows
 from app.ui.suggestions import suggestion_source
 from app.datasets import environment_samples
-from app.worker.run import assist_offered, check_actions, recipe_for, run_worker
+from app.worker.run import CheckCapture, assist_offered, check_actions, recipe_for, run_worker
 from app.worker.settings import LOCAL_GENERAL, WorkerSettings
 from app.worker.training_sets import ASSIST_CHECK_MIN, ASSIST_CHECK_SHARE, assist_check_split, assist_threshold
 from app.worker.triggers import Triggers
@@ -131,7 +131,7 @@ def test_the_worker_keeps_an_assist_model_only_by_its_check_and_records_it(store
     assert set(outcome["check"]) == {"captures", "doors", "actions", "start_actions"}
     assert outcome["check"]["doors"] == sum(len(s.boxes) for s in check)
     assert outcome["check"]["start_actions"] == check_actions(general, Results(store).models(kind="general")[0].label,
-                                                              check)
+                                                              [CheckCapture.of(sample) for sample in check])
     # At least a save per capture and a drawing per door its suggestions miss.
     assert outcome["check"]["actions"] >= len(check)
     assert_kept_by_its_check(store, env, job)

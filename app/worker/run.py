@@ -26,8 +26,8 @@ Job kinds (payloads as the triggers write them):
 - `assist` {environment_id, general_id, labelled}: an assist model, the newest one (else the
   general detector) fine-tuned on every capture labelled so far, for suggestions only, kept
   only where its suggestions would cost the technician no more actions than its start's and
-  the general detector's on the newest labels, held out of its training (`assist_offered`); it steps aside for a row that falls due (YIELDS_TO) and resumes
-  after it;
+  the general detector's on the newest labels, held out of its training (`assist_offered`);
+  it steps aside for a row that falls due (YIELDS_TO) and resumes after it;
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
 """
@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Protocol
 
+import numpy as np
 import torch
 
 from app.datasets import environment_lighting, environment_samples, lighting_tags
@@ -399,18 +400,32 @@ def assist_recipe(detector: Detector, settings: WorkerSettings) -> Recipe:
     return recipe.with_(epochs=settings.assist_epochs, pseudo_share=0.0, lr_backbone=recipe.lr)
 
 
-def check_actions(detector: Detector, label: str, check: list[Sample]) -> int:
+@dataclass(frozen=True)
+class CheckCapture:
+    """A held-out capture an assist model is checked on, read once for every model it checks."""
+
+    rgb: np.ndarray
+    doors: list[Box]
+    plane: ImagePlane
+
+    @classmethod
+    def of(cls, sample: Sample) -> "CheckCapture":
+        rgb = sample.rgb()
+        doors = [Box(*box, int(status)) for box, status in zip(sample.boxes, sample.labels)]
+        return cls(rgb, doors, ImagePlane.for_image(rgb.shape[1], rgb.shape[0]))
+
+
+def check_actions(detector: Detector, label: str, check: list[CheckCapture]) -> int:
     """The technician's actions (app.ui.suggestion_costs) over the check captures had they been
     labelled with `detector`'s suggestions, shown as the labelling tab shows a model named
     `label`: from its cut (`shown_from`), near-duplicates left out."""
-    total = 0
-    for sample in check:
-        rgb = sample.rgb()
-        height, width = rgb.shape[:2]
-        found = suggestions_from(detector.predict(rgb), width, height, label, shown_from(label))
-        doors = [Box(*box, int(status)) for box, status in zip(sample.boxes, sample.labels)]
-        total += suggestion_actions([s.box for s in shown_suggestions(found, [])], doors,
-                                    ImagePlane.for_image(width, height))[0]
+    cut, total = shown_from(label), 0
+    for i in range(0, len(check), PREDICT_BATCH):
+        chunk = check[i:i + PREDICT_BATCH]
+        for capture, found in zip(chunk, detector.predict_batch([c.rgb for c in chunk], cut)):
+            height, width = capture.rgb.shape[:2]
+            shown = shown_suggestions(suggestions_from(found, width, height, label, cut), [])
+            total += suggestion_actions([s.box for s in shown], capture.doors, capture.plane)[0]
     return total
 
 
@@ -518,11 +533,13 @@ def assist_job(ctx: JobContext) -> None:
     run = json.dumps([start.id, recipe.to_dict(), ctx.settings.seed], sort_keys=True)
     workdir = store.data_dir / WORK_DIR / f"job-{ctx.job.id}-{hashlib.sha256(run.encode()).hexdigest()[:10]}"
     training, trained_on = pinned_captures(workdir, int(payload.get("labelled", 0)), training, trained_on)
-    fitted, check = assist_check_split(store, env.id, training)
+    fitted, held_out = assist_check_split(store, env.id, training)
+    check = [CheckCapture.of(sample) for sample in held_out]
     # What it must match on the check captures, counted first (seconds): the model it starts
     # from and the general detector (the same model for the first).
-    rivals = {name: model for name, model in (("start", start), ("general", general))
-              if check and (name == "start" or model.id != start.id)}
+    rivals = {"start": start, "general": general} if check else {}
+    if general.id == start.id:
+        rivals.pop("general", None)
     rival_actions = {name: check_actions(parent if model.id == start.id else load_detector(results, model),
                                          model.label, check) for name, model in rivals.items()}
     resumed = resume_point(workdir)
@@ -535,7 +552,7 @@ def assist_job(ctx: JobContext) -> None:
     offered = assist_offered(actions, *rival_actions.values())
     outcome = {"train_images": len(fitted), "started_from": start.id, "fingerprint": trained_on,
                "resumed_from": resumed, "offered": offered,
-               "check": {"captures": len(check), "doors": sum(len(s.boxes) for s in check), "actions": actions,
+               "check": {"captures": len(check), "doors": sum(len(c.doors) for c in check), "actions": actions,
                          **{f"{name}_actions": value for name, value in rival_actions.items()}}}
     with store.transaction():
         if offered:

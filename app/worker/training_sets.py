@@ -121,10 +121,11 @@ def assist_samples(store, env_id: int) -> list:
     return environment_samples(store, env_id, QUARTERS)
 
 
-# An assist model replaces the suggestions' model only where it does at least as well on
-# labels it did not train on: the newest fifth of the labelled captures, held out of its
-# training, once that is at least three (below 15 labels every label trains it). A general
-# detector that is already good in a building can lose to a few minutes of fine-tuning.
+# An assist model replaces the suggestions' model only where its suggestions cost the technician
+# no more on labels it did not train on (app.worker.run.assist_offered): the newest fifth of the
+# labelled captures, held out of its training, once that is at least three (below 15 labels
+# every label trains it). A general detector that is already good in a building can lose to a
+# few minutes of fine-tuning.
 ASSIST_CHECK_SHARE = 0.2
 ASSIST_CHECK_MIN = 3
 
