@@ -20,7 +20,6 @@ from models.classes import STATUSES, UNKNOWN_NAME, UNKNOWN_STATUS
 from models.config import ModelError
 
 
-
 @dataclass
 class Sample:
     """One labelled image. image: RGB uint8 [H, W, 3] or a file path; boxes: float32 [N, 4]
@@ -113,16 +112,39 @@ def resize_to(image: np.ndarray, boxes: np.ndarray, short: int, max_size: int) -
     return image, boxes * np.array([size[0] / w, size[1] / h] * 2, dtype=np.float32)
 
 
-def augment(image: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, scales: tuple[int, ...],
-            max_size: int, p_augment: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
-    """The paper's training augmentation (image RGB [H, W, 3], boxes [N, 4] xyxy pixels)."""
+@dataclass(frozen=True)
+class View:
+    """How the paper's augmentation shows one image: mirrored or not, and its shorter side
+    (None: as the input size made it). A training image's pixels follow from its view alone."""
+
+    flip: bool = False
+    short: "int | None" = None
+
+
+def draw_view(rng: np.random.Generator, scales: tuple[int, ...], p_augment: float = 0.5) -> View:
+    """With p 1 - `p_augment` the image as it is, else a mirror with p 0.5 and a shorter side
+    drawn from `scales`."""
     if rng.random() >= p_augment:
+        return View()
+    flip = bool(rng.random() < 0.5)
+    return View(flip, int(rng.choice(scales)))
+
+
+def apply_view(image: np.ndarray, boxes: np.ndarray, view: View, max_size: int) -> tuple[np.ndarray, np.ndarray]:
+    """The image (RGB [H, W, 3]) and its boxes ([N, 4] xyxy pixels) as `view` shows them."""
+    if view.short is None:
         return image, boxes
-    if rng.random() < 0.5:
+    if view.flip:
         w = image.shape[1]
         image = image[:, ::-1]
         boxes = np.stack([w - boxes[:, 2], boxes[:, 1], w - boxes[:, 0], boxes[:, 3]], axis=1) if len(boxes) else boxes
-    return resize_to(np.ascontiguousarray(image), boxes, int(rng.choice(scales)), max_size)
+    return resize_to(np.ascontiguousarray(image), boxes, view.short, max_size)
+
+
+def augment(image: np.ndarray, boxes: np.ndarray, rng: np.random.Generator, scales: tuple[int, ...],
+            max_size: int, p_augment: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
+    """The paper's training augmentation (image RGB [H, W, 3], boxes [N, 4] xyxy pixels)."""
+    return apply_view(image, boxes, draw_view(rng, scales, p_augment), max_size)
 
 
 def random_crop(image: np.ndarray, boxes: np.ndarray, labels: np.ndarray, rng: np.random.Generator,

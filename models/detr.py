@@ -55,12 +55,19 @@ class DETR(nn.Module):
         """x: [B, 3, H, W] normalised; mask: [B, H, W] True on padding (None = no padding)."""
         if mask is None:
             mask = torch.zeros(x.shape[0], x.shape[2], x.shape[3], dtype=torch.bool, device=x.device)
-        features, mask, pos = self.backbone(x, mask)
+        return self.decode(*self.backbone(x, mask))
+
+    def decode(self, features: Tensor, mask: Tensor, pos: Tensor | None = None) -> dict:
+        """What follows the backbone: its features [B, C, h, w], their mask [B, h, w] (True on
+        padding) and position encoding (None: from the mask) -> the outputs of `forward`.
+        Training on a fixed backbone's stored features (models/feature_cache.py) starts here."""
+        if pos is None:
+            pos = self.backbone[1](mask).to(features.dtype)
         groups = self.num_groups if self.training else 1
         queries = self.query_embed.weight[: self.num_queries * groups]
         src = self.input_proj(features)
         hs, anchor_boxes, memory = self.transformer(src, mask, queries, pos,
-                                                    group_mask(self.num_queries, groups, x.device))
+                                                    group_mask(self.num_queries, groups, features.device))
         logits = self.class_embed(hs)
         boxes = anchor_boxes if anchor_boxes is not None else self.bbox_embed(hs).sigmoid()
         out = {"pred_logits": logits[-1], "pred_boxes": boxes[-1]}

@@ -140,8 +140,11 @@ LITE0_GENERAL = SMALL_GENERAL_REAL_FINETUNE.with_(
 LITE0_QUALIFIED = SMALL_QUALIFIED.with_(name="lite0-qd", frozen_stride=8)
 
 # `mnv2-oid` (the Open Images MobileNetV2) is trained as `lite0` is: the same stages and rates.
+# Its fine-tune on one building freezes the whole backbone, so it trains on each view's stored
+# features (models/feature_cache.py): on a fresh building a quarter of the time of the backbone
+# trained past stride 8, for 1.2 points of standard AP (the mnv2-oid card, "Qualification").
 MNV2_OID_GENERAL = LITE0_GENERAL.with_(name="mnv2-oid-gd")
-MNV2_OID_QUALIFIED = LITE0_QUALIFIED.with_(name="mnv2-oid-qd")
+MNV2_OID_QUALIFIED = LITE0_QUALIFIED.with_(name="mnv2-oid-qd", frozen_stride=32)
 
 # The five stages that made the shipped general detector (models/weights/README.md), each a
 # `train-general --recipe NAME`: renders alone first (the transformer from `small`, the backbone

@@ -29,6 +29,7 @@ from models.criterion import build_criterion
 from models.data import Sample, augment, camera_effects, collate, normalise, random_crop, resize_to, target
 from models.detector import Detector
 from models.device import autocast, loader_workers, resolve_device, to_device
+from models.feature_cache import FeatureCache, caches_features
 from models.recipes import Recipe
 from vocabulary import IOU, RHO_C
 
@@ -109,6 +110,20 @@ class EpochBatches(torch.utils.data.Dataset):
         b = self.first + k
         rng = np.random.default_rng([self.seed, self.epoch, b])
         return make_batch([self.pool[i] for i in self.batches[b]], self.recipe, rng, self.config)
+
+
+def epoch_inputs(pool: list[Sample], batches: list[np.ndarray], first: int, recipe: Recipe, seed: int, epoch: int,
+                 config: DetrConfig, device: torch.device, cache: "FeatureCache | None"):
+    """The epoch's batches from step `first` on, as (x, mask, targets): x the images [B, 3, H, W],
+    or with a cache the backbone's features [B, C, h, w] (DETR.decode's input); the same views
+    either way, drawn from (seed, epoch, step)."""
+    if cache is not None:
+        for b in range(first, len(batches)):
+            yield cache.batch(batches[b], np.random.default_rng([seed, epoch, b]), device)
+        return
+    ready = EpochBatches(pool, batches, first, recipe, seed, epoch, config)
+    yield from torch.utils.data.DataLoader(ready, batch_size=None, shuffle=False, num_workers=loader_workers(device),
+                                           pin_memory=device.type == "cuda", persistent_workers=False)
 
 
 @torch.no_grad()
@@ -296,16 +311,15 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, mixe
         checkpoint.save_file(last, checkpoint.checkpoint_payload(
             model.state_dict(), cfg.to_dict(), detector.meta, train_state))
 
+    # A backbone that does not train gives each view of an image the same features every epoch.
+    cache = FeatureCache(model, pool, cfg, recipe) if caches_features(model, recipe) else None
     # eta stays defined when a run resumes right at an epoch's end (a stop on its last step).
     started, steps_this_run, eta = time.monotonic(), 0, 0.0
     while epoch < recipe.epochs:
         batches = epoch_batches(len(samples), mixed_doors, recipe, seed, epoch, mixed_open)
         model.train()
-        ready = EpochBatches(pool, batches, done_in_epoch, recipe, seed, epoch, cfg)
-        workers = loader_workers(device)
-        loader = torch.utils.data.DataLoader(ready, batch_size=None, shuffle=False, num_workers=workers,
-                                             pin_memory=device.type == "cuda", persistent_workers=False)
-        for b, (x, mask, targets) in enumerate(loader, start=done_in_epoch):
+        inputs = epoch_inputs(pool, batches, done_in_epoch, recipe, seed, epoch, cfg, device, cache)
+        for b, (x, mask, targets) in enumerate(inputs, start=done_in_epoch):
             step = epoch * steps_per_epoch + b
             torch.manual_seed(hash((seed, epoch, b)) % (2 ** 31))  # dropout, reproducible on resume
             x, mask = x.to(device, non_blocking=True), mask.to(device, non_blocking=True)
@@ -315,7 +329,7 @@ def _train(detector, samples, recipe, workdir, callback, seed, val_samples, mixe
             for group, base in zip(optimizer.param_groups, (recipe.lr, recipe.lr_backbone)):
                 group["lr"] = base * factor
             with autocast(device):
-                outputs = model(x, mask)
+                outputs = model(x, mask) if cache is None else model.decode(x, mask)
             # The losses and the matching in float32, whatever precision the forward pass ran in.
             losses = criterion(_float(outputs), targets)
             optimizer.zero_grad(set_to_none=True)
