@@ -14,7 +14,8 @@ from app.server import create_app
 from app.ui.dashboard import qualification_rows
 from app.ui.suggestions import suggestion_source
 from app.datasets import environment_samples
-from app.worker.run import CheckCapture, assist_offered, check_actions, recipe_for, run_worker
+from app.worker.run import (ASSIST_FROZEN_STRIDE, ASSIST_START_SLACK, CheckCapture, assist_offered, assist_recipe,
+                            check_actions, recipe_for, run_worker)
 from app.worker.settings import LOCAL_GENERAL, WorkerSettings
 from app.worker.training_sets import ASSIST_CHECK_MIN, ASSIST_CHECK_SHARE, assist_check_split, assist_threshold
 from app.worker.triggers import Triggers
@@ -110,9 +111,26 @@ def test_an_assist_model_is_checked_on_the_newest_labels_it_did_not_train_on(sto
         == {c.id for c in order[16:20]}  # an edit later keeps when a capture was first labelled
 
 
+def test_an_assist_model_trains_its_backbone_past_stride_8_whatever_the_qualified_recipe_freezes():
+    settings = WorkerSettings()
+    for config, qualified_stride in (("mnv2-oid", 32), ("small", 4)):
+        detector = Detector.build(config)
+        qualified, assist = recipe_for(detector, settings), assist_recipe(detector, settings)
+        assert qualified.frozen_stride == qualified_stride
+        assert assist.frozen_stride == min(qualified_stride, ASSIST_FROZEN_STRIDE)
+        assert assist.lr_backbone == assist.lr and assist.epochs == settings.assist_epochs
+        assert assist.pseudo_share == 0
+
+
 def test_an_assist_model_is_offered_only_when_its_suggestions_cost_no_more_actions():
-    assert assist_offered(3, 5) and assist_offered(3, 3) and not assist_offered(3, 5, 2)  # each rival
-    assert assist_offered(None) and assist_offered(2, None)  # no check captures: nothing to judge by
+    assert assist_offered(3, general=3) and not assist_offered(4, general=3)  # the GD: matched outright
+    assert assist_offered(3, start=5, general=5) and not assist_offered(3, start=5, general=2)  # each rival
+    # Against the assist model it started from, only a clear loss: more than ASSIST_START_SLACK.
+    slack = 1 + ASSIST_START_SLACK
+    assert assist_offered(int(30 * slack), start=30, general=99)
+    assert not assist_offered(int(30 * slack) + 1, start=30, general=99)
+    assert not assist_offered(6, start=5) and assist_offered(5, start=5)  # a tenth of 5 is no action
+    assert assist_offered(None) and assist_offered(2)  # no check captures, no rival: nothing to judge by
 
 
 @pytest.mark.slow
@@ -128,9 +146,9 @@ def test_the_worker_keeps_an_assist_model_only_by_its_check_and_records_it(store
     # The first starts from the general detector: its figure is its real score on the three held-out labels.
     _, check = assist_check_split(store, env.id, environment_samples(store, env.id, QUARTERS))
     general = Detector.load(store.data_dir / LOCAL_GENERAL)
-    assert set(outcome["check"]) == {"captures", "doors", "actions", "start_actions"}
+    assert set(outcome["check"]) == {"captures", "doors", "actions", "general_actions"}
     assert outcome["check"]["doors"] == sum(len(s.boxes) for s in check)
-    assert outcome["check"]["start_actions"] == check_actions(general, Results(store).models(kind="general")[0].label,
+    assert outcome["check"]["general_actions"] == check_actions(general, Results(store).models(kind="general")[0].label,
                                                               [CheckCapture.of(sample) for sample in check])
     # At least a save per capture and a drawing per door its suggestions miss.
     assert outcome["check"]["actions"] >= len(check)
@@ -142,17 +160,19 @@ def test_the_worker_keeps_an_assist_model_only_by_its_check_and_records_it(store
     run_worker(store.data_dir, threads=1, exit_when_idle=True)
     second = next(j for j in JobQueue(store).jobs(kind="assist", states=["done"]) if j.id != job.id)
     assert second.result["check"]["captures"] == 4 and second.result["train_images"] == 16
-    from_first = job.result["offered"]  # then the second starts from it, and must match the GD too
+    from_first = job.result["offered"]  # then the second starts from it, and is checked against both
     assert (second.result["started_from"] == job.result.get("model_id")) is from_first
-    assert ("general_actions" in second.result["check"]) is from_first
+    assert ("start_actions" in second.result["check"]) is from_first and "general_actions" in second.result["check"]
     assert_kept_by_its_check(store, env, second)
 
 
 def assert_kept_by_its_check(store, env, job) -> None:
     """The assist job's model is recorded (and its file kept) exactly when its suggestions would
-    cost no more actions on the check captures than each rival's."""
+    cost no more actions on the check captures than the general detector's, and at most
+    ASSIST_START_SLACK more than those of the assist model it started from."""
     check = job.result["check"]
-    offered = all(check["actions"] <= value for key, value in check.items() if key.endswith("_actions"))
+    offered = check["actions"] <= check["general_actions"] and (
+        "start_actions" not in check or check["actions"] <= check["start_actions"] * (1 + ASSIST_START_SLACK))
     assert job.result["offered"] is offered
     kept = [m.job_id for m in Results(store).models(environment_id=env.id, kind="assist")]
     assert (job.id in kept) is offered and (job.result.get("model_id") is not None) is offered

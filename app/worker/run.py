@@ -25,8 +25,9 @@ Job kinds (payloads as the triggers write them):
 - `deploy`: the same at fraction 100 (QD100, all quarters: no honest test set);
 - `assist` {environment_id, general_id, labelled}: an assist model, the newest one (else the
   general detector) fine-tuned on every capture labelled so far, for suggestions only, kept
-  only where its suggestions would cost the technician no more actions than its start's and
-  the general detector's on the newest labels, held out of its training (`assist_offered`);
+  only where its suggestions would cost the technician no more actions than the general
+  detector's, and not clearly more than its start's, on the newest labels, held out of its
+  training (`assist_offered`);
   it steps aside for a row that falls due (YIELDS_TO) and resumes after it;
 - `prelabel` {environment_id, model_id}: the model's detections on unlabelled captures, stored
   as suggestions for the UI.
@@ -391,13 +392,20 @@ def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
     return Recipe.from_dict({**qualified_recipe(detector.config).to_dict(), **settings.qualified_recipe})
 
 
+# The backbone's layers past this stride train in an assist model, whatever the qualified recipe
+# freezes (`mnv2-oid-qd` freezes them all).
+ASSIST_FROZEN_STRIDE = 8
+
+
 def assist_recipe(detector: Detector, settings: WorkerSettings) -> Recipe:
     """An assist model's recipe: the qualified one for the settings' `assist_epochs`, without
     pseudo-labels (a teacher and a student would double the minutes it must be quick in), and
-    the backbone learning at the rate of the rest: a general detector that is weak in a building
-    is weak first in its features, and an assist model has a few minutes to mend them."""
+    the backbone past stride 8 learning at the rate of the rest: a general detector that is weak
+    in a building is weak first in its features, and an assist model has a few minutes to mend
+    them."""
     recipe = recipe_for(detector, settings)
-    return recipe.with_(epochs=settings.assist_epochs, pseudo_share=0.0, lr_backbone=recipe.lr)
+    return recipe.with_(epochs=settings.assist_epochs, pseudo_share=0.0, lr_backbone=recipe.lr,
+                        frozen_stride=min(recipe.frozen_stride, ASSIST_FROZEN_STRIDE))
 
 
 @dataclass(frozen=True)
@@ -429,12 +437,24 @@ def check_actions(detector: Detector, label: str, check: list[CheckCapture]) -> 
     return total
 
 
-def assist_offered(actions: int | None, *rivals: int | None) -> bool:
+# A new assist model has trained on more of this building's labels than the assist model it
+# started from, and a few actions over a few dozen check captures are noise (with a weak
+# general detector, four assist models in ten lost to their start by 1 to 8 actions), so only a
+# clear loss turns it down: more than a tenth more actions. The general detector, trained elsewhere, it
+# must match outright, so a chain of assist models cannot drift below it.
+ASSIST_START_SLACK = 0.1
+
+
+def assist_offered(actions: int | None, start: int | None = None, general: int | None = None) -> bool:
     """Whether an assist model whose suggestions cost `actions` on the check captures (labels
-    none of them trained on) becomes the suggestions' source: no more than each rival's (the
-    model it started from, and the general detector). With no check captures there is nothing
-    to judge by: it does."""
-    return actions is None or all(rival is None or actions <= rival for rival in rivals)
+    none of them trained on) becomes the suggestions' source: at most ASSIST_START_SLACK more
+    than the assist model it started from (`start`, None when it started from the general
+    detector) and no more than the general detector (`general`). With no check captures there
+    is nothing to judge by: it does."""
+    if actions is None:
+        return True
+    return ((start is None or actions <= start * (1 + ASSIST_START_SLACK))
+            and (general is None or actions <= general))
 
 
 # --- job kinds ----------------------------------------------------------------------------------
@@ -515,8 +535,9 @@ def assist_job(ctx: JobContext) -> None:
     """An assist model: the newest one (else the general detector) fine-tuned for the settings'
     `assist_epochs` on every capture labelled when it started but the newest fifth, for
     suggestions only: no evaluation, no row. On that fifth its suggestions are charged the
-    technician's actions against those of its start and the general detector, and it is
-    recorded only when it costs no more (`assist_offered`). It steps aside for a due row
+    technician's actions against those of the general detector and of the assist model it
+    started from, and it is recorded only when it costs no more than the first and not clearly
+    more than the second (`assist_offered`). It steps aside for a due row
     (YIELDS_TO) and resumes where it was."""
     payload, results, store = ctx.job.payload, ctx.results, ctx.store
     env = store.environment(int(payload["environment_id"]))
@@ -535,11 +556,11 @@ def assist_job(ctx: JobContext) -> None:
     training, trained_on = pinned_captures(workdir, int(payload.get("labelled", 0)), training, trained_on)
     fitted, held_out = assist_check_split(store, env.id, training)
     check = [CheckCapture.of(sample) for sample in held_out]
-    # What it must match on the check captures, counted first (seconds): the model it starts
-    # from and the general detector (the same model for the first).
-    rivals = {"start": start, "general": general} if check else {}
-    if general.id == start.id:
-        rivals.pop("general", None)
+    # What it must match on the check captures, counted first (seconds): the general detector,
+    # and the assist model it starts from, if it does.
+    rivals = {}
+    if check:
+        rivals = {"general": general} if start.id == general.id else {"start": start, "general": general}
     rival_actions = {name: check_actions(parent if model.id == start.id else load_detector(results, model),
                                          model.label, check) for name, model in rivals.items()}
     resumed = resume_point(workdir)
@@ -549,7 +570,7 @@ def assist_job(ctx: JobContext) -> None:
                         "fingerprint": trained_on})
     ctx.compute.qualify(work, ctx.report_step, ctx.check)
     actions = check_actions(Detector.load(path), ASSIST_NAME, check) if check else None
-    offered = assist_offered(actions, *rival_actions.values())
+    offered = assist_offered(actions, rival_actions.get("start"), rival_actions.get("general"))
     outcome = {"train_images": len(fitted), "started_from": start.id, "fingerprint": trained_on,
                "resumed_from": resumed, "offered": offered,
                "check": {"captures": len(check), "doors": sum(len(c.doors) for c in check), "actions": actions,

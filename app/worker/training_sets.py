@@ -122,7 +122,8 @@ def assist_samples(store, env_id: int) -> list:
 
 
 # An assist model replaces the suggestions' model only where its suggestions cost the technician
-# no more on labels it did not train on (app.worker.run.assist_offered): the newest fifth of the
+# no more than the general detector's, and not clearly more than its start's, on labels it did
+# not train on (app.worker.run.assist_offered): the newest fifth of the
 # labelled captures, held out of its training, once that is at least three (below 15 labels
 # every label trains it). A general detector that is already good in a building can lose to a
 # few minutes of fine-tuning.
