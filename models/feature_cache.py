@@ -4,7 +4,7 @@ When a recipe freezes the whole backbone (`frozen_stride` 32) and the backbone h
 changes with training mode (its BatchNorm frozen or folded, no dropout), its output for an image
 depends only on the image's view (models.data.View: mirrored or not, which shorter side): the
 paper's augmentation gives each image at most 1 + 2 x len(scales) of them. So a fine-tune of
-forty epochs runs the backbone's forward pass about a dozen times per image instead of forty,
+forty epochs runs the backbone's forward pass about ten times per image instead of forty,
 and never its backward pass. On a CPU that is most of a step's time for a pretrained backbone.
 
 Each view's features are computed on the image alone, as the robot runs it (a batch pads the
@@ -24,7 +24,7 @@ from models.config import DetrConfig
 from models.data import Sample, View, apply_view, draw_view, normalise, resize_to, target
 from models.recipes import Recipe
 
-MAX_BYTES = 2 * 1024 ** 3  # some 4,000 views of a 1280-channel stride-32 backbone at 240 x 320
+MAX_BYTES = 2 * 1024 ** 3  # some 7,500 views of a 1280-channel stride-32 backbone (650 images)
 
 
 def caches_features(model: nn.Module, recipe: Recipe) -> bool:

@@ -140,11 +140,13 @@ LITE0_GENERAL = SMALL_GENERAL_REAL_FINETUNE.with_(
 LITE0_QUALIFIED = SMALL_QUALIFIED.with_(name="lite0-qd", frozen_stride=8)
 
 # `mnv2-oid` (the Open Images MobileNetV2) is trained as `lite0` is: the same stages and rates.
-# Its fine-tune on one building freezes the whole backbone, so it trains on each view's stored
-# features (models/feature_cache.py): on a fresh building a quarter of the time of the backbone
-# trained past stride 8, for 1.2 points of standard AP (the mnv2-oid card, "Qualification").
 MNV2_OID_GENERAL = LITE0_GENERAL.with_(name="mnv2-oid-gd")
-MNV2_OID_QUALIFIED = LITE0_QUALIFIED.with_(name="mnv2-oid-qd", frozen_stride=32)
+MNV2_OID_QUALIFIED = LITE0_QUALIFIED.with_(name="mnv2-oid-qd")
+# Its quick fine-tune (`--recipe mnv2-oid-qd-frozen`, or the worker's qualified_recipe
+# {"frozen_stride": 32}): the whole backbone frozen, so it trains on each view's stored features
+# (models/feature_cache.py), a quarter of the default's time on two fresh buildings for 1.2 and
+# 2.7 points of standard AP (the mnv2-oid card, "Qualification"): not the default.
+MNV2_OID_QUALIFIED_FROZEN = MNV2_OID_QUALIFIED.with_(name="mnv2-oid-qd-frozen", frozen_stride=32)
 
 # The five stages that made the shipped general detector (models/weights/README.md), each a
 # `train-general --recipe NAME`: renders alone first (the transformer from `small`, the backbone
@@ -179,7 +181,8 @@ RECIPES: dict[str, tuple[Recipe, Recipe]] = {
 # Every recipe by its name, for `--recipe NAME`: each configuration's pair, and the stages
 # that no configuration uses by default.
 NAMED: dict[str, Recipe] = {r.name: r for r in (*(r for pair in RECIPES.values() for r in pair),
-                                                SMALL_GENERAL_REAL_FINETUNE, *MNV2_OID_STAGES)}
+                                                SMALL_GENERAL_REAL_FINETUNE, *MNV2_OID_STAGES,
+                                                MNV2_OID_QUALIFIED_FROZEN)}
 
 
 def named_recipe(name: str) -> Recipe:

@@ -112,8 +112,9 @@ def test_an_assist_model_is_checked_on_the_newest_labels_it_did_not_train_on(sto
 
 
 def test_an_assist_model_trains_its_backbone_past_stride_8_whatever_the_qualified_recipe_freezes():
-    settings = WorkerSettings()
-    for config, qualified_stride in (("mnv2-oid", 32), ("small", 4)):
+    frozen = WorkerSettings(qualified_recipe={"frozen_stride": 32})  # the quick mnv2-oid-qd-frozen
+    for config, settings, qualified_stride in (("mnv2-oid", frozen, 32), ("mnv2-oid", WorkerSettings(), 8),
+                                               ("small", WorkerSettings(), 4)):
         detector = Detector.build(config)
         qualified, assist = recipe_for(detector, settings), assist_recipe(detector, settings)
         assert qualified.frozen_stride == qualified_stride

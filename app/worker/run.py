@@ -393,7 +393,7 @@ def recipe_for(detector: Detector, settings: WorkerSettings) -> Recipe:
 
 
 # The backbone's layers past this stride train in an assist model, whatever the qualified recipe
-# freezes (`mnv2-oid-qd` freezes them all).
+# freezes (`mnv2-oid-qd-frozen` freezes them all).
 ASSIST_FROZEN_STRIDE = 8
 
 
