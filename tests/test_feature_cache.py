@@ -147,3 +147,13 @@ def test_a_view_is_what_augment_draws(view):
         assert np.array_equal(image, want_image) and np.allclose(boxes, want_boxes)
         return
     pytest.fail(f"no seed under 30 draws {view}")
+
+
+def test_the_quick_mnv2_oid_fine_tune_trains_on_stored_features_and_the_default_does_not():
+    from models.backbone import freeze_up_to_stride
+    from models.recipes import named_recipe
+
+    for recipe, stored in ((named_recipe("mnv2-oid-qd-frozen"), True), (qualified_recipe("mnv2-oid"), False)):
+        d = detector()
+        freeze_up_to_stride(d.model.backbone[0], recipe.frozen_stride)
+        assert caches_features(d.model, recipe) is stored
