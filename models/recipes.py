@@ -144,8 +144,8 @@ MNV2_OID_GENERAL = LITE0_GENERAL.with_(name="mnv2-oid-gd")
 MNV2_OID_QUALIFIED = LITE0_QUALIFIED.with_(name="mnv2-oid-qd")
 # Its quick fine-tune (`--recipe mnv2-oid-qd-frozen`, or the worker's qualified_recipe
 # {"frozen_stride": 32}): the whole backbone frozen, so it trains on each view's stored features
-# (models/feature_cache.py), a quarter of the default's time on two fresh buildings for 1.2 and
-# 2.7 points of standard AP (the mnv2-oid card, "Qualification"): not the default.
+# (models/feature_cache.py): a quarter of the default's time on a fresh building, for 1.2 and
+# 2.7 points of standard AP on two (the mnv2-oid card, "Qualification"): not the default.
 MNV2_OID_QUALIFIED_FROZEN = MNV2_OID_QUALIFIED.with_(name="mnv2-oid-qd-frozen", frozen_stride=32)
 
 # The five stages that made the shipped general detector (models/weights/README.md), each a

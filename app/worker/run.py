@@ -439,9 +439,9 @@ def check_actions(detector: Detector, label: str, check: list[CheckCapture]) -> 
 
 # A new assist model has trained on more of this building's labels than the assist model it
 # started from, and a few actions over a few dozen check captures are noise (with a weak
-# general detector, four assist models in ten lost to their start by 1 to 8 actions), so only a
-# clear loss turns it down: more than a tenth more actions. The general detector, trained elsewhere, it
-# must match outright, so a chain of assist models cannot drift below it.
+# general detector, four assist models in ten lost to their start by 1 to 8 actions), so only
+# a clear loss turns it down: more than a tenth more actions. The general detector, trained
+# elsewhere, it must match outright, so a chain of assist models cannot drift below it.
 ASSIST_START_SLACK = 0.1
 
 
