@@ -204,10 +204,11 @@ def normalise(image: np.ndarray, mean_std: tuple) -> Tensor:
 
 
 def collate(images: list[Tensor]) -> tuple[Tensor, Tensor]:
-    """Pad [3, H_i, W_i] images to one batch -> x [B, 3, H, W], mask [B, H, W] (True = padding)."""
+    """Pad [C, H_i, W_i] images (or feature maps) to one batch -> x [B, C, H, W] (zero where
+    padded), mask [B, H, W] (True = padding)."""
     h = max(i.shape[1] for i in images)
     w = max(i.shape[2] for i in images)
-    x = torch.zeros(len(images), 3, h, w)
+    x = torch.zeros(len(images), images[0].shape[0], h, w)
     mask = torch.ones(len(images), h, w, dtype=torch.bool)
     for b, image in enumerate(images):
         x[b, :, : image.shape[1], : image.shape[2]] = image

@@ -21,7 +21,7 @@ import torch
 from torch import Tensor, nn
 
 from models.config import DetrConfig
-from models.data import Sample, View, apply_view, draw_view, normalise, resize_to, target
+from models.data import Sample, View, apply_view, collate, draw_view, normalise, resize_to, target
 from models.recipes import Recipe
 
 MAX_BYTES = 2 * 1024 ** 3  # some 7,500 views of a 1280-channel stride-32 backbone (650 images)
@@ -75,12 +75,5 @@ class FeatureCache:
         [B, C, h, w] (float32, zero where padded), mask [B, h, w] (True = padding), targets."""
         entries = [self.view(int(i), draw_view(rng, self.recipe.scales, self.recipe.p_augment), device)
                    for i in indices]
-        channels = entries[0][0].shape[0]
-        h = max(f.shape[1] for f, _ in entries)
-        w = max(f.shape[2] for f, _ in entries)
-        features = torch.zeros(len(entries), channels, h, w)
-        mask = torch.ones(len(entries), h, w, dtype=torch.bool)
-        for b, (feature, _) in enumerate(entries):
-            features[b, :, : feature.shape[1], : feature.shape[2]] = feature.float()
-            mask[b, : feature.shape[1], : feature.shape[2]] = False
+        features, mask = collate([feature.float() for feature, _ in entries])
         return features.to(device), mask.to(device), [t for _, t in entries]
