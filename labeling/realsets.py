@@ -10,15 +10,17 @@ docs/real-photos.md): an open door's box is its doorway, frame included, united 
 renders and photos learns one rule. `write_real_sets` turns the folder into two COCO folders:
 
     OUT/val/    room-door photos of the validation split whose every door has a status:
-                categories closed and open; never for training
+                categories closed and open
+    OUT/val-a/, OUT/val-b/  its two halves (`half_of`): the shipped general detector's last
+                pass trained on val-a as well, so val-b is the real set held out from it
     OUT/train/  the other room-door photos (doors with a status as closed / open, the rest as
                 `door`, a door of unknown status) and every photo with no room door (cabinets,
                 refrigerators and handles only: hard negatives)
     OUT/backgrounds/  the photos with no room door, as plain files: door-free textures and
                 backgrounds for `doorqual simulate --randomise --photos`
 
-The split is a fixed rule on the file name (`split_of`), so it never depends on the order or
-number of files; the photos of one MCIndoor series stay on one side.
+The split is a fixed rule on the file name (`split_of`, `half_of`), so it never depends on the
+order or number of files; the photos of one MCIndoor series stay on one side.
 """
 from __future__ import annotations
 
@@ -50,6 +52,7 @@ CATEGORIES = [{"id": 0, "name": "closed", "supercategory": "door"},
 CATEGORY_ID = {"closed": 0, "open": 1, "unknown": 2}
 OPEN_IMAGES_NAME = re.compile(r"[0-9a-f]{16}")
 VALIDATION_SERIES = ("DOR_S3_",)   # MCIndoor series held out whole
+HALVES = ("val-a", "val-b")
 
 
 @dataclass(frozen=True)
@@ -71,6 +74,15 @@ def split_of(name: str) -> str:
     if not OPEN_IMAGES_NAME.fullmatch(name):
         return "train"
     return "val" if int(hashlib.sha256(name.encode()).hexdigest(), 16) % 2 == 0 else "train"
+
+
+def half_of(name: str) -> str:
+    """"val-a" or "val-b" for the name of a validation photo: the Open Images photos by the
+    SHA-256 of the name (0 mod 4 to val-a, 2 mod 4 to val-b: `split_of` sends the even ones to
+    validation), the MCIndoor series whole to val-b."""
+    if name.startswith(VALIDATION_SERIES):
+        return HALVES[1]
+    return HALVES[0] if int(hashlib.sha256(name.encode()).hexdigest(), 16) % 4 == 0 else HALVES[1]
 
 
 def read_doordetect(folder: "str | Path") -> list[RealImage]:
@@ -213,7 +225,8 @@ def write_coco(folder: Path, entries: list[tuple[RealImage, list[tuple[tuple[flo
 
 def write_real_sets(source: "str | Path", out: "str | Path", status_file: "str | Path" = STATUS_FILE,
                     doorway_file: "str | Path | None" = DOORWAY_FILE) -> dict:
-    """DoorDetect folder -> OUT/val and OUT/train COCO folders (module docstring); -> counts.
+    """DoorDetect folder -> OUT/val (and its halves) and OUT/train COCO folders (module
+    docstring); -> counts.
     doorway_file None: open doors keep DoorDetect's leaf boxes."""
     out = Path(out)
     if out.exists() and any(out.iterdir()):
@@ -234,7 +247,11 @@ def write_real_sets(source: "str | Path", out: "str | Path", status_file: "str |
                 left_out += 1   # a door nobody could read: out of both sets
             continue
         train.append((image, [(box, label if label in ("closed", "open") else "unknown") for box, label in doors]))
-    return {"val": write_coco(out / "val", val, "DoorDetect validation split, statuses labelled by doorqual"),
+    counts = {"val": write_coco(out / "val", val, "DoorDetect validation split, statuses labelled by doorqual")}
+    for half in HALVES:
+        counts[half] = write_coco(out / half, [entry for entry in val if half_of(entry[0].name) == half],
+                                  f"DoorDetect validation split, half {half[-1]}, statuses labelled by doorqual")
+    return {**counts,
             "train": write_coco(out / "train", train, "DoorDetect training split"),
             "val_images_left_out": left_out,
             "backgrounds": sum(1 for _ in (out / "backgrounds").iterdir())}

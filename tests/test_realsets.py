@@ -13,7 +13,7 @@ from PIL import Image
 from app.cli import main
 from labeling import LabelError
 from labeling.realsets import (DOORWAY_COLUMNS, DOORWAY_FILE, STATUS_FILE, STATUS_VALUES, read_doorways,
-                               read_statuses, split_of, write_real_sets)
+                               half_of, read_statuses, split_of, write_real_sets)
 
 VAL_NAME, TRAIN_NAME = "0000000000000002", "0000000000000000"   # split by their SHA-256
 
@@ -55,6 +55,24 @@ def val_boxes(out: Path) -> list[tuple[int, list[float]]]:
 def test_split_is_a_rule_on_the_name():
     assert split_of(VAL_NAME) == "val" and split_of(TRAIN_NAME) == "train"
     assert split_of("DOR_S3_18") == "val" and split_of("DOR_S1_100") == "train" and split_of("images3") == "train"
+
+
+def test_validation_halves_are_a_rule_on_the_name_and_together_the_validation_set(tmp_path):
+    assert half_of(VAL_NAME) == "val-a" and half_of("0000000000000001") == "val-b"   # SHA-256 0 and 2 mod 4
+    assert half_of("DOR_S3_18") == "val-b"                                          # a series stays whole
+    source = doordetect(tmp_path / "dd")
+    (source / "labels" / "0000000000000001.txt").write_text("0 0.5 0.5 0.3 0.9\n")
+    Image.fromarray(np.zeros((60, 80, 3), np.uint8)).save(source / "images" / "0000000000000001.jpg")
+    labels = statuses(tmp_path / "s.csv", [(VAL_NAME, 0, "open", "open", "open"), (VAL_NAME, 1, "closed", "closed", ""),
+                                           ("0000000000000001", 0, "closed", "closed", "")])
+    counts = write_real_sets(source, tmp_path / "out", labels)
+    assert counts["val"]["images"] == 2 and counts["val-a"]["images"] == counts["val-b"]["images"] == 1
+    names = {half: [i["file_name"] for i in json.loads((tmp_path / "out" / half / "annotations.json").read_text())["images"]]
+             for half in ("val", "val-a", "val-b")}
+    assert names["val-a"] == [f"images/{VAL_NAME}.jpg"] and names["val-b"] == ["images/0000000000000001.jpg"]
+    assert sorted(names["val-a"] + names["val-b"]) == sorted(names["val"])
+    assert counts["val-a"]["doors"] + counts["val-b"]["doors"] == counts["val"]["doors"] == 3
+    assert (tmp_path / "out" / "val-b" / names["val-b"][0]).is_file()
 
 
 def test_val_has_statuses_train_has_the_rest_and_backgrounds_no_doors(tmp_path):

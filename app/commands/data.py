@@ -154,6 +154,8 @@ def prepare_real_command(args) -> None:
         counts["sheet"] = str(status_sheet(Path(args.out) / "val", Path(args.out) / "val-sheet.png"))
     val, train = counts["val"], counts["train"]
     emit(args, counts, f"{args.out}/val: {val['images']} photos, {val['closed']} closed and {val['open']} open doors "
-                       f"({counts['val_images_left_out']} photos with a door of unreadable status left out)\n"
+                       f"({counts['val_images_left_out']} photos with a door of unreadable status left out), "
+                       f"in halves val-a ({counts['val-a']['images']}) and val-b ({counts['val-b']['images']}; "
+                       "held out from the shipped general detector)\n"
                        f"{args.out}/train: {train['images']} photos, {train['doors']} doors "
                        f"({train['closed']} closed, {train['open']} open, {train['unknown']} without a status)")
