@@ -61,7 +61,8 @@ def register(subparsers, common: argparse.ArgumentParser) -> None:
     real = subparsers.add_parser("prepare-real", parents=[common],
                                  help="real photo sets (val with statuses, train) from the DoorDetect data set")
     real.add_argument("source", metavar="DOORDETECT", help="the DoorDetect folder (classes.txt, images/, labels/)")
-    real.add_argument("--out", required=True, metavar="DIR", help="a new or empty folder for val/ and train/")
+    real.add_argument("--out", required=True, metavar="DIR",
+                      help="a new or empty folder for val/ (and its halves val-a/, val-b/), train/ and backgrounds/")
     real.add_argument("--statuses", metavar="CSV", default=None,
                       help="door statuses (columns image,door,status,first,second; default: the ones "
                            "doorqual ships, labelled for DoorDetect)")
