@@ -7,7 +7,7 @@ status, and it boxes an open door by its leaf. `STATUS_FILE` holds the statuses 
 labelled for its room doors and `DOORWAY_FILE` the doorways of its open doors (how: see
 docs/real-photos.md): an open door's box is its doorway, frame included, united with its leaf
 (or the leaves of a double door, one box), as the simulator boxes it, so a detector trained on
-renders and photos learns one rule. `write_real_sets` turns the folder into two COCO folders:
+renders and photos learns one rule. `write_real_sets` turns the folder into COCO folders:
 
     OUT/val/    room-door photos of the validation split whose every door has a status:
                 categories closed and open

@@ -156,7 +156,7 @@ MNV2_OID_QUALIFIED_FROZEN = MNV2_OID_QUALIFIED.with_(name="mnv2-oid-qd-frozen", 
 # then one with half of the real door photos showing an open door (they are one in six of the
 # real doors); then the same at a quarter of the rates, a polish; then the polish once more with
 # half of the real validation photos (`prepare-real`'s val-a) among the real ones, which took the
-# held-out half's four APs up 1.5 to 4.7 points (the mnv2-oid card, "More real photos").
+# held-out half's four APs up 2.1 to 4.7 points (the mnv2-oid card, "More real photos").
 MNV2_OID_RENDERS = MNV2_OID_GENERAL.with_(name="mnv2-oid-gd-renders", epochs=5, mixed_share=0.0)
 MNV2_OID_REAL = MNV2_OID_GENERAL.with_(name="mnv2-oid-gd-real", epochs=2, lr_backbone=2e-4)
 MNV2_OID_REAL_QUARTER = MNV2_OID_REAL.with_(name="mnv2-oid-gd-real-quarter", epochs=1, mixed_share=0.25)
