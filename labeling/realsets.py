@@ -66,6 +66,11 @@ class RealImage:
     doors: tuple[tuple[float, float, float, float], ...]
 
 
+def _name_hash(name: str) -> int:
+    """The SHA-256 of an image name as a number: what the split and its halves are drawn by."""
+    return int(hashlib.sha256(name.encode()).hexdigest(), 16)
+
+
 def split_of(name: str) -> str:
     """"val" or "train" for an image name (its stem): half of the Open Images photos by the
     SHA-256 of the name, MCIndoor series S3 whole to validation, everything else to training."""
@@ -73,7 +78,7 @@ def split_of(name: str) -> str:
         return "val"
     if not OPEN_IMAGES_NAME.fullmatch(name):
         return "train"
-    return "val" if int(hashlib.sha256(name.encode()).hexdigest(), 16) % 2 == 0 else "train"
+    return "val" if _name_hash(name) % 2 == 0 else "train"
 
 
 def half_of(name: str) -> str:
@@ -82,7 +87,7 @@ def half_of(name: str) -> str:
     validation), the MCIndoor series whole to val-b."""
     if name.startswith(VALIDATION_SERIES):
         return HALVES[1]
-    return HALVES[0] if int(hashlib.sha256(name.encode()).hexdigest(), 16) % 4 == 0 else HALVES[1]
+    return HALVES[0] if _name_hash(name) % 4 == 0 else HALVES[1]
 
 
 def read_doordetect(folder: "str | Path") -> list[RealImage]:
@@ -247,10 +252,13 @@ def write_real_sets(source: "str | Path", out: "str | Path", status_file: "str |
                 left_out += 1   # a door nobody could read: out of both sets
             continue
         train.append((image, [(box, label if label in ("closed", "open") else "unknown") for box, label in doors]))
+    halves = {half: [] for half in HALVES}
+    for entry in val:
+        halves[half_of(entry[0].name)].append(entry)
     counts = {"val": write_coco(out / "val", val, "DoorDetect validation split, statuses labelled by doorqual")}
-    for half in HALVES:
-        counts[half] = write_coco(out / half, [entry for entry in val if half_of(entry[0].name) == half],
-                                  f"DoorDetect validation split, half {half[-1]}, statuses labelled by doorqual")
+    for half, entries in halves.items():
+        counts[half] = write_coco(out / half, entries, f"DoorDetect validation split, half {half[-1]}, "
+                                                       "statuses labelled by doorqual")
     return {**counts,
             "train": write_coco(out / "train", train, "DoorDetect training split"),
             "val_images_left_out": left_out,

@@ -1,6 +1,8 @@
 """The training loop: progress, seeds, resume after a stop, thread limit, schedules."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import torch
@@ -172,8 +174,6 @@ def test_the_shipped_general_detectors_stages_are_named_recipes_equal_to_what_tr
     """The card's six commands name these stages; the shipped checkpoint records the last one's
     fields (under the name its run had, a JSON override of mnv2-oid-gd) and the real photos it
     trained on: the training split and half of the validation photos, never the other half."""
-    from pathlib import Path
-
     from labeling.realsets import HALVES
     from models.recipes import MNV2_OID_STAGES
     from models.weights import shipped_general_path
