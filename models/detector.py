@@ -134,18 +134,30 @@ class Detector:
 
     @torch.no_grad()
     def predict_batch(self, images: list[np.ndarray], min_score: float = 0.0) -> list[list[Detection]]:
-        """Per image, one detection per query (score = best door-class probability), best first."""
+        """Per image, one detection per query (score = best door-class probability), best first.
+
+        Each image's detections are those `predict` gives it alone: images are batched only
+        with others of the same network-input size, since padding an image to a larger
+        batch-mate moves its scores (the convolutions see the padding at its edges) and the
+        robot never pads a frame."""
         if not images:
             return []
         self.model.eval()
         from models.device import autocast
 
         tensors = [self.preprocess(rgb) for rgb in images]
-        x, mask = collate(tensors)
         sizes = [np.asarray(rgb).shape[:2] for rgb in images]
-        with autocast(self.device):
-            outputs = self.model(x.to(self.device), mask.to(self.device))
-        return self.detections(outputs, sizes, min_score)
+        by_size: dict[tuple[int, ...], list[int]] = {}
+        for index, tensor in enumerate(tensors):
+            by_size.setdefault(tuple(tensor.shape), []).append(index)
+        results: list[list[Detection]] = [[] for _ in images]
+        for indices in by_size.values():
+            x, mask = collate([tensors[i] for i in indices])
+            with autocast(self.device):
+                outputs = self.model(x.to(self.device), mask.to(self.device))
+            for i, found in zip(indices, self.detections(outputs, [sizes[i] for i in indices], min_score)):
+                results[i] = found
+        return results
 
     @staticmethod
     def detections(outputs: dict, sizes: list[tuple[int, int]], min_score: float = 0.0) -> list[list[Detection]]:

@@ -2,14 +2,18 @@
 from __future__ import annotations
 
 import itertools
+from dataclasses import astuple
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from models.box_ops import box_cxcywh_to_xyxy, generalized_box_iou
 from models.config import CONFIGS, ModelError, get_config
 from models.criterion import build_criterion
+from models.data import collate
+from models.detector import Detector
 from models.detr import build, count_parameters, group_mask
 from models.matcher import HungarianMatcher
 
@@ -82,6 +86,25 @@ def test_padding_mask_is_respected():
         a, b = model(x), model(padded, mask)
     # the conv features at the pad border differ a little; the set prediction stays close
     assert torch.allclose(a["pred_logits"].softmax(-1), b["pred_logits"].softmax(-1), atol=0.1)
+
+
+def test_a_batch_gives_each_image_what_it_gets_alone():
+    """predict_batch of images of different sizes equals predict of each: no image is padded to
+    a batch-mate (padding does move the scores, as the robot never sees)."""
+    detector = Detector.build(Detector.build("small").config.with_(input_short=96, input_max=128), seed=0)
+    rng = np.random.default_rng(0)
+    images = [rng.integers(0, 255, shape, dtype=np.uint8) for shape in ((96, 128, 3), (128, 96, 3), (96, 128, 3))]
+    batched = detector.predict_batch(images)
+    for rgb, found in zip(images, batched):
+        alone = detector.predict(rgb)
+        assert np.allclose([astuple(d) for d in found], [astuple(d) for d in alone], atol=1e-5)
+    # what the grouping avoids: the portrait image padded to the landscape ones' width scores otherwise
+    tall = detector.preprocess(images[1])
+    x, mask = collate([tall, detector.preprocess(images[0])])
+    with torch.no_grad():
+        padded = detector.model(x, mask)["pred_logits"][0].softmax(-1)
+        single = detector.model(*collate([tall]))["pred_logits"][0].softmax(-1)
+    assert not torch.allclose(padded, single, atol=1e-4)
 
 
 def test_unknown_config_is_a_model_error():
