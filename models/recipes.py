@@ -154,9 +154,9 @@ MNV2_OID_QUALIFIED_FROZEN = MNV2_OID_QUALIFIED.with_(name="mnv2-oid-qd-frozen", 
 # passes with real photos in half of every batch, the backbone at the rate of the rest; then
 # one with real photos in a quarter, which raised the open doors of renders and photos alike;
 # then one with half of the real door photos showing an open door (they are one in six of the
-# real doors); then the same at a quarter of the rates, a polish; then the polish once more with
-# half of the real validation photos (`prepare-real`'s val-a) among the real ones, which took the
-# held-out half's four APs up 2.1 to 4.7 points (the mnv2-oid card, "More real photos").
+# real doors); then the same at a quarter of the rates, a polish. (A sixth stage, the polish again
+# with half of the real validation photos among the real ones, shipped for a day: on photos held
+# out from it, as the robot sees them, it did no better; the mnv2-oid card, "Cross-fold".)
 MNV2_OID_RENDERS = MNV2_OID_GENERAL.with_(name="mnv2-oid-gd-renders", epochs=5, mixed_share=0.0)
 MNV2_OID_REAL = MNV2_OID_GENERAL.with_(name="mnv2-oid-gd-real", epochs=2, lr_backbone=2e-4)
 MNV2_OID_REAL_QUARTER = MNV2_OID_REAL.with_(name="mnv2-oid-gd-real-quarter", epochs=1, mixed_share=0.25)
@@ -165,7 +165,7 @@ MNV2_OID_REAL_OPEN_POLISH = MNV2_OID_REAL_OPEN.with_(name="mnv2-oid-gd-real-open
                                                      lr_backbone=5e-5)
 # The stages in the order they run.
 MNV2_OID_STAGES = (MNV2_OID_RENDERS, MNV2_OID_REAL, MNV2_OID_REAL_QUARTER, MNV2_OID_REAL_OPEN,
-                   MNV2_OID_REAL_OPEN_POLISH, MNV2_OID_REAL_OPEN_POLISH)
+                   MNV2_OID_REAL_OPEN_POLISH)
 
 PAPER_GENERAL = Recipe()
 PAPER_QUALIFIED = Recipe(name="paper-qd", epochs=40)

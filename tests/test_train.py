@@ -171,19 +171,16 @@ def test_the_real_camera_stage_is_the_scratch_recipe_with_real_photos_for_three_
 
 
 def test_the_shipped_general_detectors_stages_are_named_recipes_equal_to_what_trained_it():
-    """The card's six commands name these stages; the shipped checkpoint records the last one's
+    """The card's five commands name these stages; the shipped checkpoint records the last one's
     fields (under the name its run had, a JSON override of mnv2-oid-gd) and the real photos it
-    trained on: the training split and half of the validation photos, never the other half."""
-    from labeling.realsets import HALVES
+    trained on: the training split alone, so that every validation photo is held out from it."""
     from models.recipes import MNV2_OID_STAGES
     from models.weights import shipped_general_path
 
     gd = general_recipe("mnv2-oid")
-    renders, real, quarter, real_open, polish, more_real = MNV2_OID_STAGES
+    renders, real, quarter, real_open, polish = MNV2_OID_STAGES
     assert [r.name for r in MNV2_OID_STAGES] == ["mnv2-oid-gd-renders", "mnv2-oid-gd-real", "mnv2-oid-gd-real-quarter",
-                                                 "mnv2-oid-gd-real-open", "mnv2-oid-gd-real-open-polish",
-                                                 "mnv2-oid-gd-real-open-polish"]
-    assert more_real is polish
+                                                 "mnv2-oid-gd-real-open", "mnv2-oid-gd-real-open-polish"]
     assert (renders.epochs, renders.mixed_share) == (5, 0.0)
     assert real == gd.with_(name=real.name, epochs=2, lr_backbone=2e-4)
     assert quarter == real.with_(name=quarter.name, epochs=1, mixed_share=0.25)
@@ -191,7 +188,7 @@ def test_the_shipped_general_detectors_stages_are_named_recipes_equal_to_what_tr
     assert polish == real_open.with_(name=polish.name, lr=5e-5, lr_backbone=5e-5)
     meta = torch.load(shipped_general_path(), map_location="cpu", weights_only=False)["meta"]
     assert Recipe.from_dict(meta["recipe"]).with_(name=polish.name) == polish
-    assert [Path(folder).name for folder in meta["real"]] == ["train", HALVES[0]]
+    assert [Path(folder).name for folder in meta["real"]] == ["train"]
 
 
 def test_a_new_model_config_must_name_its_recipes():

@@ -6,8 +6,8 @@
 Reads the records `score_general.py` writes (one JSON line per model and set).
 
 `choose` (on the selection sets: `real`, the real photos held out from the shipped detector —
-`datasets/real/val-b` since its last pass trained on val-a, the whole `val` before — and the simulated
-buildings `b08` and `b09`): of the candidates that find real doors better than the shipped
+`datasets/real/val`, the whole validation set (`val-b` for the day P8-a, trained on val-a, was
+shipped) — and the simulated buildings `b08` and `b09`): of the candidates that find real doors better than the shipped
 detector — its real AP exceeded in both modes and for both statuses — the one with the highest
 mean of the six standard APs (closed and open on real, b08 and b09). Prints its path; exit 1
 when none qualifies.
@@ -33,15 +33,19 @@ from models.weights import GENERAL_DETECTOR  # noqa: E402
 # decisions recorded before 2026-12-21 were made against models/weights/general-small.pt and
 # its real AP, 0.205 / 0.022 standard, 0.163 / 0.000 paper; the later ones of that day against
 # mnv2-oid's P4-r, the file's weights until P6-ol replaced them: 0.373 / 0.219, 0.308 / 0.102;
-# then against P6-ol's 0.384 / 0.221, 0.314 / 0.165 on the whole of datasets/real/val.)
+# then against P6-ol's 0.384 / 0.221, 0.314 / 0.165 on the whole of datasets/real/val; for a day
+# against P8-a's on val-b, 0.465 / 0.423, 0.415 / 0.370. Those were scored in padded batches, see
+# SHIPPED_REAL.)
 SHIPPED = f"models/weights/{GENERAL_DETECTOR}"
 STATUSES = ("closed", "open")
 SELECTION_SETS = ("real", "b08", "b09")
 # The renders-only detector of 2026-12-12 on a fresh building: what a new detector must keep.
 FRESH_FLOOR = {"closed": 0.70, "open": 0.66}
-# The shipped detector's AP on the real photos held out from it, val-b (models/weights/README.md),
-# which a candidate must beat there.
-SHIPPED_REAL = {"standard": {"closed": 0.465, "open": 0.423}, "paper": {"closed": 0.415, "open": 0.370}}
+# The shipped detector's AP on the real photos held out from it, the whole of datasets/real/val
+# (models/weights/README.md), which a candidate must beat there; each photo predicted unpadded, as
+# the robot sees it (until 2026-12-22's fix to Detector.predict_batch a photo was padded to its
+# batch-mates' size, which moved its scores).
+SHIPPED_REAL = {"standard": {"closed": 0.388, "open": 0.245}, "paper": {"closed": 0.326, "open": 0.186}}
 
 
 def read(paths: list[str]) -> list[dict]:
