@@ -11,8 +11,8 @@ renders and photos learns one rule. `write_real_sets` turns the folder into COCO
 
     OUT/val/    room-door photos of the validation split whose every door has a status:
                 categories closed and open
-    OUT/val-a/, OUT/val-b/  its two halves (`half_of`): the shipped general detector's last
-                pass trained on val-a as well, so val-b is the real set held out from it
+    OUT/val-a/, OUT/val-b/  its two halves (`half_of`), for two-fold estimates: a pass trained
+                with one half is scored on the other
     OUT/train/  the other room-door photos (doors with a status as closed / open, the rest as
                 `door`, a door of unknown status) and every photo with no room door (cabinets,
                 refrigerators and handles only: hard negatives)

@@ -156,7 +156,7 @@ def prepare_real_command(args) -> None:
     val, train = counts["val"], counts["train"]
     emit(args, counts, f"{args.out}/val: {val['images']} photos, {val['closed']} closed and {val['open']} open doors "
                        f"({counts['val_images_left_out']} photos with a door of unreadable status left out), "
-                       f"in halves val-a ({counts['val-a']['images']}) and val-b ({counts['val-b']['images']}; "
-                       "held out from the shipped general detector)\n"
+                       f"in halves val-a ({counts['val-a']['images']}) and val-b ({counts['val-b']['images']}) "
+                       "for two-fold estimates\n"
                        f"{args.out}/train: {train['images']} photos, {train['doors']} doors "
                        f"({train['closed']} closed, {train['open']} open, {train['unknown']} without a status)")
