@@ -10,9 +10,8 @@ one evaluation, as if one model had scored the whole set without having seen any
 standard estimate of what the recipe gives on the whole set. The parts' own scores are printed
 too. One JSON line per call is appended to --out.
 
-Images are predicted one at a time (as the robot sees them): a batch pads its images to the
-largest, and the padding moves a detector's scores a little, so a set cut in parts and
-predicted in batches would not score as the whole set does.
+Each image is scored as the robot sees it, unpadded (`Detector.predict_batch`), so a set cut
+in parts scores as the whole set does.
 """
 from __future__ import annotations
 
@@ -53,7 +52,7 @@ def main() -> None:
     for item in args.fold:
         model, folder = item.split("=", 1)
         samples = load_coco_folder(folder)
-        found = predict_samples(Detector.load(model), samples, batch_size=1)
+        found = predict_samples(Detector.load(model), samples)
         own_truth = ground_truth(samples)
         part = {"model": model, "folder": folder, **summary(score(found, own_truth))}
         parts.append(part)
